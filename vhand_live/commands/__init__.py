@@ -1,0 +1,1 @@
+"""Sub-commands of ``vhand``; each module defines ``register(subparsers)``."""

@@ -26,21 +26,33 @@ def main() -> None:
         samples.append(time.perf_counter_ns() - t0)
     us = np.array(samples) / 1000.0
     n = 100_000
-    batch = HandPose(rng.uniform(-20, 90, (n, 24)), rng.normal(size=(n, 3)), rng.normal(size=(n, 4)))
+    batch = HandPose(
+        rng.uniform(-20, 90, (n, 24)), rng.normal(size=(n, 3)), rng.normal(size=(n, 4))
+    )
     kin.frames(batch)
     rates = []
     for _ in range(10):
         t0 = time.perf_counter()
         kin.frames(batch)
         rates.append(n / (time.perf_counter() - t0))
-    print(json.dumps({
-        "bench": "kinematics",
-        "single_pose_us": {"median": round(float(np.median(us)), 2),
-                           "p99": round(float(np.percentile(us, 99)), 2), "target_max": 30},
-        "batched_poses_per_s": {"median": round(float(np.median(rates))),
-                                "p99_low": round(float(np.percentile(rates, 1))),
-                                "target_min": 1_000_000, "n": n},
-    }))  # fmt: skip
+    print(
+        json.dumps(
+            {
+                "bench": "kinematics",
+                "single_pose_us": {
+                    "median": round(float(np.median(us)), 2),
+                    "p99": round(float(np.percentile(us, 99)), 2),
+                    "target_max": 30,
+                },
+                "batched_poses_per_s": {
+                    "median": round(float(np.median(rates))),
+                    "p99_low": round(float(np.percentile(rates, 1))),
+                    "target_min": 1_000_000,
+                    "n": n,
+                },
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

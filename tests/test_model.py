@@ -58,8 +58,7 @@ def test_batched_equals_per_pose(pose: HandPose) -> None:
 def test_large_batch_uses_parallel_kernel_and_matches_serial() -> None:
     rng = np.random.default_rng(1)
     n = 1000
-    pose = HandPose(rng.uniform(-90, 90, (n, 24)), rng.normal(size=(n, 3)),
-                    rng.normal(size=(n, 4)))  # fmt: skip
+    pose = HandPose(rng.uniform(-90, 90, (n, 24)), rng.normal(size=(n, 3)), rng.normal(size=(n, 4)))
     batch = KIN.keypoints(pose)
     loop = np.concatenate([KIN.keypoints(pose[i]) for i in range(0, n, 97)])
     np.testing.assert_allclose(batch[::97], loop, atol=1e-12)
@@ -107,8 +106,11 @@ def test_hand_size_scaling_scales_keypoints(a: np.ndarray, factor: float) -> Non
 
 @given(poses(max_n=3))
 def test_left_is_mirror_of_right(pose: HandPose) -> None:
-    right = pose.replace(hand="right", root_position_m=np.zeros((len(pose), 3)),
-                         root_quaternion_wxyz=np.tile([1.0, 0, 0, 0], (len(pose), 1)))  # fmt: skip
+    right = pose.replace(
+        hand="right",
+        root_position_m=np.zeros((len(pose), 3)),
+        root_quaternion_wxyz=np.tile([1.0, 0, 0, 0], (len(pose), 1)),
+    )
     left = right.replace(hand="left")
     kr, kl = KIN.keypoints(right), KIN.keypoints(left)
     np.testing.assert_allclose(kl, kr * np.array([-1.0, 1.0, 1.0]), atol=1e-12)

@@ -23,12 +23,18 @@ def run(args: argparse.Namespace) -> int:
 
     gestures = {
         "open": {},
-        "fist": {f"{f}_{j}_flex": v for f in ("index", "middle", "ring", "pinky")
-                 for j, v in (("mcp", 85.0), ("pip", 100.0), ("dip", 66.7))}
+        "fist": {
+            f"{f}_{j}_flex": v
+            for f in ("index", "middle", "ring", "pinky")
+            for j, v in (("mcp", 85.0), ("pip", 100.0), ("dip", 66.7))
+        }
         | {"thumb_cmc_flex": 30.0, "thumb_mcp_flex": 45.0, "thumb_ip_flex": 40.0},
-        "point": {f"{f}_{j}_flex": v for f in ("middle", "ring", "pinky")
-                  for j, v in (("mcp", 85.0), ("pip", 100.0), ("dip", 66.7))},
-    }  # fmt: skip
+        "point": {
+            f"{f}_{j}_flex": v
+            for f in ("middle", "ring", "pinky")
+            for j, v in (("mcp", 85.0), ("pip", 100.0), ("dip", 66.7))
+        },
+    }
     print("vhand-live demo: forward kinematics of the constrained hand model")
     for size in ("female-p50", "male-p50", "male-p95"):
         kin = kinematics_for(size)

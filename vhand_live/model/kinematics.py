@@ -177,8 +177,20 @@ def _fk_batch(
     out_rot: FloatArray,
 ) -> None:
     for i in numba.prange(ang.shape[0]):
-        _fk_one(ang[i], root_pos[i], quat[i], mirror, base_offset, base_pre, base_post, seg,
-                abd_sign, forearm_len, out_pos[i], out_rot[i])  # fmt: skip
+        _fk_one(
+            ang[i],
+            root_pos[i],
+            quat[i],
+            mirror,
+            base_offset,
+            base_pre,
+            base_post,
+            seg,
+            abd_sign,
+            forearm_len,
+            out_pos[i],
+            out_rot[i],
+        )
 
 
 @numba.njit(cache=True)
@@ -197,8 +209,20 @@ def _fk_serial(
     out_rot: FloatArray,
 ) -> None:
     for i in range(ang.shape[0]):
-        _fk_one(ang[i], root_pos[i], quat[i], mirror, base_offset, base_pre, base_post, seg,
-                abd_sign, forearm_len, out_pos[i], out_rot[i])  # fmt: skip
+        _fk_one(
+            ang[i],
+            root_pos[i],
+            quat[i],
+            mirror,
+            base_offset,
+            base_pre,
+            base_post,
+            seg,
+            abd_sign,
+            forearm_len,
+            out_pos[i],
+            out_rot[i],
+        )
 
 
 # Below this batch size the thread pool's start-up costs more than it saves.
@@ -256,8 +280,15 @@ class HandKinematics:
         pos = np.empty((n, NUM_NODES, 3))
         rot = np.empty((n, NUM_NODES, 3, 3))
         kernel = _fk_batch if n >= _PARALLEL_MIN_BATCH else _fk_serial
-        kernel(pose.angles_deg, pose.root_position_m, pose.root_quaternion_wxyz,
-               pose.hand == "left", *self._args, pos, rot)  # fmt: skip
+        kernel(
+            pose.angles_deg,
+            pose.root_position_m,
+            pose.root_quaternion_wxyz,
+            pose.hand == "left",
+            *self._args,
+            pos,
+            rot,
+        )
         return HandFrames(pos, rot)
 
     def keypoints(self, pose: HandPose) -> FloatArray:

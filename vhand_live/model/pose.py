@@ -29,9 +29,9 @@ FloatArray = NDArray[np.float64]
 
 def check_hand(hand: object) -> Hand:
     """Return ``hand`` if it is ``"right"`` or ``"left"``; raise :class:`PoseError` otherwise."""
-    if hand not in HANDS:
-        raise PoseError(f"hand must be 'right' or 'left', got {hand!r}")
-    return cast(Hand, hand)
+    if hand == "right" or hand == "left":
+        return hand
+    raise PoseError(f"hand must be 'right' or 'left', got {hand!r}")
 
 
 def _check_array(name: str, value: ArrayLike, width: int) -> FloatArray:
@@ -77,7 +77,8 @@ class HandPose:
             quat = np.repeat(quat, n, axis=0)
         if pos.shape[0] != n or quat.shape[0] != n:
             raise PoseError(
-                f"batch sizes differ: angles {n}, position {pos.shape[0]}, quaternion {quat.shape[0]}"
+                f"batch sizes differ: angles {n}, position {pos.shape[0]}, "
+                f"quaternion {quat.shape[0]}"
             )
         norms = np.linalg.norm(quat, axis=1, keepdims=True)
         if np.any(norms < 1e-9):
@@ -110,8 +111,12 @@ class HandPose:
         """A pose from a DOF-name mapping (missing names are 0) or an ``(N, 24)`` array."""
         if isinstance(angles, Mapping):
             angles = angles_from_mapping(angles)
-        return cls(np.asarray(angles, dtype=np.float64), np.asarray(position_m, dtype=np.float64),
-                   np.asarray(quaternion_wxyz, dtype=np.float64), hand)  # fmt: skip
+        return cls(
+            np.asarray(angles, dtype=np.float64),
+            np.asarray(position_m, dtype=np.float64),
+            np.asarray(quaternion_wxyz, dtype=np.float64),
+            hand,
+        )
 
     @classmethod
     def concatenate(cls, poses: Iterable[HandPose]) -> HandPose:
@@ -137,8 +142,12 @@ class HandPose:
         sel = slice(index, index + 1 if index != -1 else None) if isinstance(index, int) else index
         if isinstance(index, int) and not -len(self) <= index < len(self):
             raise IndexError(f"pose index {index} out of range for batch of {len(self)}")
-        return HandPose(self.angles_deg[sel], self.root_position_m[sel],
-                        self.root_quaternion_wxyz[sel], self.hand)  # fmt: skip
+        return HandPose(
+            self.angles_deg[sel],
+            self.root_position_m[sel],
+            self.root_quaternion_wxyz[sel],
+            self.hand,
+        )
 
     def angle(self, name: str) -> FloatArray:
         """The ``(N,)`` column of one DOF, by name."""
@@ -157,10 +166,14 @@ class HandPose:
         """A copy with some fields replaced."""
         return HandPose(
             self.angles_deg if angles_deg is None else np.asarray(angles_deg, dtype=np.float64),
-            self.root_position_m if root_position_m is None else np.asarray(root_position_m, dtype=np.float64),
-            self.root_quaternion_wxyz if root_quaternion_wxyz is None else np.asarray(root_quaternion_wxyz, dtype=np.float64),
+            self.root_position_m
+            if root_position_m is None
+            else np.asarray(root_position_m, dtype=np.float64),
+            self.root_quaternion_wxyz
+            if root_quaternion_wxyz is None
+            else np.asarray(root_quaternion_wxyz, dtype=np.float64),
             self.hand if hand is None else hand,
-        )  # fmt: skip
+        )
 
     def allclose(self, other: HandPose, atol: float = 1e-9) -> bool:
         """True when both batches describe the same poses (quaternion sign ignored)."""
@@ -179,7 +192,7 @@ class HandPose:
         return {
             "schema": POSE_SCHEMA,
             "hand": self.hand,
-            "angles_deg": {n: float(v) for n, v in zip(DOF_NAMES, self.angles_deg[index])},
+            "angles_deg": dict(zip(DOF_NAMES, self.angles_deg[index].tolist(), strict=True)),
             "root": {
                 "position_m": [float(v) for v in self.root_position_m[index]],
                 "quaternion_wxyz": [float(v) for v in self.root_quaternion_wxyz[index]],
@@ -209,7 +222,9 @@ class HandPose:
         if not partial:
             missing = [n for n in DOF_NAMES if n not in raw_angles]
             if missing:
-                raise PoseError(f"angles_deg is missing {len(missing)} DOF(s): {', '.join(missing)}")
+                raise PoseError(
+                    f"angles_deg is missing {len(missing)} DOF(s): {', '.join(missing)}"
+                )
         root = data.get("root", {})
         if not isinstance(root, Mapping):
             raise PoseError("root must be a map with position_m and quaternion_wxyz")
@@ -217,9 +232,10 @@ class HandPose:
             angles_from_mapping(raw_angles)[None, :],
             np.array(_numeric_list(root.get("position_m", [0.0] * 3), 3, "root.position_m")),
             np.array(
-                _numeric_list(root.get("quaternion_wxyz", [1.0, 0.0, 0.0, 0.0]), 4,
-                              "root.quaternion_wxyz")
-            ),  # fmt: skip
+                _numeric_list(
+                    root.get("quaternion_wxyz", [1.0, 0.0, 0.0, 0.0]), 4, "root.quaternion_wxyz"
+                )
+            ),
             check_hand(data.get("hand", "right")),
         )
 

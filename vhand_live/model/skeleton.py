@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vhand_live.errors import ConfigError
-from vhand_live.model.rotations import rot_x, rot_y, rot_z
+from vhand_live.model.rotations import rot_y, rot_z
 
 FloatArray = NDArray[np.float64]
 
@@ -184,4 +184,3 @@ class HandSkeleton:
             out[4 * d] = np.linalg.norm(self.base_offset_m[d])
             out[4 * d + 1 : 4 * d + 4] = self.segment_length_m[d]
         return out
-

@@ -1,0 +1,526 @@
+"""Wire codecs of the public ZeroMQ streams: ``vhand.pose/1``, ``vhand.observation/1``, control.
+
+Every stream message is a two-frame multipart ``[topic, msgpack payload]`` (topics ``pose`` and
+``observation``); control requests and replies are single msgpack maps with ``cmd`` / ``ok``.
+The field lists are the public interface (``shared/spec/interfaces.md``); extra fields are allowed
+and ignored by the decoders.
+
+Decoders validate once, at the boundary: a message larger than its limit, bytes that are not
+msgpack, a wrong schema, a NaN, an unknown DOF name or a wrong shape raise :class:`WireError`
+(a :class:`~vhand_live.errors.ProtocolError`) whose ``kind`` names the class of fault, so a live
+loop can count and rate-limit its log per kind and drop the message.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Final, cast
+
+import msgpack
+import numpy as np
+from numpy.typing import NDArray
+
+from vhand_live.errors import ProtocolError
+from vhand_live.model.dofs import DOF_INDEX, DOF_NAMES, NUM_DOFS, NUM_KEYPOINTS
+from vhand_live.model.pose import HANDS, Hand, HandPose
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+POSE_SCHEMA: Final = "vhand.pose/1"
+OBSERVATION_SCHEMA: Final = "vhand.observation/1"
+POSE_TOPIC: Final = b"pose"
+OBSERVATION_TOPIC: Final = b"observation"
+
+DEFAULT_PUB: Final = "tcp://127.0.0.1:5557"
+DEFAULT_OBSERVE: Final = "tcp://127.0.0.1:5556"
+DEFAULT_CONTROL: Final = "tcp://127.0.0.1:5558"
+
+# A full observation (21 keypoints in metres and pixels, a camera, confidences) packs to ~1.5 KB;
+# 64 KiB leaves room for extension fields while bounding what one message can make us allocate.
+MAX_MESSAGE_BYTES: Final = 64 * 1024
+MAX_CONTROL_BYTES: Final = 64 * 1024
+
+# Fault kinds carried by WireError.kind (the daemon counts drops per kind).
+KIND_OVERSIZED: Final = "oversized"
+KIND_MALFORMED: Final = "malformed"
+KIND_SCHEMA: Final = "schema"
+KIND_NON_FINITE: Final = "non_finite"
+KIND_UNKNOWN_DOF: Final = "unknown_dof"
+KIND_FIELD: Final = "field"
+KIND_WRONG_HAND: Final = "wrong_hand"
+FAULT_KINDS: Final = (
+    KIND_OVERSIZED,
+    KIND_MALFORMED,
+    KIND_SCHEMA,
+    KIND_NON_FINITE,
+    KIND_UNKNOWN_DOF,
+    KIND_FIELD,
+    KIND_WRONG_HAND,
+)
+
+
+class WireError(ProtocolError):
+    """A message that does not follow its wire format; ``kind`` is one of :data:`FAULT_KINDS`."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+# ---------------------------------------------------------------------------------------- msgpack
+def pack(value: Mapping[str, Any]) -> bytes:
+    """msgpack bytes of a map of plain values (``use_bin_type`` so strings stay strings)."""
+    return cast(bytes, msgpack.packb(value, use_bin_type=True))
+
+
+def unpack_map(payload: bytes, *, max_bytes: int = MAX_MESSAGE_BYTES, what: str) -> dict[str, Any]:
+    """Decode one msgpack map, refusing payloads over ``max_bytes`` before parsing them."""
+    if not isinstance(payload, (bytes, bytearray, memoryview)):
+        raise WireError(KIND_MALFORMED, f"{what} payload must be bytes, got {type(payload)}")
+    size = len(payload)
+    if size > max_bytes:
+        raise WireError(KIND_OVERSIZED, f"{what} is {size} bytes, more than the {max_bytes} limit")
+    try:
+        # unpackb bounds every container by the payload's own length, and the length is bounded
+        data = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+    except (ValueError, TypeError, msgpack.UnpackException) as exc:
+        raise WireError(KIND_MALFORMED, f"{what} is not valid msgpack: {exc}") from None
+    if not isinstance(data, dict):
+        raise WireError(KIND_MALFORMED, f"{what} must be a msgpack map, got {type(data).__name__}")
+    return data
+
+
+def split_frames(frames: Sequence[bytes], topic: bytes, *, what: str) -> bytes:
+    """The payload of a ``[topic, payload]`` multipart, checking the frame count and topic."""
+    if len(frames) != 2:
+        raise WireError(
+            KIND_MALFORMED, f"{what} must be 2 frames [topic, payload], got {len(frames)}"
+        )
+    if bytes(frames[0]) != topic:
+        raise WireError(
+            KIND_MALFORMED, f"{what} topic must be {topic!r}, got {bytes(frames[0])[:40]!r}"
+        )
+    return bytes(frames[1])
+
+
+# ---------------------------------------------------------------------------------------- checks
+def _number(value: object, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise WireError(KIND_FIELD, f"{name} must be a number, got {value!r:.60}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise WireError(KIND_NON_FINITE, f"{name} is not finite: {value!r}")
+    return v
+
+
+def _integer(value: object, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise WireError(KIND_FIELD, f"{name} must be an integer, got {value!r:.60}")
+    return value
+
+
+def _hand(value: object) -> Hand:
+    if value in HANDS:
+        return value
+    raise WireError(KIND_FIELD, f"hand must be 'right' or 'left', got {value!r:.60}")
+
+
+def _matrix(value: object, shape: tuple[int, ...], name: str) -> FloatArray:
+    """A finite float64 array of exactly ``shape`` from nested lists of numbers."""
+    if not isinstance(value, (list, tuple)):
+        raise WireError(
+            KIND_FIELD, f"{name} must be a list of shape {shape}, got {type(value).__name__}"
+        )
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise WireError(
+            KIND_FIELD, f"{name} must be nested lists of numbers of shape {shape}"
+        ) from None
+    if arr.shape != shape:
+        raise WireError(KIND_FIELD, f"{name} must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
+        raise WireError(KIND_NON_FINITE, f"{name} has a non-finite value at {bad}")
+    return arr
+
+
+def _angles(value: object, name: str = "angles_deg") -> tuple[FloatArray, BoolArray]:
+    if not isinstance(value, Mapping):
+        raise WireError(KIND_FIELD, f"{name} must be a map of DOF name -> degrees")
+    values = np.zeros(NUM_DOFS)
+    mask = np.zeros(NUM_DOFS, dtype=bool)
+    for key, v in value.items():
+        idx = DOF_INDEX.get(key)
+        if idx is None:
+            raise WireError(KIND_UNKNOWN_DOF, f"{name} has an unknown DOF name {key!r:.60}")
+        values[idx] = _number(v, f"{name}[{key!r}]")
+        mask[idx] = True
+    return values, mask
+
+
+# ---------------------------------------------------------------------------------------- pose
+@dataclass(frozen=True)
+class PoseMessage:
+    """A decoded ``vhand.pose/1`` message.
+
+    Attributes
+    ----------
+    pose : the corrected pose (N = 1).
+    keypoints_m : (21, 3) world keypoints in metres, or None when the sender omitted them.
+    corrections_deg : DOF name -> change the constraints applied, degrees (only changed DOFs).
+    stale : True when the daemon republished a held pose because its source went silent.
+    """
+
+    seq: int
+    stamp: float
+    published: float
+    source: str
+    pose: HandPose
+    keypoints_m: FloatArray | None
+    corrections_deg: dict[str, float]
+    stale: bool = False
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def pose_payload(
+    angles_deg: FloatArray,
+    root_position_m: FloatArray,
+    root_quaternion_wxyz: FloatArray,
+    *,
+    hand: Hand,
+    seq: int,
+    stamp: float,
+    source: str,
+    keypoints_m: FloatArray | None = None,
+    corrections_deg: Mapping[str, float] | None = None,
+    published: float | None = None,
+    stale: bool = False,
+) -> bytes:
+    """msgpack payload of one ``vhand.pose/1`` message from already-validated arrays.
+
+    Parameters
+    ----------
+    angles_deg : (24,) joint angles in DOF order, degrees.
+    root_position_m : (3,) wrist position in the world, metres.
+    root_quaternion_wxyz : (4,) ``world_from_forearm`` rotation.
+    keypoints_m : (21, 3) world keypoints, metres (the daemon always sends them).
+    published : send time, seconds since the Unix epoch; default now.
+    """
+    msg: dict[str, Any] = {
+        "schema": POSE_SCHEMA,
+        "seq": int(seq),
+        "stamp": float(stamp),
+        "published": time.time() if published is None else float(published),
+        "source": source,
+        "hand": hand,
+        "angles_deg": dict(zip(DOF_NAMES, angles_deg.tolist(), strict=True)),
+        "root": {
+            "position_m": root_position_m.tolist(),
+            "quaternion_wxyz": root_quaternion_wxyz.tolist(),
+        },
+        "keypoints_m": [] if keypoints_m is None else keypoints_m.tolist(),
+        "corrections_deg": {} if corrections_deg is None else dict(corrections_deg),
+    }
+    if stale:
+        msg["stale"] = True
+    return pack(msg)
+
+
+def encode_pose(
+    pose: HandPose,
+    *,
+    seq: int,
+    stamp: float,
+    source: str,
+    keypoints_m: FloatArray | None = None,
+    corrections_deg: Mapping[str, float] | None = None,
+    published: float | None = None,
+    index: int = 0,
+    stale: bool = False,
+) -> list[bytes]:
+    """The two frames ``[b"pose", payload]`` of pose ``index`` of ``pose``."""
+    return [
+        POSE_TOPIC,
+        pose_payload(
+            pose.angles_deg[index],
+            pose.root_position_m[index],
+            pose.root_quaternion_wxyz[index],
+            hand=pose.hand,
+            seq=seq,
+            stamp=stamp,
+            source=source,
+            keypoints_m=keypoints_m,
+            corrections_deg=corrections_deg,
+            published=published,
+            stale=stale,
+        ),
+    ]
+
+
+_POSE_FIELDS = frozenset(
+    {
+        "schema",
+        "seq",
+        "stamp",
+        "published",
+        "source",
+        "hand",
+        "angles_deg",
+        "root",
+        "keypoints_m",
+        "corrections_deg",
+        "stale",
+    }
+)
+
+
+def decode_pose(
+    data: bytes | Sequence[bytes], *, max_bytes: int = MAX_MESSAGE_BYTES
+) -> PoseMessage:
+    """Decode a ``vhand.pose/1`` payload, or its ``[topic, payload]`` frames.
+
+    All 24 angles are required (the daemon always sends them); raises :class:`WireError`.
+    """
+    payload = (
+        split_frames(data, POSE_TOPIC, what="pose message") if isinstance(data, list) else data
+    )
+    msg = unpack_map(cast(bytes, payload), max_bytes=max_bytes, what="pose message")
+    if msg.get("schema") != POSE_SCHEMA:
+        raise WireError(
+            KIND_SCHEMA, f"schema must be {POSE_SCHEMA!r}, got {msg.get('schema')!r:.60}"
+        )
+    values, mask = _angles(msg.get("angles_deg"))
+    if not mask.all():
+        missing = [n for n, m in zip(DOF_NAMES, mask, strict=True) if not m]
+        raise WireError(KIND_FIELD, f"angles_deg is missing {', '.join(missing)}")
+    root = msg.get("root", {})
+    if not isinstance(root, Mapping):
+        raise WireError(KIND_FIELD, "root must be a map with position_m and quaternion_wxyz")
+    pos = _matrix(root.get("position_m", [0.0, 0.0, 0.0]), (3,), "root.position_m")
+    quat = _matrix(root.get("quaternion_wxyz", [1.0, 0.0, 0.0, 0.0]), (4,), "root.quaternion_wxyz")
+    if float(np.linalg.norm(quat)) < 1e-9:
+        raise WireError(KIND_FIELD, "root.quaternion_wxyz must not be zero")
+    kp_raw = msg.get("keypoints_m", [])
+    keypoints = None if kp_raw == [] else _matrix(kp_raw, (NUM_KEYPOINTS, 3), "keypoints_m")
+    corr_raw = msg.get("corrections_deg", {})
+    if not isinstance(corr_raw, Mapping):
+        raise WireError(KIND_FIELD, "corrections_deg must be a map of DOF name -> degrees")
+    corrections: dict[str, float] = {}
+    for key, v in corr_raw.items():
+        if key not in DOF_INDEX:
+            raise WireError(
+                KIND_UNKNOWN_DOF, f"corrections_deg has an unknown DOF name {key!r:.60}"
+            )
+        corrections[key] = _number(v, f"corrections_deg[{key!r}]")
+    source = msg.get("source", "")
+    if not isinstance(source, str):
+        raise WireError(KIND_FIELD, f"source must be a string, got {source!r:.60}")
+    stamp = _number(msg.get("stamp"), "stamp")
+    return PoseMessage(
+        seq=_integer(msg.get("seq"), "seq"),
+        stamp=stamp,
+        published=_number(msg.get("published", stamp), "published"),
+        source=source,
+        pose=HandPose(
+            values[None, :], pos[None, :], quat[None, :], _hand(msg.get("hand", "right"))
+        ),
+        keypoints_m=keypoints,
+        corrections_deg=corrections,
+        stale=bool(msg.get("stale", False)),
+        extra={k: v for k, v in msg.items() if k not in _POSE_FIELDS},
+    )
+
+
+# ------------------------------------------------------------------------------------ observation
+@dataclass(frozen=True)
+class CameraModel:
+    """A pinhole camera attached to pixel keypoints.
+
+    Attributes
+    ----------
+    K : (3, 3) OpenCV intrinsics (pixels; x right, y down, z forward).
+    size : (width, height) of the image in pixels.
+    world_from_camera : (4, 4) pose of the OpenCV camera frame in the world, or None (the camera
+        frame is the world frame).
+    """
+
+    K: FloatArray
+    size: tuple[int, int]
+    world_from_camera: FloatArray | None = None
+
+    def to_wire(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"K": self.K.tolist(), "size": list(self.size)}
+        if self.world_from_camera is not None:
+            out["world_from_camera"] = self.world_from_camera.tolist()
+        return out
+
+
+@dataclass(frozen=True)
+class Observation:
+    """A decoded ``vhand.observation/1`` message (at least one of the three measurements is set).
+
+    Attributes
+    ----------
+    angles_deg : (24,) angles in DOF order, with ``angles_mask`` (24,) True where given; both None
+        when the message had no angles.
+    keypoints_m : (21, 3) world keypoints, metres, or None.
+    keypoints_px : (21, 2) image keypoints, pixels, or None; ``camera`` is set with them.
+    confidence : (21,) per-keypoint confidence in [0, 1], or None.
+    """
+
+    seq: int
+    stamp: float
+    hand: Hand
+    angles_deg: FloatArray | None = None
+    angles_mask: BoolArray | None = None
+    keypoints_m: FloatArray | None = None
+    keypoints_px: FloatArray | None = None
+    camera: CameraModel | None = None
+    confidence: FloatArray | None = None
+
+
+def observation_payload(
+    *,
+    seq: int,
+    stamp: float,
+    hand: Hand = "right",
+    angles_deg: Mapping[str, float] | None = None,
+    keypoints_m: FloatArray | Sequence[Sequence[float]] | None = None,
+    keypoints_px: FloatArray | Sequence[Sequence[float]] | None = None,
+    camera: CameraModel | None = None,
+    confidence: FloatArray | Sequence[float] | None = None,
+) -> bytes:
+    """msgpack payload of one ``vhand.observation/1`` message (what a vision system sends).
+
+    Raises :class:`WireError` if the message would not decode (no measurement, pixel keypoints
+    without a camera); shapes are checked by :func:`decode_observation` on the receiving side.
+    """
+    if angles_deg is None and keypoints_m is None and keypoints_px is None:
+        raise WireError(KIND_FIELD, "an observation needs angles_deg, keypoints_m or keypoints_px")
+    if keypoints_px is not None and camera is None:
+        raise WireError(KIND_FIELD, "keypoints_px needs a camera (K, size)")
+    msg: dict[str, Any] = {
+        "schema": OBSERVATION_SCHEMA,
+        "seq": int(seq),
+        "stamp": float(stamp),
+        "hand": hand,
+    }
+    if angles_deg is not None:
+        msg["angles_deg"] = {str(k): float(v) for k, v in angles_deg.items()}
+    if keypoints_m is not None:
+        msg["keypoints_m"] = np.asarray(keypoints_m, dtype=np.float64).tolist()
+    if keypoints_px is not None:
+        msg["keypoints_px"] = np.asarray(keypoints_px, dtype=np.float64).tolist()
+    if camera is not None:
+        msg["camera"] = camera.to_wire()
+    if confidence is not None:
+        msg["confidence"] = np.asarray(confidence, dtype=np.float64).tolist()
+    return pack(msg)
+
+
+def encode_observation(**fields: Any) -> list[bytes]:
+    """The frames ``[b"observation", payload]``; the arguments of :func:`observation_payload`."""
+    return [OBSERVATION_TOPIC, observation_payload(**fields)]
+
+
+def _camera(value: object) -> CameraModel:
+    if not isinstance(value, Mapping):
+        raise WireError(KIND_FIELD, "camera must be a map with K (3x3) and size [w, h]")
+    K = _matrix(value.get("K"), (3, 3), "camera.K")
+    size = value.get("size")
+    if (
+        not isinstance(size, (list, tuple))
+        or len(size) != 2
+        or not all(isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in size)
+    ):
+        raise WireError(
+            KIND_FIELD, f"camera.size must be [width, height] in pixels, got {size!r:.60}"
+        )
+    wfc_raw = value.get("world_from_camera")
+    wfc = None if wfc_raw is None else _matrix(wfc_raw, (4, 4), "camera.world_from_camera")
+    return CameraModel(K=K, size=(int(size[0]), int(size[1])), world_from_camera=wfc)
+
+
+def decode_observation(
+    data: bytes | Sequence[bytes], *, max_bytes: int = MAX_MESSAGE_BYTES
+) -> Observation:
+    """Decode a ``vhand.observation/1`` payload, or its ``[topic, payload]`` frames.
+
+    Raises :class:`WireError` with a ``kind`` for every way a message can be wrong.
+    """
+    payload = (
+        split_frames(data, OBSERVATION_TOPIC, what="observation")
+        if isinstance(data, list)
+        else data
+    )
+    msg = unpack_map(cast(bytes, payload), max_bytes=max_bytes, what="observation")
+    if msg.get("schema") != OBSERVATION_SCHEMA:
+        raise WireError(
+            KIND_SCHEMA, f"schema must be {OBSERVATION_SCHEMA!r}, got {msg.get('schema')!r:.60}"
+        )
+    angles = mask = kp_m = kp_px = conf = None
+    camera = None
+    if "angles_deg" in msg:
+        angles, mask = _angles(msg["angles_deg"])
+    if "keypoints_m" in msg:
+        kp_m = _matrix(msg["keypoints_m"], (NUM_KEYPOINTS, 3), "keypoints_m")
+    if "keypoints_px" in msg:
+        kp_px = _matrix(msg["keypoints_px"], (NUM_KEYPOINTS, 2), "keypoints_px")
+        if "camera" not in msg:
+            raise WireError(KIND_FIELD, "keypoints_px needs a camera map (K, size)")
+        camera = _camera(msg["camera"])
+    if angles is None and kp_m is None and kp_px is None:
+        raise WireError(KIND_FIELD, "an observation needs angles_deg, keypoints_m or keypoints_px")
+    if "confidence" in msg:
+        conf = _matrix(msg["confidence"], (NUM_KEYPOINTS,), "confidence")
+        if np.any((conf < 0.0) | (conf > 1.0)):
+            raise WireError(KIND_FIELD, "confidence values must lie in [0, 1]")
+    return Observation(
+        seq=_integer(msg.get("seq"), "seq"),
+        stamp=_number(msg.get("stamp"), "stamp"),
+        hand=_hand(msg.get("hand", "right")),
+        angles_deg=angles,
+        angles_mask=mask,
+        keypoints_m=kp_m,
+        keypoints_px=kp_px,
+        camera=camera,
+        confidence=conf,
+    )
+
+
+# ---------------------------------------------------------------------------------------- control
+def encode_request(cmd: str, **fields: Any) -> bytes:
+    """A control request ``{"cmd": cmd, **fields}``."""
+    return pack({"cmd": cmd, **fields})
+
+
+def decode_request(
+    payload: bytes, *, max_bytes: int = MAX_CONTROL_BYTES
+) -> tuple[str, dict[str, Any]]:
+    """``(cmd, fields)`` of a control request; raises :class:`WireError`."""
+    msg = unpack_map(payload, max_bytes=max_bytes, what="control request")
+    cmd = msg.pop("cmd", None)
+    if not isinstance(cmd, str) or not cmd:
+        raise WireError(KIND_FIELD, f"control request needs a 'cmd' string, got {cmd!r:.60}")
+    return cmd, msg
+
+
+def encode_reply(ok: bool, error: str | None = None, **fields: Any) -> bytes:
+    """A control reply: ``ok``, and ``error`` text when not ok."""
+    msg: dict[str, Any] = {"ok": bool(ok), **fields}
+    if not ok:
+        msg["error"] = error or "failed"
+    return pack(msg)
+
+
+def decode_reply(payload: bytes, *, max_bytes: int = 16 * MAX_CONTROL_BYTES) -> dict[str, Any]:
+    """A control reply map; raises :class:`WireError` when ``ok`` is missing."""
+    msg = unpack_map(payload, max_bytes=max_bytes, what="control reply")
+    if not isinstance(msg.get("ok"), bool):
+        raise WireError(KIND_FIELD, "control reply needs a boolean 'ok'")
+    return msg

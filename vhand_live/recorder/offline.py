@@ -1,0 +1,133 @@
+"""Offline recording: the paper's stopped clock (vHand section 4.5).
+
+Frame ``i`` shows the pose at ``t = i / fps`` however long it takes to render and write, so
+nothing is ever skipped. The GL thread (the caller's) renders frame ``i + 1`` while the writer
+threads encode and write frame ``i``: readback, PNG encoding and disk writes overlap with
+rendering, and the bounded queue holds the renderer back when the writers fall behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from vhand_live.errors import RecordingError
+from vhand_live.model.pose import HandPose
+from vhand_live.recorder.writer import RecorderStats, RecordingWriter
+
+ProgressCallback = Callable[[int, int], None]
+"""Called as ``progress(frames_done, frames_total)`` after each frame is queued."""
+
+
+def frame_times(frames: int, fps: float) -> np.ndarray:
+    """(frames,) the stopped clock's times ``i / fps``."""
+    if frames < 1:
+        raise RecordingError(f"frames must be >= 1, got {frames}")
+    if not (np.isfinite(fps) and fps > 0):
+        raise RecordingError(f"fps must be a positive number, got {fps!r}")
+    return np.arange(frames, dtype=np.float64) / fps
+
+
+def record_offline(
+    poses: HandPose,
+    times_s: ArrayLike,
+    renderer: Any,
+    rig: Any,
+    cameras: Sequence[int],
+    out_dir: str | Path,
+    *,
+    prefix: str = "frame",
+    fps: float | None = None,
+    style: Any = None,
+    depth: bool = False,
+    masks: bool = False,
+    fingers: bool = False,
+    finger_style: Any = None,
+    hand_size: Any = None,
+    source: Mapping[str, Any] | None = None,
+    force: bool = False,
+    progress: ProgressCallback | None = None,
+    workers: int = 2,
+    queue_size: int = 4,
+    sink: Any = None,
+) -> RecorderStats:
+    """Render and write one frame per pose, never skipping (see the module docstring).
+
+    Parameters
+    ----------
+    poses : batch of N poses, one per frame.
+    times_s : (N,) each frame's time (for an animation: ``frame_times(N, fps)``).
+    renderer : a :class:`vhand_live.render.Renderer`.
+    rig : the :class:`~vhand_live.render.camera.CameraRig`; ``cameras`` are ids in it.
+    out_dir, prefix, force : where and under which names (``storage.prepare_folder``).
+    fps : the nominal frame rate, stored in the manifest.
+    style : the :class:`~vhand_live.render.RenderStyle` of the colour images.
+    depth, masks : also write 16-bit depth (mm) and part-label masks per camera.
+    fingers : also write a finger-colour image per camera, rendered with ``finger_style``.
+    progress : ``progress(done, total)`` after each frame.
+
+    Returns
+    -------
+    The writer's final statistics. Raises :class:`RecordingError` if a write failed (the
+    frames before it stay listed in a valid manifest).
+    """
+    times = np.asarray(times_s, dtype=np.float64).reshape(-1)
+    if times.shape[0] != len(poses):
+        raise RecordingError(f"{len(poses)} poses but {times.shape[0]} frame times")
+    if len(poses) == 0:
+        raise RecordingError("nothing to record: no poses")
+    cams = [rig.by_id(c) for c in cameras]
+    mask_labels = _mask_labels() if masks else None
+    writer = RecordingWriter(
+        out_dir,
+        cams,
+        prefix=prefix,
+        clock="offline",
+        fps=fps,
+        depth=depth,
+        masks=masks,
+        fingers=fingers,
+        hand_size=hand_size,
+        source=source,
+        mask_labels=mask_labels,
+        workers=workers,
+        queue_size=queue_size,
+        force=force,
+        sink=sink,
+    )
+    # Depth is always read back: the keypoints' visibility is decided against it.
+    outputs = ("rgb", "depth", "mask") if masks else ("rgb", "depth")
+    ids = list(cameras)
+    total = len(poses)
+    try:
+        for i in range(total):
+            pose = poses[i]
+            rendered = renderer.render(pose, rig, cameras=ids, style=style, outputs=outputs)
+            finger_images = None
+            if fingers:
+                styled = renderer.render(
+                    pose, rig, cameras=ids, style=finger_style, outputs=("rgb",)
+                )
+                finger_images = {c: styled[c].rgb for c in ids}
+            writer.add_frame(i, float(times[i]), pose, rendered, fingers=finger_images, block=True)
+            if progress is not None:
+                progress(i + 1, total)
+    except BaseException:
+        # Keep what is complete: the manifest lists the frames written before the stop.
+        with contextlib.suppress(RecordingError):
+            writer.close()
+        raise
+    return writer.close()
+
+
+def _mask_labels() -> dict[int, str] | None:
+    try:
+        from vhand_live.render import PART_NAMES
+    except (ImportError, AttributeError):
+        return None
+    return {i: str(name) for i, name in enumerate(PART_NAMES)}

@@ -1,0 +1,99 @@
+"""PNG encoders for the recorder: 8-bit RGB colour, 8-bit label masks and 16-bit depth.
+
+Colour frames go through fpng (about 1 ms for a 640x480 frame here, against about 6-9 ms for
+Pillow's zlib path). fpng only writes 24/32-bit images, so the single-channel images (part
+labels, depth in millimetres) use the small encoder below: the PNG container (signature, IHDR,
+one IDAT, IEND; PNG specification, W3C 2003, sections 5 and 11) around ``zlib`` level 1 with
+filter type 0. ``zlib.compress`` releases the GIL, so the writer threads overlap with rendering.
+A 16-bit depth frame takes about 1.3 ms this way, against about 6 ms through Pillow.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from vhand_live.errors import RecordingError
+
+_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_COLOUR_TYPE_GREY = 0
+# Depth is stored in millimetres; 0 means "no surface" and 65535 mm is the largest distance.
+DEPTH_SCALE_MM_PER_M = 1000.0
+DEPTH_MAX_MM = 65535
+
+
+def _chunk(kind: bytes, data: bytes) -> bytes:
+    crc = zlib.crc32(kind + data) & 0xFFFFFFFF
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", crc)
+
+
+def encode_rgb(image: NDArray[np.uint8]) -> bytes:
+    """PNG bytes of an ``(H, W, 3)`` or ``(H, W, 4)`` uint8 image (fpng)."""
+    import fpng
+
+    if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] not in (3, 4):
+        raise RecordingError(
+            f"a colour image must be (H, W, 3|4) uint8, got {image.shape} {image.dtype}"
+        )
+    return bytes(fpng.from_ndarray(np.ascontiguousarray(image)))
+
+
+def encode_grey(image: NDArray[np.uint8] | NDArray[np.uint16], level: int = 1) -> bytes:
+    """PNG bytes of an ``(H, W)`` uint8 or uint16 single-channel image."""
+    if image.ndim != 2 or image.dtype not in (np.uint8, np.uint16):
+        raise RecordingError(
+            f"a grey image must be (H, W) uint8 or uint16, got {image.shape} {image.dtype}"
+        )
+    height, width = image.shape
+    bit_depth = 8 * image.dtype.itemsize
+    # PNG stores 16-bit samples big-endian; each scanline starts with its filter byte (0: none).
+    samples = image.astype(">u2", copy=False) if bit_depth == 16 else image
+    row_bytes = width * image.dtype.itemsize
+    rows = np.zeros((height, row_bytes + 1), np.uint8)
+    rows[:, 1:] = np.ascontiguousarray(samples).view(np.uint8).reshape(height, row_bytes)
+    header = struct.pack(">IIBBBBB", width, height, bit_depth, _COLOUR_TYPE_GREY, 0, 0, 0)
+    return (
+        _SIGNATURE
+        + _chunk(b"IHDR", header)
+        + _chunk(b"IDAT", zlib.compress(rows.tobytes(), level))
+        + _chunk(b"IEND", b"")
+    )
+
+
+def depth_to_mm(depth_m: NDArray[np.floating]) -> NDArray[np.uint16]:
+    """Metric depth (metres; 0, inf or NaN = background) to uint16 millimetres (0 = none).
+
+    Depths beyond 65.535 m, negative or non-finite become 0; others round to the nearest mm.
+    """
+    depth = np.asarray(depth_m)
+    if depth.ndim != 2:
+        raise RecordingError(f"a depth image must be (H, W), got shape {depth.shape}")
+    out = np.empty(depth.shape, np.uint16)
+    _depth_to_mm_kernel(np.ascontiguousarray(depth, dtype=np.float32), out)
+    return out
+
+
+@numba.njit(cache=True)
+def _depth_to_mm_kernel(depth_m: NDArray[np.float32], out: NDArray[np.uint16]) -> None:
+    # One pass instead of numpy's several temporaries: about 10x faster on a 640x480 frame.
+    for r in range(depth_m.shape[0]):
+        for c in range(depth_m.shape[1]):
+            mm = depth_m[r, c] * DEPTH_SCALE_MM_PER_M + 0.5
+            out[r, c] = np.uint16(mm) if 0.5 < mm < DEPTH_MAX_MM + 0.5 else 0
+
+
+def decode(data: bytes) -> NDArray[np.generic]:
+    """Decode PNG bytes to an array (Pillow); 16-bit grey comes back as uint16."""
+    import io
+
+    from PIL import Image
+
+    with Image.open(io.BytesIO(data)) as img:
+        img.load()
+        if img.mode == "I":  # some 16-bit files open as 32-bit integer images
+            return np.asarray(img).astype(np.uint16)
+        return np.asarray(img)

@@ -1,0 +1,513 @@
+"""The recording writer: background threads that encode, write and index frames.
+
+A :class:`RecordingWriter` owns one recording folder. Frames are handed to it with their render
+outputs; worker threads compute the frame's ground truth, encode the PNGs, write every file of the
+frame through :class:`~vhand_live.recorder.storage.FileSink`, and only then add the frame to the
+index. ``manifest.json`` is rewritten atomically (temp file + rename) at most every
+``flush_interval_s`` and at :meth:`RecordingWriter.close`, so at every instant the manifest on
+disk lists only frames whose files are all complete: a recording killed at any point (SIGKILL
+included) is valid up to its last flush.
+
+Two ways in, one per clock:
+
+- ``add_frame(..., block=True)`` (offline, the paper's stopped clock): waits for room in the
+  bounded queue, so no frame is ever skipped.
+- ``add_frame(..., block=False)`` (live): never waits; a frame that finds the queue full is
+  dropped, counted in :attr:`RecordingWriter.stats` and logged (rate-limited).
+
+After a write error (a full disk, say) the writer stops taking frames: later calls raise the
+same :class:`~vhand_live.errors.RecordingError`, and :meth:`close` leaves a manifest whose
+``status`` is ``"failed"`` and that lists every frame completed before the error.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import json
+import logging
+import queue
+import threading
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vhand_live import __version__
+from vhand_live.errors import RecordingError
+from vhand_live.model.dofs import KEYPOINT_NAMES
+from vhand_live.model.kinematics import kinematics_for
+from vhand_live.model.pose import HandPose
+from vhand_live.model.skeleton import HandSize, HandSkeleton
+from vhand_live.recorder import png
+from vhand_live.recorder.groundtruth import keypoint_tolerance_m, project_opencv, visibility
+from vhand_live.recorder.storage import (
+    FRAME_SCHEMA,
+    MANIFEST_NAME,
+    RECORDING_SCHEMA,
+    FileSink,
+    FrameNames,
+    prepare_folder,
+)
+
+log = logging.getLogger(__name__)
+
+# Decimal places kept in the text files: 0.1 um and 1e-4 px are far below any use, and the
+# files stay about half the size of full float repr.
+_M_DECIMALS = 7
+_PX_DECIMALS = 4
+
+
+class RenderOutputLike(Protocol):
+    """What the recorder reads from one camera's render (``vhand_live.render.RenderOutput``)."""
+
+    @property
+    def rgb(self) -> NDArray[np.uint8] | None: ...
+
+    @property
+    def depth_m(self) -> NDArray[np.float32] | None: ...
+
+    @property
+    def mask(self) -> NDArray[np.uint8] | None: ...
+
+
+class CameraLike(Protocol):
+    """The parts of :class:`vhand_live.render.camera.Camera` the recorder uses."""
+
+    id: int
+
+    @property
+    def size(self) -> tuple[int, int]: ...
+
+    def to_dict(self) -> dict[str, Any]: ...
+
+
+@dataclass
+class RecorderStats:
+    """Counters of one recording (read them any time; they only grow)."""
+
+    submitted: int = 0
+    written: int = 0
+    dropped: int = 0
+    failed: int = 0
+    bytes_written: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return {
+            "submitted": self.submitted,
+            "written": self.written,
+            "dropped": self.dropped,
+            "failed": self.failed,
+            "bytes_written": self.bytes_written,
+        }
+
+
+@dataclass
+class _Job:
+    index: int
+    time_s: float
+    pose: HandPose
+    outputs: Mapping[int, RenderOutputLike]
+    cameras: list[dict[str, Any]]
+    fingers: Mapping[int, NDArray[np.uint8]] | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+_STOP = object()
+
+
+def _round(arr: NDArray[np.floating], decimals: int) -> list[Any]:
+    out: list[Any] = np.round(np.asarray(arr, np.float64), decimals).tolist()
+    return out
+
+
+def _utc_now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds").replace("+00:00", "Z")
+
+
+class RecordingWriter:
+    """Writes one recording folder (see the module docstring).
+
+    Parameters
+    ----------
+    out_dir : the recording folder; see :func:`~vhand_live.recorder.storage.prepare_folder`.
+    cameras : the cameras recorded, in order (``Camera`` objects; their state now is what the
+        manifest header stores).
+    prefix : file-name stem of every image and text file.
+    clock : ``"offline"`` or ``"live"``, stored in the manifest.
+    fps : nominal frame rate (offline: ``time_s = index / fps``), or ``None``.
+    depth, masks, fingers : also write 16-bit depth (mm), part-label masks, finger-colour images.
+    hand_size : the hand size the poses' keypoints are computed for (default preset).
+    source : free map describing where the poses came from (gesture, animation, stream).
+    mask_labels : label value -> part name, stored in the manifest when masks are written.
+    workers : writer threads.
+    queue_size : frames waiting for a writer before ``add_frame`` blocks or drops.
+    flush_interval_s : longest time between manifest rewrites while recording.
+    force : replace an earlier recording in ``out_dir``.
+    sink : the file sink (tests inject one whose write boundary fails).
+    """
+
+    def __init__(
+        self,
+        out_dir: str | Path,
+        cameras: Sequence[CameraLike],
+        *,
+        prefix: str = "frame",
+        clock: str = "offline",
+        fps: float | None = None,
+        depth: bool = False,
+        masks: bool = False,
+        fingers: bool = False,
+        hand_size: str | HandSize | None = None,
+        source: Mapping[str, Any] | None = None,
+        mask_labels: Mapping[int, str] | None = None,
+        workers: int = 2,
+        queue_size: int = 8,
+        flush_interval_s: float = 0.5,
+        force: bool = False,
+        sink: FileSink | None = None,
+    ) -> None:
+        if not cameras:
+            raise RecordingError("a recording needs at least one camera")
+        ids = [int(c.id) for c in cameras]
+        if len(set(ids)) != len(ids):
+            raise RecordingError(f"camera ids must be unique, got {ids}")
+        if clock not in ("offline", "live"):
+            raise RecordingError(f"clock must be 'offline' or 'live', got {clock!r}")
+        if fps is not None and not (np.isfinite(fps) and fps > 0):
+            raise RecordingError(f"fps must be a positive number, got {fps!r}")
+        if workers < 1 or queue_size < 1:
+            raise RecordingError(
+                f"workers and queue_size must be >= 1, got {workers} and {queue_size}"
+            )
+        self.names = FrameNames(prefix, ids)
+        self.folder = prepare_folder(out_dir, force=force)
+        self.sink = sink if sink is not None else FileSink(self.folder)
+        self.camera_ids = ids
+        self.depth, self.masks, self.fingers = depth, masks, fingers
+        self._kin = kinematics_for(hand_size)
+        self._tolerance_m = keypoint_tolerance_m(HandSkeleton.from_size(hand_size))
+        self._header: dict[str, Any] = {
+            "schema": RECORDING_SCHEMA,
+            "generator": f"vhand-live {__version__}",
+            "created": _utc_now(),
+            "status": "recording",
+            "clock": clock,
+            "fps": fps,
+            "prefix": prefix,
+            "camera_suffix": self.names.with_suffix,
+            "hand_size": str(hand_size) if hand_size is not None else "default",
+            "source": dict(source or {}),
+            "outputs": {"rgb": True, "depth": depth, "masks": masks, "fingers": fingers},
+            "depth_encoding": {
+                "format": "png-16bit-grey",
+                "unit": "mm",
+                "scale_per_m": png.DEPTH_SCALE_MM_PER_M,
+                "background": 0,
+                "meaning": "camera-frame z (distance along the optical axis)",
+            },
+            "mask_labels": {str(k): v for k, v in (mask_labels or {}).items()},
+            "keypoint_names": list(KEYPOINT_NAMES),
+            "visibility": {
+                "rule": "inside the image, in front of the camera, and the rendered depth at the "
+                "nearest pixel is background or at most tolerance_m in front of the keypoint",
+                "tolerance_m": _round(self._tolerance_m, 4),
+            },
+            "cameras": [c.to_dict() for c in cameras],
+        }
+        self._camera_dicts = self._header["cameras"]
+        self.stats = RecorderStats()
+        self._entries: dict[int, str] = {}
+        self._lock = threading.Lock()
+        self._flush_lock = threading.Lock()
+        self._last_flush = 0.0
+        self._error: RecordingError | None = None
+        self._closed = False
+        self._last_drop_log = 0.0
+        self._queue: queue.Queue[_Job | object] = queue.Queue(maxsize=queue_size)
+        self._flush_interval_s = flush_interval_s
+        self._write_manifest(self._header_with_frames([]))
+        self._threads = [
+            threading.Thread(target=self._work, name=f"vhand-recorder-{i}", daemon=True)
+            for i in range(workers)
+        ]
+        for t in self._threads:
+            t.start()
+
+    # ------------------------------------------------------------------ feeding
+    @property
+    def error(self) -> RecordingError | None:
+        """The write error that stopped the recording, if any."""
+        return self._error
+
+    def add_frame(
+        self,
+        index: int,
+        time_s: float,
+        pose: HandPose,
+        outputs: Mapping[int, RenderOutputLike],
+        *,
+        cameras: Sequence[CameraLike] | None = None,
+        fingers: Mapping[int, NDArray[np.uint8]] | None = None,
+        extra: Mapping[str, Any] | None = None,
+        block: bool = True,
+    ) -> bool:
+        """Queue one frame; returns False if it was dropped (``block=False`` and queue full).
+
+        Parameters
+        ----------
+        index : frame number (unique within the recording; names the files).
+        time_s : the frame's time on the recording's clock.
+        pose : a single pose (batch of 1; only the first is used).
+        outputs : camera id -> render output of that camera (every recorded camera).
+        cameras : the cameras as they were for this frame, when they moved since the start.
+        fingers : camera id -> finger-colour RGB image, when ``fingers`` is on.
+        extra : more JSON fields for the frame (``corrections_deg``, ``seq``, ``stamp``).
+        """
+        if self._error is not None:
+            raise self._error
+        if self._closed:
+            raise RecordingError("the recording is closed")
+        missing = [c for c in self.camera_ids if c not in outputs]
+        if missing:
+            raise RecordingError(f"frame {index} has no render output for camera(s) {missing}")
+        cams = self._camera_dicts if cameras is None else [c.to_dict() for c in cameras]
+        job = _Job(int(index), float(time_s), pose, outputs, cams, fingers, dict(extra or {}))
+        with self._lock:
+            self.stats.submitted += 1
+        if block:
+            while True:
+                try:
+                    self._queue.put(job, timeout=0.5)
+                    return True
+                except queue.Full:
+                    if self._error is not None:
+                        raise self._error from None
+        try:
+            self._queue.put_nowait(job)
+            return True
+        except queue.Full:
+            with self._lock:
+                self.stats.dropped += 1
+                dropped = self.stats.dropped
+            now = time.monotonic()
+            if now - self._last_drop_log > 5.0:
+                self._last_drop_log = now
+                log.warning(
+                    "recording %s: writers behind, %d frame(s) dropped", self.folder, dropped
+                )
+            return False
+
+    def reject(self, index: int, reason: str) -> None:
+        """Count a frame the caller could not hand over (live mode), logging rate-limited."""
+        with self._lock:
+            self.stats.failed += 1
+            failed = self.stats.failed
+        now = time.monotonic()
+        if now - self._last_drop_log > 5.0:
+            self._last_drop_log = now
+            log.warning(
+                "recording %s: frame %d not recorded (%s); %d so far",
+                self.folder,
+                index,
+                reason,
+                failed,
+            )
+
+    # ------------------------------------------------------------------ workers
+    def _work(self) -> None:
+        while True:
+            job = self._queue.get()
+            if job is _STOP:
+                return
+            assert isinstance(job, _Job)
+            if self._error is not None:
+                with self._lock:
+                    self.stats.failed += 1
+                continue
+            try:
+                entry = self._write_frame(job)
+            except RecordingError as exc:
+                with self._lock:
+                    self.stats.failed += 1
+                    if self._error is None:
+                        self._error = exc
+                log.error("recording %s stopped: %s", self.folder, exc)
+                continue
+            except Exception as exc:  # a bad frame must not kill the writer silently
+                with self._lock:
+                    self.stats.failed += 1
+                    if self._error is None:
+                        self._error = RecordingError(
+                            f"frame {job.index} could not be written: {exc}"
+                        )
+                log.exception("recording %s: frame %d failed", self.folder, job.index)
+                continue
+            with self._lock:
+                self._entries[job.index] = entry
+                self.stats.written += 1
+                self.stats.bytes_written = self.sink.bytes_written
+            if time.monotonic() - self._last_flush >= self._flush_interval_s:
+                self._flush(final=False)
+
+    def _write_frame(self, job: _Job) -> str:
+        """Write every file of one frame; return its manifest entry as JSON text."""
+        pose = job.pose[0]
+        keypoints_m = self._kin.keypoints(pose)[0]
+        names = self.names
+        images: dict[str, str] = {}
+        depth_files: dict[str, str] = {}
+        mask_files: dict[str, str] = {}
+        finger_files: dict[str, str] = {}
+        keypoints_px: dict[str, Any] = {}
+        views: list[dict[str, Any]] = []
+        by_id = {int(c["id"]): c for c in job.cameras}
+        for cam_id in self.camera_ids:
+            out = job.outputs[cam_id]
+            cam = by_id[cam_id]
+            size = (int(cam["size"][0]), int(cam["size"][1]))
+            key = str(cam_id)
+            if out.rgb is None:
+                raise RecordingError(f"frame {job.index}: camera {cam_id} rendered no colour image")
+            images[key] = names.image(job.index, cam_id)
+            self.sink.write(images[key], png.encode_rgb(out.rgb))
+            depth_buffer = out.depth_m
+            if self.depth:
+                if depth_buffer is None:
+                    raise RecordingError(f"frame {job.index}: camera {cam_id} rendered no depth")
+                depth_files[key] = names.image(job.index, cam_id, "depth")
+                self.sink.write(depth_files[key], png.encode_grey(png.depth_to_mm(depth_buffer)))
+            if self.masks:
+                if out.mask is None:
+                    raise RecordingError(f"frame {job.index}: camera {cam_id} rendered no mask")
+                mask_files[key] = names.image(job.index, cam_id, "mask")
+                self.sink.write(mask_files[key], png.encode_grey(np.asarray(out.mask, np.uint8)))
+            if self.fingers:
+                if job.fingers is None or cam_id not in job.fingers:
+                    raise RecordingError(f"frame {job.index}: camera {cam_id} has no finger image")
+                finger_files[key] = names.image(job.index, cam_id, "fingers")
+                self.sink.write(finger_files[key], png.encode_rgb(job.fingers[cam_id]))
+            K = np.asarray(cam["K"], np.float64)
+            world_from_camera = np.asarray(cam["world_from_camera"], np.float64)
+            px, kp_cam = project_opencv(keypoints_m, K, world_from_camera)
+            visible = visibility(px, kp_cam[:, 2], size, depth_buffer, self._tolerance_m)
+            uv = _round(np.nan_to_num(px, nan=-1.0, posinf=-1.0, neginf=-1.0), _PX_DECIMALS)
+            vis = [bool(v) for v in visible]
+            keypoints_px[key] = {"uv": uv, "visible": vis}
+            view = {
+                **cam,
+                "image": images[key],
+                "keypoints_camera_m": _round(kp_cam, _M_DECIMALS),
+                "keypoints_px": uv,
+                "visible": vis,
+                "visibility_rule": "depth" if depth_buffer is not None else "bounds",
+            }
+            for name, files in (("depth", depth_files), ("mask", mask_files)):
+                if key in files:
+                    view[name] = files[key]
+            if key in finger_files:
+                view["fingers"] = finger_files[key]
+            views.append(view)
+        pose_map = pose.to_dict(0)
+        text_name = names.text(job.index)
+        frame_text = {
+            "schema": FRAME_SCHEMA,
+            "index": job.index,
+            "time_s": job.time_s,
+            "pose": pose_map,
+            "keypoint_names": list(KEYPOINT_NAMES),
+            "keypoints_m": _round(keypoints_m, _M_DECIMALS),
+            **job.extra,
+            "cameras": views,
+        }
+        self.sink.write(text_name, json.dumps(frame_text, separators=(",", ":")).encode())
+        entry: dict[str, Any] = {
+            "index": job.index,
+            "time_s": job.time_s,
+            "pose": pose_map,
+            "text": text_name,
+            "images": images,
+            "keypoints_px": keypoints_px,
+        }
+        if depth_files:
+            entry["depth"] = depth_files
+        if mask_files:
+            entry["masks"] = mask_files
+        if finger_files:
+            entry["fingers"] = finger_files
+        entry.update(job.extra)
+        return json.dumps(entry, separators=(",", ":"))
+
+    # ------------------------------------------------------------------ manifest
+    def _header_with_frames(self, entries: list[str]) -> str:
+        header = dict(self._header)
+        header["stats"] = self.stats.as_dict()
+        header["frame_count"] = len(entries)
+        if self._error is not None:
+            header["error"] = str(self._error)
+        head = json.dumps(header, indent=1)
+        # The frames list is built from each frame's cached JSON text: rewriting the manifest
+        # costs a string join, not a re-encoding of every frame.
+        return head[:-2] + ',\n "frames": [\n' + ",\n".join(entries) + "\n ]\n}\n"
+
+    def _write_manifest(self, text: str) -> None:
+        self.sink.write(MANIFEST_NAME, text.encode())
+
+    def _flush(self, *, final: bool) -> None:
+        with self._flush_lock:
+            with self._lock:
+                entries = [self._entries[i] for i in sorted(self._entries)]
+                self._last_flush = time.monotonic()
+                text = self._header_with_frames(entries)
+            try:
+                self._write_manifest(text)
+            except RecordingError as exc:
+                with self._lock:
+                    if self._error is None:
+                        self._error = exc
+                if final:
+                    raise
+
+    def close(self) -> RecorderStats:
+        """Finish the queued frames, write the final manifest, stop the threads.
+
+        Returns the final :attr:`stats`; raises the :class:`RecordingError` that stopped the
+        recording, if one did (after writing what it can).
+        """
+        if self._closed:
+            if self._error is not None:
+                raise self._error
+            return self.stats
+        self._closed = True
+        for _ in self._threads:
+            self._queue.put(_STOP)
+        for t in self._threads:
+            t.join()
+        self._header["status"] = "failed" if self._error is not None else "complete"
+        self._header["finished"] = _utc_now()
+        try:
+            self._flush(final=True)
+        except RecordingError:
+            log.error("recording %s: the final manifest could not be written", self.folder)
+        with self._lock:
+            self.stats.bytes_written = self.sink.bytes_written
+        if self._error is not None:
+            written = self.stats.written
+            raise RecordingError(
+                f"{self._error}; {written} earlier frame(s) are intact in {self.folder}"
+            ) from self._error
+        return self.stats
+
+    def __enter__(self) -> RecordingWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if exc[0] is not None and not self._closed:
+            with contextlib.suppress(RecordingError):
+                self.close()
+            return
+        self.close()

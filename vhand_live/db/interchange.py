@@ -1,0 +1,430 @@
+"""Import and export of groups, gestures and animations as ``vhand.gestures/1`` JSON.
+
+The document (all values plain JSON)::
+
+    {"schema": "vhand.gestures/1", "exported_at": ISO-8601,
+     "groups":     [{"name", "description", "builtin", "created_at", "updated_at"}],
+     "gestures":   [{"group", "name", "pose": vhand.pose/1, "hand_size": {"length_mm",
+                     "breadth_mm"}, "notes", "builtin", "created_at", "updated_at"}],
+     "animations": [{"group", "name", "kind": "animation"|"take", "source", "tolerance_deg",
+                     "notes", "hand_size", "builtin", "created_at", "updated_at",
+                     "keyframes": [{"start_s", "gesture": "GROUP/NAME"} | {"start_s", "pose"}]}]}
+
+Export then import reproduces every field, timestamps included (floats are written with
+Python's shortest round-trip repr, so angles come back bit for bit).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Final
+
+from vhand_live.db.names import check_name, join_key, split_key
+from vhand_live.db.records import Animation, Gesture, Keyframe
+from vhand_live.errors import DatabaseError, NotFoundError, PoseError, VHandError
+from vhand_live.model.pose import HandPose
+from vhand_live.model.skeleton import HandSize
+
+if TYPE_CHECKING:
+    from vhand_live.db.store import GestureDB
+
+DOCUMENT_SCHEMA: Final = "vhand.gestures/1"
+CONFLICT_POLICIES: Final = ("error", "skip", "replace")
+
+
+def _size_dict(size: HandSize) -> dict[str, float]:
+    return {"length_mm": size.length_mm, "breadth_mm": size.breadth_mm}
+
+
+def gesture_to_dict(g: Gesture) -> dict[str, Any]:
+    """One gesture as its document entry."""
+    return {
+        "group": g.group,
+        "name": g.name,
+        "pose": g.pose.to_dict(0),
+        "hand_size": _size_dict(g.hand_size),
+        "notes": g.notes,
+        "builtin": g.builtin,
+        "created_at": g.created_at,
+        "updated_at": g.updated_at,
+    }
+
+
+def animation_to_dict(a: Animation) -> dict[str, Any]:
+    """One animation as its document entry (keyframes by reference where they have one)."""
+    return {
+        "group": a.group,
+        "name": a.name,
+        "kind": a.kind,
+        "source": a.source,
+        "tolerance_deg": a.tolerance_deg,
+        "notes": a.notes,
+        "hand_size": _size_dict(a.hand_size),
+        "builtin": a.builtin,
+        "created_at": a.created_at,
+        "updated_at": a.updated_at,
+        "keyframes": [
+            {"start_s": k.start_s, "gesture": k.gesture}
+            if k.gesture is not None
+            else {"start_s": k.start_s, "pose": k.pose.to_dict(0)}
+            for k in a.keyframes
+        ],
+    }
+
+
+def export_document(
+    db: GestureDB, selection: Sequence[str], *, include_builtins: bool
+) -> dict[str, Any]:
+    """See :meth:`GestureDB.export_data`."""
+    from vhand_live.db.store import utc_now
+
+    groups = {g.name: g for g in db.list_groups()}
+    gestures = {g.key: g for g in db.list_gestures()}
+    animations = {a.key: a for a in db.list_animations()}
+    chosen_groups: set[str] = set()
+    if selection:
+        chosen_g: dict[str, Gesture] = {}
+        chosen_a: dict[str, Animation] = {}
+        for item in selection:
+            if "/" not in item:
+                if item not in groups:
+                    raise NotFoundError(f"no group {item!r}")
+                chosen_groups.add(item)
+                chosen_g |= {k: g for k, g in gestures.items() if g.group == item}
+                chosen_a |= {k: a for k, a in animations.items() if a.group == item}
+                continue
+            split_key(item)
+            if item not in gestures and item not in animations:
+                raise NotFoundError(f"no gesture or animation {item}")
+            if item in gestures:
+                chosen_g[item] = gestures[item]
+            if item in animations:
+                chosen_a[item] = animations[item]
+    else:
+        chosen_g = {k: g for k, g in gestures.items() if include_builtins or not g.builtin}
+        chosen_a = {k: a for k, a in animations.items() if include_builtins or not a.builtin}
+        chosen_groups = {n for n, g in groups.items() if include_builtins or not g.builtin}
+    for a in chosen_a.values():
+        for k in a.keyframes:
+            if k.gesture is not None:
+                chosen_g.setdefault(k.gesture, gestures[k.gesture])
+    chosen_groups |= {g.group for g in chosen_g.values()} | {a.group for a in chosen_a.values()}
+    return {
+        "schema": DOCUMENT_SCHEMA,
+        "exported_at": utc_now(),
+        "groups": [
+            {
+                "name": g.name,
+                "description": g.description,
+                "builtin": g.builtin,
+                "created_at": g.created_at,
+                "updated_at": g.updated_at,
+            }
+            for name, g in sorted(groups.items())
+            if name in chosen_groups
+        ],
+        "gestures": [gesture_to_dict(g) for _, g in sorted(chosen_g.items())],
+        "animations": [animation_to_dict(a) for _, a in sorted(chosen_a.items())],
+    }
+
+
+# ---------------------------------------------------------------------- import
+@dataclass(frozen=True)
+class _GroupEntry:
+    name: str
+    description: str
+    builtin: bool
+    created_at: str | None
+    updated_at: str | None
+
+
+@dataclass(frozen=True)
+class _GestureEntry:
+    group: str
+    name: str
+    pose_json: str
+    size: HandSize
+    notes: str
+    builtin: bool
+    created_at: str | None
+    updated_at: str | None
+
+
+@dataclass(frozen=True)
+class _AnimationEntry:
+    group: str
+    name: str
+    kind: str
+    source: str
+    tolerance_deg: float | None
+    notes: str
+    size: HandSize
+    builtin: bool
+    created_at: str | None
+    updated_at: str | None
+    keyframes: tuple[tuple[float, str | HandPose], ...]
+
+
+def _field(entry: Mapping[str, Any], name: str, kind: type | tuple[type, ...], where: str) -> Any:
+    if name not in entry:
+        raise DatabaseError(f"{where}: missing field {name!r}")
+    value = entry[name]
+    if not isinstance(value, kind) or (isinstance(value, bool) and kind in (int, float)):
+        raise DatabaseError(f"{where}: field {name!r} has the wrong type ({value!r})")
+    return value
+
+
+def _opt(entry: Mapping[str, Any], name: str, kind: type, default: Any, where: str) -> Any:
+    return _field(entry, name, kind, where) if name in entry else default
+
+
+def _size(entry: Mapping[str, Any], where: str) -> HandSize:
+    raw = _opt(entry, "hand_size", dict, None, where)
+    if raw is None:
+        from vhand_live.db.records import default_hand_size
+
+        return default_hand_size()
+    try:
+        return HandSize(
+            float(_field(raw, "length_mm", (int, float), where)),
+            float(_field(raw, "breadth_mm", (int, float), where)),
+        )
+    except VHandError as exc:
+        raise DatabaseError(f"{where}: {exc}") from None
+
+
+def _pose(raw: Any, where: str) -> HandPose:
+    try:
+        return HandPose.from_dict(raw)
+    except PoseError as exc:
+        raise DatabaseError(f"{where}: {exc}") from None
+
+
+def _pose_json(raw: Any, where: str) -> str:
+    """Validated pose JSON with the document's own numbers (no re-normalised quaternion), so
+    a database exported and imported again holds the same text."""
+    p = _pose(raw, where)
+    out = p.to_dict(0)
+    out["angles_deg"] = {name: float(raw["angles_deg"][name]) for name in out["angles_deg"]}
+    root = raw.get("root", {})
+    for field in ("position_m", "quaternion_wxyz"):
+        if field in root:
+            out["root"][field] = [float(v) for v in root[field]]
+    return json.dumps(out)
+
+
+def _parse(document: Any) -> tuple[list[_GroupEntry], list[_GestureEntry], list[_AnimationEntry]]:
+    if not isinstance(document, Mapping):
+        raise DatabaseError(f"a gesture document must be a JSON object, got {type(document)}")
+    if document.get("schema") != DOCUMENT_SCHEMA:
+        raise DatabaseError(
+            f"document schema must be {DOCUMENT_SCHEMA!r}, got {document.get('schema')!r}"
+        )
+    groups: list[_GroupEntry] = []
+    for i, e in enumerate(_opt(document, "groups", list, [], "document")):
+        w = f"groups[{i}]"
+        if not isinstance(e, Mapping):
+            raise DatabaseError(f"{w} must be an object")
+        groups.append(
+            _GroupEntry(
+                check_name("group", _field(e, "name", str, w)),
+                _opt(e, "description", str, "", w),
+                _opt(e, "builtin", bool, False, w),
+                _opt(e, "created_at", str, None, w),
+                _opt(e, "updated_at", str, None, w),
+            )
+        )
+    gestures: list[_GestureEntry] = []
+    for i, e in enumerate(_opt(document, "gestures", list, [], "document")):
+        w = f"gestures[{i}]"
+        if not isinstance(e, Mapping):
+            raise DatabaseError(f"{w} must be an object")
+        gestures.append(
+            _GestureEntry(
+                check_name("group", _field(e, "group", str, w)),
+                check_name("gesture", _field(e, "name", str, w)),
+                _pose_json(_field(e, "pose", dict, w), w),
+                _size(e, w),
+                _opt(e, "notes", str, "", w),
+                _opt(e, "builtin", bool, False, w),
+                _opt(e, "created_at", str, None, w),
+                _opt(e, "updated_at", str, None, w),
+            )
+        )
+    animations: list[_AnimationEntry] = []
+    for i, e in enumerate(_opt(document, "animations", list, [], "document")):
+        w = f"animations[{i}]"
+        if not isinstance(e, Mapping):
+            raise DatabaseError(f"{w} must be an object")
+        frames: list[tuple[float, str | HandPose]] = []
+        for j, k in enumerate(_field(e, "keyframes", list, w)):
+            wk = f"{w}.keyframes[{j}]"
+            if not isinstance(k, Mapping):
+                raise DatabaseError(f"{wk} must be an object")
+            start = float(_field(k, "start_s", (int, float), wk))
+            has_gesture = k.get("gesture") is not None
+            if has_gesture == (k.get("pose") is not None):
+                raise DatabaseError(f"{wk} needs exactly one of 'gesture' and 'pose'")
+            if has_gesture:
+                frames.append((start, join_key(*split_key(_field(k, "gesture", str, wk)))))
+            else:
+                frames.append((start, _pose(_field(k, "pose", dict, wk), wk)))
+        kind = _opt(e, "kind", str, "animation", w)
+        if kind not in ("animation", "take"):
+            raise DatabaseError(f"{w}: kind must be 'animation' or 'take', got {kind!r}")
+        tol = e.get("tolerance_deg")
+        if tol is not None and (isinstance(tol, bool) or not isinstance(tol, (int, float))):
+            raise DatabaseError(f"{w}: tolerance_deg must be a number or null")
+        animations.append(
+            _AnimationEntry(
+                check_name("group", _field(e, "group", str, w)),
+                check_name("animation", _field(e, "name", str, w)),
+                kind,
+                _opt(e, "source", str, "", w),
+                None if tol is None else float(tol),
+                _opt(e, "notes", str, "", w),
+                _size(e, w),
+                _opt(e, "builtin", bool, False, w),
+                _opt(e, "created_at", str, None, w),
+                _opt(e, "updated_at", str, None, w),
+                tuple(frames),
+            )
+        )
+    return groups, gestures, animations
+
+
+def _same_pose(a: HandPose, pose_json: str) -> bool:
+    # Stored quaternions are re-normalised on load, so "same" allows the last bits to differ.
+    return a.allclose(HandPose.from_json(pose_json), atol=1e-12)
+
+
+def _same_gesture(existing: Gesture, entry: _GestureEntry) -> bool:
+    return (
+        _same_pose(existing.pose, entry.pose_json)
+        and existing.hand_size == entry.size
+        and existing.notes == entry.notes
+    )
+
+
+def _same_frames(a: Sequence[Keyframe], b: Sequence[tuple[float, str | HandPose]]) -> bool:
+    if len(a) != len(b):
+        return False
+    for k, (t, what) in zip(a, b, strict=True):
+        if k.start_s != t:
+            return False
+        if isinstance(what, str):
+            if k.gesture != what:
+                return False
+        elif k.gesture is not None or not k.pose.allclose(what, atol=1e-12):
+            return False
+    return True
+
+
+def _same_animation(existing: Animation, entry: _AnimationEntry) -> bool:
+    return (
+        _same_frames(existing.keyframes, entry.keyframes)
+        and existing.kind == entry.kind
+        and existing.source == entry.source
+        and existing.tolerance_deg == entry.tolerance_deg
+        and existing.notes == entry.notes
+        and existing.hand_size == entry.size
+    )
+
+
+def import_document(db: GestureDB, document: Any, *, on_conflict: str) -> dict[str, int]:
+    """See :meth:`GestureDB.import_data`."""
+    if on_conflict not in CONFLICT_POLICIES:
+        raise DatabaseError(
+            f"on_conflict must be one of {', '.join(CONFLICT_POLICIES)}, got {on_conflict!r}"
+        )
+    groups, gestures, animations = _parse(document)
+    counts = {"groups": 0, "gestures": 0, "animations": 0, "skipped": 0, "replaced": 0}
+    existing_groups = {g.name for g in db.list_groups()}
+    existing_g = {g.key: g for g in db.list_gestures()}
+    existing_a = {a.key: a for a in db.list_animations()}
+    conflicts = [
+        join_key(e.group, e.name)
+        for e in gestures
+        if join_key(e.group, e.name) in existing_g
+        and not _same_gesture(existing_g[join_key(e.group, e.name)], e)
+    ] + [
+        join_key(e.group, e.name)
+        for e in animations
+        if join_key(e.group, e.name) in existing_a
+        and not _same_animation(existing_a[join_key(e.group, e.name)], e)
+    ]
+    if conflicts and on_conflict == "error":
+        raise DatabaseError(
+            f"{len(conflicts)} item(s) already exist with other content: "
+            f"{', '.join(conflicts[:8])}{' ...' if len(conflicts) > 8 else ''}; "
+            "import with skip or replace"
+        )
+    conflict_set = set(conflicts)
+    with db.transaction() as w:
+        for ge in groups:
+            if ge.name not in existing_groups:
+                w.create_group(
+                    ge.name,
+                    ge.description,
+                    builtin=ge.builtin,
+                    created_at=ge.created_at,
+                    updated_at=ge.updated_at,
+                )
+                existing_groups.add(ge.name)
+                counts["groups"] += 1
+        for e in gestures:
+            key = join_key(e.group, e.name)
+            if key in existing_g and key not in conflict_set:
+                continue
+            if key in conflict_set and on_conflict == "skip":
+                counts["skipped"] += 1
+                continue
+            gid = w.group_id(e.group, create=True)
+            if key in conflict_set:
+                w.replace_gesture(key, e.pose_json, e.size, e.notes, e.updated_at)
+                counts["replaced"] += 1
+                continue
+            w.insert_gesture(
+                gid,
+                e.name,
+                e.pose_json,
+                e.size,
+                e.notes,
+                builtin=e.builtin,
+                created_at=e.created_at,
+                updated_at=e.updated_at,
+            )
+            counts["gestures"] += 1
+        for a in animations:
+            key = join_key(a.group, a.name)
+            if key in existing_a and key not in conflict_set:
+                continue
+            if key in conflict_set and on_conflict == "skip":
+                counts["skipped"] += 1
+                continue
+            if key in conflict_set:
+                w.drop_animation_if_exists(a.group, a.name)
+                counts["replaced"] += 1
+            else:
+                counts["animations"] += 1
+            w.insert_animation(
+                a.group,
+                a.name,
+                [(t, what) for t, what in a.keyframes],
+                notes=a.notes,
+                hand_size=a.size,
+                kind="take" if a.kind == "take" else "animation",
+                source=a.source,
+                tolerance_deg=a.tolerance_deg,
+                builtin=a.builtin,
+                created_at=a.created_at,
+                updated_at=a.updated_at,
+            )
+    return counts
+
+
+def keyframe_summary(k: Keyframe) -> str:
+    """A short text for a keyframe in tables: its gesture or ``(inline pose)``."""
+    return k.gesture if k.gesture is not None else "(inline pose)"

@@ -1,0 +1,99 @@
+"""The database schema and its migrations.
+
+The schema version lives in the ``schema_version`` table (one row), not in an engine-specific
+pragma, and every statement here is plain SQL that PostgreSQL also accepts (``INTEGER PRIMARY
+KEY`` becomes an identity column there), so a lab server can take over the same layout.
+
+Each migration moves the schema from ``version - 1`` to ``version`` and runs inside the same
+transaction as the version bump: a database is always at one whole version.
+
+Tables
+------
+``groups``      gesture groups (categories); a name is unique.
+``gestures``    a pose (``vhand.pose/1`` JSON), hand size, notes; name unique within its group.
+``animations``  a name unique within its group; ``kind`` = ``animation`` or ``take``.
+``keyframes``   (animation, start time) unique; refers to a gesture or holds an inline pose,
+                exactly one of the two. A gesture in use by a keyframe cannot be deleted.
+``meta``        key/value facts about the database (e.g. which built-in set was seeded).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Final
+
+
+@dataclass(frozen=True)
+class Migration:
+    """SQL statements that take the schema from ``version - 1`` to ``version``."""
+
+    version: int
+    description: str
+    statements: tuple[str, ...]
+
+
+MIGRATIONS: Final[tuple[Migration, ...]] = (
+    Migration(
+        1,
+        "groups, gestures, animations with keyframes",
+        (
+            "CREATE TABLE schema_version (version INTEGER NOT NULL)",
+            "CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)",
+            """CREATE TABLE groups (
+                id INTEGER PRIMARY KEY,
+                name TEXT NOT NULL UNIQUE,
+                description TEXT NOT NULL DEFAULT '',
+                builtin INTEGER NOT NULL DEFAULT 0 CHECK (builtin IN (0, 1)),
+                created_at TEXT NOT NULL,
+                updated_at TEXT NOT NULL
+            )""",
+            """CREATE TABLE gestures (
+                id INTEGER PRIMARY KEY,
+                group_id INTEGER NOT NULL REFERENCES groups(id) ON DELETE RESTRICT,
+                name TEXT NOT NULL,
+                pose_json TEXT NOT NULL,
+                hand_length_mm REAL NOT NULL,
+                hand_breadth_mm REAL NOT NULL,
+                notes TEXT NOT NULL DEFAULT '',
+                builtin INTEGER NOT NULL DEFAULT 0 CHECK (builtin IN (0, 1)),
+                created_at TEXT NOT NULL,
+                updated_at TEXT NOT NULL,
+                UNIQUE (group_id, name)
+            )""",
+            """CREATE TABLE animations (
+                id INTEGER PRIMARY KEY,
+                group_id INTEGER NOT NULL REFERENCES groups(id) ON DELETE RESTRICT,
+                name TEXT NOT NULL,
+                notes TEXT NOT NULL DEFAULT '',
+                hand_length_mm REAL NOT NULL,
+                hand_breadth_mm REAL NOT NULL,
+                builtin INTEGER NOT NULL DEFAULT 0 CHECK (builtin IN (0, 1)),
+                created_at TEXT NOT NULL,
+                updated_at TEXT NOT NULL,
+                UNIQUE (group_id, name)
+            )""",
+            """CREATE TABLE keyframes (
+                id INTEGER PRIMARY KEY,
+                animation_id INTEGER NOT NULL REFERENCES animations(id) ON DELETE CASCADE,
+                start_s REAL NOT NULL CHECK (start_s >= 0),
+                gesture_id INTEGER REFERENCES gestures(id) ON DELETE RESTRICT,
+                pose_json TEXT,
+                CHECK ((gesture_id IS NULL) <> (pose_json IS NULL)),
+                UNIQUE (animation_id, start_s)
+            )""",
+            "CREATE INDEX keyframes_by_gesture ON keyframes (gesture_id)",
+            "INSERT INTO schema_version (version) VALUES (0)",
+        ),
+    ),
+    Migration(
+        2,
+        "takes: captured streams stored as animations",
+        (
+            "ALTER TABLE animations ADD COLUMN kind TEXT NOT NULL DEFAULT 'animation'"
+            " CHECK (kind IN ('animation', 'take'))",
+            "ALTER TABLE animations ADD COLUMN source TEXT NOT NULL DEFAULT ''",
+            "ALTER TABLE animations ADD COLUMN tolerance_deg REAL",
+        ),
+    ),
+)
+SCHEMA_VERSION: Final = MIGRATIONS[-1].version

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import struct
 import zlib
+from typing import Any
 
 import numba
 import numpy as np
@@ -86,7 +87,7 @@ def _depth_to_mm_kernel(depth_m: NDArray[np.float32], out: NDArray[np.uint16]) -
             out[r, c] = np.uint16(mm) if 0.5 < mm < DEPTH_MAX_MM + 0.5 else 0
 
 
-def decode(data: bytes) -> NDArray[np.generic]:
+def decode(data: bytes) -> NDArray[Any]:
     """Decode PNG bytes to an array (Pillow); 16-bit grey comes back as uint16."""
     import io
 

@@ -1,0 +1,220 @@
+"""Export a recording to the layouts vision code already reads.
+
+- **FreiHAND style** (Zimmermann et al., ICCV 2019, dataset layout as published with it):
+  ``<split>_K.json`` (list of 3x3 intrinsics), ``<split>_xyz.json`` (list of 21 x 3 keypoints in
+  the camera frame, metres) and ``<split>/rgb/%08d.png``, one sample per (frame, camera). The
+  21 keypoints are in MediaPipe order, which is FreiHAND's order too (wrist, then thumb to pinky,
+  each from the base joint to the tip). ``<split>_index.json`` (an addition) maps each sample
+  back to its frame and camera.
+- **COCO keypoints** (the ``person_keypoints`` annotation format of cocodataset.org): one image
+  per (frame, camera) under ``images/`` and ``annotations.json`` with one ``hand`` annotation per
+  image: ``keypoints`` as ``[x, y, v]`` triplets (``v = 2`` visible, ``1`` inside the image but
+  occluded, ``0`` outside it, with ``x = y = 0``), ``num_keypoints``, and ``bbox`` / ``area``
+  from the part-label mask when the recording has masks, else from the keypoints inside the
+  image padded by 10 %.
+
+Images are hard-linked into the export when the filesystem allows it, else copied; the export
+folder follows the same rules as a recording folder (new or empty, no writes outside it).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vhand_live.errors import RecordingError
+from vhand_live.model.dofs import KEYPOINT_NAMES, KEYPOINT_PARENTS
+from vhand_live.recorder.manifest import Recording, load_recording
+from vhand_live.recorder.png import decode
+from vhand_live.recorder.storage import FileSink
+
+EXPORT_FORMATS = ("freihand", "coco")
+_BBOX_PAD = 0.1
+
+
+def _prepare_export_folder(out_dir: str | os.PathLike[str], force: bool) -> Path:
+    folder = Path(out_dir).expanduser()
+    if folder.exists() and not folder.is_dir():
+        raise RecordingError(f"export output {str(folder)!r} exists and is not a folder")
+    if folder.exists() and any(folder.iterdir()):
+        if not force:
+            raise RecordingError(
+                f"export folder {str(folder)!r} is not empty; pass --force to replace it"
+            )
+        if not (folder / ".vhand-export").is_file():
+            raise RecordingError(
+                f"export folder {str(folder)!r} holds other files; choose a new or empty folder"
+            )
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / ".vhand-export").write_text("written by vhand-live; safe to replace\n")
+    return folder.resolve()
+
+
+def _link_or_copy(src: Path, dst: Path) -> None:
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copyfile(src, dst)
+
+
+def _samples(rec: Recording) -> Iterator[tuple[dict[str, Any], dict[str, Any], dict[str, Any]]]:
+    """(manifest frame, its text file, the text file's view of one camera) per sample."""
+    for frame in rec.frames:
+        text = rec.frame_text(frame)
+        for view in text["cameras"]:
+            yield frame, text, view
+
+
+def export_freihand(
+    recording: str | Path | Recording,
+    out_dir: str | Path,
+    *,
+    split: str = "training",
+    force: bool = False,
+) -> int:
+    """Write a FreiHAND-style copy of ``recording``; returns the number of samples."""
+    rec = recording if isinstance(recording, Recording) else load_recording(recording)
+    if split not in ("training", "evaluation") and not split.isidentifier():
+        raise RecordingError(f"split must be a plain name like 'training', got {split!r}")
+    folder = _prepare_export_folder(out_dir, force)
+    rgb_dir = folder / split / "rgb"
+    rgb_dir.mkdir(parents=True)
+    K_list: list[Any] = []
+    xyz_list: list[Any] = []
+    index: list[dict[str, Any]] = []
+    for n, (frame, _text, view) in enumerate(_samples(rec)):
+        _link_or_copy(rec.path(view["image"]), rgb_dir / f"{n:08d}.png")
+        K_list.append(view["K"])
+        xyz_list.append(view["keypoints_camera_m"])
+        index.append(
+            {"sample": n, "frame": frame["index"], "camera": view["id"], "image": view["image"]}
+        )
+    sink = FileSink(folder)
+    sink.write(f"{split}_K.json", json.dumps(K_list).encode())
+    sink.write(f"{split}_xyz.json", json.dumps(xyz_list).encode())
+    sink.write(f"{split}_index.json", json.dumps(index).encode())
+    return len(index)
+
+
+def _bbox_from_mask(mask: np.ndarray) -> tuple[list[float], float] | None:
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    if rows.size == 0:
+        return None
+    x0, x1, y0, y1 = float(cols[0]), float(cols[-1] + 1), float(rows[0]), float(rows[-1] + 1)
+    return [x0, y0, x1 - x0, y1 - y0], float(np.count_nonzero(mask))
+
+
+def _bbox_from_keypoints(uv: np.ndarray, inside: np.ndarray, size: tuple[int, int]) -> list[float]:
+    if not inside.any():
+        return [0.0, 0.0, 0.0, 0.0]
+    pts = uv[inside]
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    pad = (hi - lo) * _BBOX_PAD
+    lo = np.maximum(lo - pad, 0.0)
+    hi = np.minimum(hi + pad, np.array(size, np.float64))
+    return [float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1])]
+
+
+def export_coco(
+    recording: str | Path | Recording, out_dir: str | Path, *, force: bool = False
+) -> int:
+    """Write a COCO-keypoints copy of ``recording``; returns the number of annotations."""
+    rec = recording if isinstance(recording, Recording) else load_recording(recording)
+    folder = _prepare_export_folder(out_dir, force)
+    (folder / "images").mkdir()
+    images: list[dict[str, Any]] = []
+    annotations: list[dict[str, Any]] = []
+    for n, (frame, _text, view) in enumerate(_samples(rec)):
+        width, height = (int(v) for v in view["size"])
+        _link_or_copy(rec.path(view["image"]), folder / "images" / view["image"])
+        image_id = n + 1
+        images.append(
+            {
+                "id": image_id,
+                "file_name": view["image"],
+                "width": width,
+                "height": height,
+                "frame_index": frame["index"],
+                "camera_id": view["id"],
+                "time_s": frame["time_s"],
+            }
+        )
+        uv = np.asarray(view["keypoints_px"], np.float64)
+        visible = np.asarray(view["visible"], bool)
+        inside = (
+            (uv[:, 0] > -0.5)
+            & (uv[:, 0] < width - 0.5)
+            & (uv[:, 1] > -0.5)
+            & (uv[:, 1] < height - 0.5)
+        )
+        triplets: list[float] = []
+        for (x, y), vis, ins in zip(uv, visible, inside, strict=True):
+            # COCO keypoints are pixel indices (the top-left pixel's centre is (0, 0)), the
+            # recording's own convention; boxes and areas are continuous, [0, W] x [0, H].
+            if vis or ins:
+                triplets += [float(x), float(y), 2 if vis else 1]
+            else:
+                triplets += [0.0, 0.0, 0]
+        box = None
+        if "mask" in view:
+            box = _bbox_from_mask(decode(rec.path(view["mask"]).read_bytes()) > 0)
+        if box is None:
+            bbox = _bbox_from_keypoints(uv, inside, (width, height))
+            area = bbox[2] * bbox[3]
+        else:
+            bbox, area = box
+        annotations.append(
+            {
+                "id": image_id,
+                "image_id": image_id,
+                "category_id": 1,
+                "iscrowd": 0,
+                "keypoints": triplets,
+                "num_keypoints": int(inside.sum()),
+                "bbox": bbox,
+                "area": area,
+            }
+        )
+    skeleton = [
+        [child + 1, parent + 1] for child, parent in enumerate(KEYPOINT_PARENTS) if parent >= 0
+    ]
+    coco = {
+        "info": {
+            "description": f"vhand-live recording {rec.folder.name}",
+            "version": "1.0",
+            "source_manifest": str(rec.folder / "manifest.json"),
+        },
+        "licenses": [],
+        "categories": [
+            {
+                "id": 1,
+                "name": "hand",
+                "supercategory": "person",
+                "keypoints": list(KEYPOINT_NAMES),
+                "skeleton": skeleton,
+            }
+        ],
+        "images": images,
+        "annotations": annotations,
+    }
+    FileSink(folder).write("annotations.json", json.dumps(coco).encode())
+    return len(annotations)
+
+
+def export_recording(
+    recording: str | Path, fmt: str, out_dir: str | Path, *, force: bool = False
+) -> int:
+    """Export in format ``fmt`` (one of :data:`EXPORT_FORMATS`); returns the sample count."""
+    if fmt == "freihand":
+        return export_freihand(recording, out_dir, force=force)
+    if fmt == "coco":
+        return export_coco(recording, out_dir, force=force)
+    raise RecordingError(f"export format must be one of {', '.join(EXPORT_FORMATS)}, got {fmt!r}")

@@ -1,0 +1,257 @@
+"""The interactive twin: the action layer on its own, and the real window under Xvfb.
+
+The window tests start their own X server (Xvfb on a free display number), open the GUI in it
+with a real OpenGL context (llvmpipe), drive it through its action layer and through ImGui's
+input events, and check the pixels it draws.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vhand_live.errors import ConfigError, PoseError
+from vhand_live.gui.actions import GuiActions
+from vhand_live.gui.app import Layout
+from vhand_live.gui.state import PANELS, GuiState
+from vhand_live.model.dofs import DOF_INDEX
+from vhand_live.render.camera import CameraRig
+
+SHOTS = Path(os.environ.get("VHAND_GUI_SHOTS", "")) if os.environ.get("VHAND_GUI_SHOTS") else None
+
+
+# ---------------------------------------------------------------------- fixtures
+def _free_display() -> int:
+    for number in range(90, 190):
+        if (
+            not Path(f"/tmp/.X{number}-lock").exists()
+            and not Path(f"/tmp/.X11-unix/X{number}").exists()
+        ):
+            return number
+    raise RuntimeError("no free X display number in 90..189")
+
+
+@pytest.fixture(scope="module")
+def xvfb() -> Iterator[str]:
+    """A private X server for this module's windows; DISPLAY points at it meanwhile."""
+    if shutil.which("Xvfb") is None:
+        pytest.fail("Xvfb is required for the GUI tests (apt-get install xvfb)")
+    number = _free_display()
+    proc = subprocess.Popen(
+        ["Xvfb", f":{number}", "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    socket = Path(f"/tmp/.X11-unix/X{number}")
+    deadline = time.monotonic() + 10.0
+    while not socket.exists():
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f"Xvfb :{number} did not start")
+        time.sleep(0.05)
+    previous = os.environ.get("DISPLAY")
+    os.environ["DISPLAY"] = f":{number}"
+    try:
+        yield f":{number}"
+    finally:
+        if previous is None:
+            os.environ.pop("DISPLAY", None)
+        else:
+            os.environ["DISPLAY"] = previous
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def _actions(**kwargs: object) -> GuiActions:
+    state = GuiState()
+    state.hand.constraints_on = False
+    return GuiActions(state, CameraRig.default(), **kwargs)  # type: ignore[arg-type]
+
+
+def _non_blank(image: np.ndarray) -> bool:
+    """More than a flat fill: many distinct colours and real contrast."""
+    flat = image.reshape(-1, 3)
+    distinct = len(np.unique(flat[:: max(len(flat) // 20000, 1)], axis=0))
+    return distinct > 8 and float(flat.std()) > 8.0
+
+
+def _save(name: str, image: np.ndarray) -> None:
+    if SHOTS is not None:
+        from PIL import Image
+
+        SHOTS.mkdir(parents=True, exist_ok=True)
+        Image.fromarray(image).save(SHOTS / f"{name}.png")
+
+
+# ---------------------------------------------------------------------- pure layer
+def test_layout_has_one_large_and_four_small_displays_above_the_panels() -> None:
+    layout = Layout.for_window(1280, 800)
+    large, *small = layout.displays
+    assert len(small) == 4
+    assert all(large.w * large.h > 2 * s.w * s.h for s in small)
+    for i, a in enumerate(layout.displays):
+        assert a.y + a.h <= layout.panels.y
+        for b in layout.displays[i + 1 :]:
+            overlap_x = min(a.x + a.w, b.x + b.w) - max(a.x, b.x)
+            overlap_y = min(a.y + a.h, b.y + b.h) - max(a.y, b.y)
+            assert overlap_x <= 0 or overlap_y <= 0
+    assert layout.panels.y + layout.panels.h == layout.status.y
+
+
+def test_set_joint_keeps_the_value_within_the_controls_range() -> None:
+    actions = _actions()
+    assert actions.set_joint("index_pip_flex", 60.0) == 60.0
+    assert actions.set_joint("index_pip_flex", 500.0) == 110.0  # PIP range 0..110
+    assert actions.state.pose.angles_deg[0, DOF_INDEX["index_pip_flex"]] == 110.0
+    with pytest.raises(PoseError, match="unknown joint"):
+        actions.set_joint("index_pop_flex", 1.0)
+    with pytest.raises(PoseError, match="finite"):
+        actions.set_joint("index_mcp_flex", float("nan"))
+    assert actions.attempt(actions.set_joint, "nope", 1.0) is None
+    assert "unknown joint" in actions.state.status.message
+
+
+def test_wrist_displacement_moves_the_root_in_millimetres() -> None:
+    actions = _actions()
+    actions.set_displacement("y", 25.0)
+    assert actions.state.pose.root_position_m[0].tolist() == pytest.approx([0.0, 0.025, 0.0])
+    with pytest.raises(ConfigError):
+        actions.set_displacement("w", 1.0)
+
+
+def test_viewing_actions_change_the_selected_displays_camera() -> None:
+    actions = _actions()
+    actions.select_display(2)
+    actions.set_display_camera(5)
+    assert actions.state.viewing.displays[2].camera == 5
+    before = actions.rig[5].world_from_camera.copy()
+    actions.rotate_camera("z", 30.0)
+    after = actions.rig[5].world_from_camera
+    assert np.allclose(before[:3, 3], after[:3, 3])  # rotation in place
+    assert not np.allclose(before[:3, :3], after[:3, :3])
+    actions.set_focus(20.0)
+    assert actions.rig[5].fov_y_deg == pytest.approx(20.0)
+    actions.set_style("points")
+    assert [d.style for d in actions.state.viewing.displays].count("points") == 1
+    with pytest.raises(ConfigError):
+        actions.set_display_camera(9)
+    with pytest.raises(ConfigError):
+        actions.set_style("wireframe")
+    with pytest.raises(ConfigError):
+        actions.set_background((1.0, 2.0, 0.0))
+
+
+def test_hand_menu_size_and_side() -> None:
+    actions = _actions()
+    actions.set_hand_size_preset("female-p5")
+    assert actions.hand_size().length_mm == 165.0
+    actions.set_custom_hand_size(200.0, 90.0)
+    assert actions.state.hand.size_preset is None
+    assert (actions.hand_size().length_mm, actions.hand_size().breadth_mm) == (200.0, 90.0)
+    with pytest.raises(ConfigError):
+        actions.set_custom_hand_size(20.0, 90.0)
+    actions.set_hand("left")
+    assert actions.state.pose.hand == "left"
+
+
+def test_orbit_moves_the_movable_camera_around_the_hand() -> None:
+    actions = _actions()
+    cam = actions.rig[0]
+    centre = cam.look_at_m
+    radius = np.linalg.norm(cam.position_m - centre)
+    start = cam.position_m
+    actions.orbit_movable(50.0, -20.0)
+    assert not np.allclose(cam.position_m, start)
+    assert np.linalg.norm(cam.position_m - centre) == pytest.approx(radius)
+    fov = cam.fov_y_deg
+    actions.zoom_movable(2.0)
+    assert cam.fov_y_deg < fov
+
+
+# ---------------------------------------------------------------------- the window
+@pytest.fixture(scope="module")
+def app(xvfb: str) -> Iterator[object]:
+    from vhand_live.gui.app import GuiApp
+
+    gui = GuiApp(_actions(), visible=True, vsync=False)
+    try:
+        yield gui
+    finally:
+        gui.close()
+
+
+def _frames(app: object, n: int = 3) -> None:
+    for _ in range(n):
+        app.frame()  # type: ignore[attr-defined]
+
+
+def test_every_panel_draws_non_blank_content(app: object) -> None:
+    gui = app
+    actions: GuiActions = gui.actions  # type: ignore[attr-defined]
+    actions.set_joint("index_pip_flex", 70.0)
+    shots = {}
+    for panel in PANELS:
+        actions.select_panel(panel)
+        _frames(gui)
+        assert actions.state.active_panel == panel
+        layout = gui.layout()  # type: ignore[attr-defined]
+        image = gui.screenshot(layout.panels)  # type: ignore[attr-defined]
+        assert _non_blank(image), panel
+        shots[panel] = image
+        _save(f"panel-{panel.split()[0].lower()}", gui.screenshot())  # type: ignore[attr-defined]
+    # each tab shows something of its own
+    images = list(shots.values())
+    for i, a in enumerate(images):
+        for b in images[i + 1 :]:
+            assert np.mean(np.any(a != b, axis=2)) > 0.01
+
+
+def test_display_areas_show_the_hand_from_their_cameras(app: object) -> None:
+    gui = app
+    actions: GuiActions = gui.actions  # type: ignore[attr-defined]
+    _frames(gui)
+    layout = gui.layout()  # type: ignore[attr-defined]
+    bg = np.array(actions.state.viewing.background_rgb) * 255
+    for rect in layout.displays:
+        image = gui.screenshot(rect).astype(float)  # type: ignore[attr-defined]
+        inner = image[24:-4, 4:-4]  # below the caption, inside the selection border
+        hand = np.linalg.norm(inner - bg, axis=2) > 40
+        assert 30 < hand.sum() < 0.5 * hand.size
+    # a new background colour reaches every display area
+    actions.set_background((0.9, 0.1, 0.1))
+    _frames(gui, 2)
+    corner = gui.screenshot(layout.displays[3])[-6, -6]  # type: ignore[attr-defined]
+    assert corner.tolist() == pytest.approx([230, 26, 26], abs=2)
+    actions.set_background((0.18, 0.22, 0.28))
+
+
+def test_mouse_drag_on_the_movable_camera_orbits_it(app: object) -> None:
+    gui = app
+    actions: GuiActions = gui.actions  # type: ignore[attr-defined]
+    platform = gui.platform  # type: ignore[attr-defined]
+    layout = gui.layout()  # type: ignore[attr-defined]
+    rect = layout.displays[0]
+    assert actions.state.viewing.displays[0].camera == 0
+    start = actions.rig[0].position_m
+    x, y = rect.x + rect.w / 2, rect.y + rect.h / 2
+    platform._on_cursor(None, x, y)
+    _frames(gui, 1)
+    platform._on_button(None, 0, 1, 0)  # glfw.PRESS
+    _frames(gui, 1)
+    for step in range(1, 6):
+        platform._on_cursor(None, x + 12 * step, y)
+        _frames(gui, 1)
+    platform._on_button(None, 0, 0, 0)  # glfw.RELEASE
+    _frames(gui, 1)
+    assert not np.allclose(actions.rig[0].position_m, start)
+    fov = actions.rig[0].fov_y_deg
+    platform._on_scroll(None, 0.0, 1.0)
+    _frames(gui, 1)
+    assert actions.rig[0].fov_y_deg < fov

@@ -1,0 +1,517 @@
+"""The GUI's action layer: every operation a widget can trigger, as a plain method.
+
+The panels never change state themselves; they call these methods, which validate, change
+:class:`~vhand_live.gui.state.GuiState` and talk to the constraint engine, the camera rig, the
+gesture database, the recorder and (attached mode) the daemon. Because nothing here draws, a
+test can script a whole session (build a gesture, save it, build an animation, play it, record
+it) and then render frames to prove the widgets show the result.
+
+Errors are :class:`~vhand_live.errors.VHandError` subclasses; :meth:`GuiActions.attempt` is what
+the widgets use to turn one into a status-bar message instead of a crash.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
+
+import numpy as np
+
+from vhand_live.errors import ConfigError, DatabaseError, PoseError, VHandError
+from vhand_live.gui.controls import DISPLACEMENT_AXES, DISPLACEMENT_RANGE_MM, control_for
+from vhand_live.gui.state import (
+    AXES,
+    COLOURINGS,
+    DRAW_STYLES,
+    LIGHTINGS,
+    NUM_CAMERAS,
+    NUM_DISPLAYS,
+    PANELS,
+    GuiState,
+)
+from vhand_live.model.dofs import DOF_INDEX, FINGERS
+from vhand_live.model.pose import HandPose, check_hand
+from vhand_live.model.skeleton import HAND_SIZE_PRESETS, HandSize, hand_size
+
+if TYPE_CHECKING:
+    from vhand_live.db.records import Animation
+    from vhand_live.render.camera import CameraRig
+
+log = logging.getLogger(__name__)
+T = TypeVar("T")
+
+# The "Camera focusing" slider's range: field of view in degrees (narrow = zoomed in).
+FOCUS_RANGE_DEG = (5.0, 90.0)
+# Mouse orbit on the movable camera: degrees per pixel of drag.
+ORBIT_DEG_PER_PX = 0.4
+
+
+class GuiActions:
+    """Operations on a :class:`GuiState`.
+
+    Parameters
+    ----------
+    state : the state the panels draw.
+    rig : the nine-camera rig the display areas show (camera 0 movable).
+    db : an open gesture database, or ``None`` (the gesture/animation panels then say so).
+    constraints : the constraint engine used while the hand constraints are on (``vhand gui``
+        passes one built from ``ConstraintConfig.interactive()``).
+    link : a :class:`~vhand_live.gui.daemon_link.DaemonLink` when attached to a daemon.
+    """
+
+    def __init__(
+        self,
+        state: GuiState,
+        rig: CameraRig,
+        *,
+        db: Any = None,
+        constraints: Any = None,
+        link: Any = None,
+    ) -> None:
+        self.state = state
+        self.rig = rig
+        self.db = db
+        self.link = link
+        self._constraints = constraints
+        self._player: Any = None
+        if db is not None:
+            self.refresh_tree()
+
+    # ------------------------------------------------------------------ helpers
+    def attempt(self, action: Callable[..., T], *args: Any, **kwargs: Any) -> T | None:
+        """Run an action for a widget: a :class:`VHandError` becomes the status message."""
+        try:
+            result = action(*args, **kwargs)
+        except VHandError as exc:
+            self.state.status.message = f"error: {exc}"
+            log.info("GUI action %s failed: %s", getattr(action, "__name__", action), exc)
+            return None
+        return result
+
+    def _say(self, message: str) -> None:
+        self.state.status.message = message
+
+    @property
+    def constraints(self) -> Any:
+        """The constraint engine used while the hand constraints are on."""
+        if self._constraints is None:
+            raise ConfigError("hand constraints need a constraint engine; none was given")
+        return self._constraints
+
+    def _need_db(self) -> Any:
+        if self.db is None:
+            raise DatabaseError("no gesture database is open (start with --db FILE)")
+        return self.db
+
+    def hand_size(self) -> HandSize:
+        """The hand size chosen in the Hand menu."""
+        h = self.state.hand
+        if h.size_preset is not None:
+            return hand_size(h.size_preset)
+        return HandSize(h.custom_length_mm, h.custom_breadth_mm)
+
+    # ------------------------------------------------------------------ panels
+    def select_panel(self, name: str) -> None:
+        """Bring a control panel's tab to the front on the next frame."""
+        if name not in PANELS:
+            raise ConfigError(f"panel must be one of {', '.join(PANELS)}; got {name!r}")
+        self.state.requested_panel = name
+        self.state.active_panel = name
+
+    # ------------------------------------------------------------------ joints
+    def set_pose(self, pose: HandPose, *, active: str | None = None) -> None:
+        """Show ``pose`` (one pose); with constraints on, it is made natural first."""
+        if len(pose) != 1:
+            raise PoseError(f"the GUI shows one pose at a time, got a batch of {len(pose)}")
+        if self.state.hand.constraints_on:
+            result = self.constraints.apply(pose, active=active)
+            pose = result.pose
+            self.state.status.corrections = _corrections_of(result)
+        else:
+            self.state.status.corrections = {}
+        self.state.pose = pose
+
+    def set_joint(self, dof: str, value_deg: float) -> float:
+        """Set one joint angle (a dial, slider or typed value); returns the value kept.
+
+        With constraints on, the engine moves the joint's dependants (``apply(active=dof)``)
+        and may limit the joint itself; the kept value is what the widgets show next frame.
+        """
+        if dof not in DOF_INDEX:
+            raise PoseError(f"unknown joint {dof!r}")
+        value = float(value_deg)
+        if not math.isfinite(value):
+            raise PoseError(f"{dof} must be a finite number of degrees, got {value_deg!r}")
+        control = control_for(dof)
+        value = min(max(value, control.min_deg), control.max_deg)
+        angles = self.state.pose.angles_deg.copy()
+        angles[0, DOF_INDEX[dof]] = value
+        self.set_pose(self.state.pose.replace(angles_deg=angles), active=dof)
+        return float(self.state.pose.angles_deg[0, DOF_INDEX[dof]])
+
+    def set_displacement(self, axis: str, value_mm: float) -> None:
+        """Move the wrist (the root) along a world axis, millimetres."""
+        if axis not in DISPLACEMENT_AXES:
+            raise ConfigError(f"displacement axis must be x, y or z, got {axis!r}")
+        lo, hi = DISPLACEMENT_RANGE_MM
+        value = float(value_mm)
+        if not math.isfinite(value):
+            raise PoseError(f"displacement must be finite millimetres, got {value_mm!r}")
+        pos = self.state.pose.root_position_m.copy()
+        pos[0, DISPLACEMENT_AXES.index(axis)] = min(max(value, lo), hi) / 1000.0
+        self.state.pose = self.state.pose.replace(root_position_m=pos)
+
+    def reset_pose(self) -> None:
+        """Back to the flat rest hand (same side)."""
+        self.state.pose = HandPose.rest(hand=self.state.pose.hand)
+        self.state.status.corrections = {}
+
+    def select_finger(self, finger: str) -> None:
+        """Choose the finger the Finger control panel drives."""
+        if finger not in FINGERS:
+            raise ConfigError(f"finger must be one of {', '.join(FINGERS)}; got {finger!r}")
+        self.state.selected_finger = finger
+
+    # ------------------------------------------------------------------ hand menu
+    def set_constraints(self, on: bool) -> None:
+        """Hand constraints on (joints drive their dependants) or off (free joints)."""
+        self.state.hand.constraints_on = bool(on)
+        if on:
+            self.set_pose(self.state.pose)
+
+    def set_hand_size_preset(self, preset: str) -> None:
+        """One of the ANSUR II presets (``female-p5`` ... ``male-p95``)."""
+        size = hand_size(preset)
+        h = self.state.hand
+        h.size_preset = preset
+        h.custom_length_mm, h.custom_breadth_mm = size.length_mm, size.breadth_mm
+
+    def set_custom_hand_size(self, length_mm: float, breadth_mm: float) -> None:
+        """A custom hand length and breadth (validated like :class:`HandSize`)."""
+        size = HandSize(float(length_mm), float(breadth_mm))
+        h = self.state.hand
+        h.size_preset = None
+        h.custom_length_mm, h.custom_breadth_mm = size.length_mm, size.breadth_mm
+
+    def set_hand(self, side: str) -> None:
+        """Show a right or a left hand (the same angles, mirrored)."""
+        self.state.pose = self.state.pose.replace(hand=check_hand(side))
+
+    # ------------------------------------------------------------------ viewing
+    def _camera_index(self, camera: int) -> int:
+        if isinstance(camera, bool) or not isinstance(camera, (int, np.integer)):
+            raise ConfigError(f"camera must be an integer 0..{NUM_CAMERAS - 1}, got {camera!r}")
+        if not 0 <= int(camera) < len(self.rig):
+            raise ConfigError(f"camera must be 0..{len(self.rig) - 1}, got {camera}")
+        return int(camera)
+
+    def select_display(self, index: int) -> None:
+        """Choose the display area the Viewing panel's settings apply to."""
+        if not 0 <= int(index) < NUM_DISPLAYS:
+            raise ConfigError(f"display area must be 0..{NUM_DISPLAYS - 1}, got {index}")
+        self.state.viewing.selected_display = int(index)
+
+    def _display(self) -> Any:
+        v = self.state.viewing
+        return v.displays[v.selected_display]
+
+    def set_display_camera(self, camera: int) -> None:
+        """Bind the selected display area to one of the nine cameras."""
+        self._display().camera = self._camera_index(camera)
+
+    def selected_camera(self) -> Any:
+        """The rig camera the selected display area shows."""
+        return self.rig[self._display().camera]
+
+    def set_focus(self, fov_y_deg: float) -> None:
+        """The "Camera focusing" slider: the selected display's camera field of view."""
+        lo, hi = FOCUS_RANGE_DEG
+        self.selected_camera().focus(min(max(float(fov_y_deg), lo), hi))
+
+    def set_style(self, style: str) -> None:
+        """Drawing style of the selected display area: solid, lines or points."""
+        if style not in DRAW_STYLES:
+            raise ConfigError(f"drawing style must be one of {', '.join(DRAW_STYLES)}")
+        self._display().style = style
+
+    def set_lighting(self, lighting: str) -> None:
+        """Phong (with highlights) or diffuse lighting, for every display area."""
+        if lighting not in LIGHTINGS:
+            raise ConfigError(f"lighting must be one of {', '.join(LIGHTINGS)}")
+        self.state.viewing.lighting = lighting
+
+    def set_colouring(self, colouring: str) -> None:
+        """Skin colour or one colour per finger."""
+        if colouring not in COLOURINGS:
+            raise ConfigError(f"colours must be one of {', '.join(COLOURINGS)}")
+        self.state.viewing.colouring = colouring
+
+    def set_background(self, rgb: tuple[float, float, float]) -> None:
+        """Background colour of the virtual environment, components 0..1."""
+        values = tuple(float(c) for c in rgb)
+        if len(values) != 3 or not all(0.0 <= c <= 1.0 for c in values):
+            raise ConfigError(f"background must be 3 components in 0..1, got {rgb!r}")
+        self.state.viewing.background_rgb = (values[0], values[1], values[2])
+
+    def rotate_camera(self, axis: str, angle_deg: float) -> None:
+        """The "Camera rot" dial: turn the selected display's camera about its own axis."""
+        if axis not in AXES:
+            raise ConfigError(f"rotation axis must be x, y or z, got {axis!r}")
+        self.state.viewing.rotation_axis = axis
+        self.selected_camera().rotate(axis, float(angle_deg))
+
+    def orbit_movable(self, dx_px: float, dy_px: float) -> None:
+        """Mouse drag on a display showing camera 0: orbit it around the hand."""
+        cam = self.rig[0]
+        if dx_px:
+            cam.orbit("y", -dx_px * ORBIT_DEG_PER_PX)
+        if dy_px:
+            cam.orbit("x", dy_px * ORBIT_DEG_PER_PX)
+
+    def zoom_movable(self, wheel_steps: float) -> None:
+        """Mouse wheel on a display showing camera 0: zoom (one step = 10 %)."""
+        cam = self.rig[0]
+        cam.zoom(1.1**wheel_steps)
+        lo, hi = FOCUS_RANGE_DEG
+        cam.focus(min(max(cam.fov_y_deg, lo), hi))
+
+    # ------------------------------------------------------------------ gestures
+    def refresh_tree(self) -> None:
+        """Re-read the database's groups, gestures and animations into the tree."""
+        db = self._need_db()
+        tree: dict[str, list[str]] = {}
+        anims: dict[str, list[str]] = {}
+        for group in db.groups():
+            tree[group.name] = [g.name for g in db.gestures(group.name)]
+            anims[group.name] = [a.name for a in db.animations(group.name)]
+        self.state.gestures.tree = tree
+        self.state.gestures.animation_tree = anims
+
+    def select_gesture(self, group: str, name: str) -> None:
+        """Click in the gesture list: select it (for load, rename, delete, copy)."""
+        self.state.gestures.selected = (group, name)
+        self.state.gestures.rename_to = name
+        self.state.gestures.save_group, self.state.gestures.save_name = group, name
+
+    def load_gesture(self, group: str, name: str) -> None:
+        """Show a stored gesture; the control panels then fine-tune it."""
+        gesture = self._need_db().gesture(group, name)
+        self.select_gesture(group, name)
+        self.state.pose = gesture.pose.replace(hand=self.state.pose.hand)
+        self.state.status.corrections = {}
+        self._say(f"loaded {group}/{name}")
+
+    def save_gesture(self, group: str, name: str) -> None:
+        """Store the current pose as ``group/name`` (the group is created if new)."""
+        db = self._need_db()
+        db.save_gesture(group, name, self.state.pose, hand_size=self.hand_size(), overwrite=True)
+        self.refresh_tree()
+        self.select_gesture(group, name)
+        self._say(f"saved {group}/{name}")
+
+    def rename_gesture(self, new_name: str) -> None:
+        """Rename the selected gesture within its group."""
+        selected = self._selected_gesture()
+        self._need_db().rename_gesture(selected[0], selected[1], new_name)
+        self.refresh_tree()
+        self.select_gesture(selected[0], new_name)
+        self._say(f"renamed {selected[0]}/{selected[1]} to {new_name}")
+
+    def move_gesture(self, new_group: str) -> None:
+        """Move the selected gesture to another group."""
+        group, name = self._selected_gesture()
+        self._need_db().move_gesture(group, name, new_group)
+        self.refresh_tree()
+        self.select_gesture(new_group, name)
+
+    def request_delete(self) -> None:
+        """The Delete button: ask for confirmation before deleting the selected gesture."""
+        self.state.gestures.confirm_delete = self._selected_gesture()
+
+    def confirm_delete(self) -> None:
+        """ "Yes" in the confirmation: delete the gesture that was asked about."""
+        pending = self.state.gestures.confirm_delete
+        if pending is None:
+            raise DatabaseError("no delete is awaiting confirmation")
+        self.state.gestures.confirm_delete = None
+        self._need_db().delete_gesture(*pending)
+        if self.state.gestures.selected == pending:
+            self.state.gestures.selected = None
+        self.refresh_tree()
+        self._say(f"deleted {pending[0]}/{pending[1]}")
+
+    def cancel_delete(self) -> None:
+        """ "No" in the confirmation."""
+        self.state.gestures.confirm_delete = None
+
+    def _selected_gesture(self) -> tuple[str, str]:
+        selected = self.state.gestures.selected
+        if selected is None:
+            raise DatabaseError("select a gesture in the list first")
+        return selected
+
+    # ------------------------------------------------------------------ animation
+    def new_animation(self, name: str, group: str | None = None) -> None:
+        """Start a new, empty animation."""
+        from vhand_live.db.names import check_name
+
+        anim = self.state.animation
+        anim.name = check_name("animation", name)
+        if group is not None:
+            anim.group = check_name("group", group)
+        anim.keyframes = []
+        anim.selected = None
+        self.stop()
+
+    def copy_gesture(self, group: str, name: str, start_s: float) -> None:
+        """The "Copy" button: put a gesture into the animation at a start time.
+
+        It goes right after the selected keyframe (or at the end when none is selected); its
+        start time must lie strictly between its neighbours'.
+        """
+        from vhand_live.db.records import Keyframe
+
+        pose = self._need_db().gesture(group, name).pose.replace(hand=self.state.pose.hand)
+        anim = self.state.animation
+        index = len(anim.keyframes) if anim.selected is None else anim.selected + 1
+        frames = list(anim.keyframes)
+        frames.insert(index, Keyframe(float(start_s), pose, f"{group}/{name}"))
+        self._check_times(frames)
+        anim.keyframes = frames
+        anim.selected = index
+
+    def copy_current_pose(self, start_s: float) -> None:
+        """Put the pose on screen (not a stored gesture) into the animation."""
+        from vhand_live.db.records import Keyframe
+
+        anim = self.state.animation
+        index = len(anim.keyframes) if anim.selected is None else anim.selected + 1
+        frames = list(anim.keyframes)
+        frames.insert(index, Keyframe(float(start_s), self.state.pose, None))
+        self._check_times(frames)
+        anim.keyframes = frames
+        anim.selected = index
+
+    def select_keyframe(self, index: int | None) -> None:
+        """Click in the sequence: the keyframe to delete, retime, or insert after."""
+        anim = self.state.animation
+        if index is not None and not 0 <= index < len(anim.keyframes):
+            raise DatabaseError(f"keyframe {index} does not exist ({len(anim.keyframes)} frames)")
+        anim.selected = index
+        if index is not None:
+            anim.start_time_s = anim.keyframes[index].start_s
+
+    def delete_keyframe(self) -> None:
+        """The "Del" button: remove the selected keyframe."""
+        anim = self.state.animation
+        if anim.selected is None:
+            raise DatabaseError("select a keyframe in the sequence first")
+        frames = list(anim.keyframes)
+        del frames[anim.selected]
+        anim.keyframes = frames
+        anim.selected = min(anim.selected, len(frames) - 1) if frames else None
+
+    def set_keyframe_start(self, index: int, start_s: float) -> None:
+        """Change a keyframe's start time (it must stay between its neighbours)."""
+        from dataclasses import replace
+
+        anim = self.state.animation
+        self.select_keyframe(index)
+        frames = list(anim.keyframes)
+        frames[index] = replace(frames[index], start_s=float(start_s))
+        self._check_times(frames)
+        anim.keyframes = frames
+        anim.start_time_s = float(start_s)
+
+    @staticmethod
+    def _check_times(frames: list[Any]) -> None:
+        from vhand_live.db.records import check_keyframes
+
+        check_keyframes(frames)
+
+    def edited_animation(self) -> Animation:
+        """The animation being edited as a database value (raises if it has no keyframes)."""
+        from vhand_live.db.records import Animation
+
+        anim = self.state.animation
+        return Animation(anim.group, anim.name, tuple(anim.keyframes), hand_size=self.hand_size())
+
+    def play(self, speed: float | None = None) -> None:
+        """The "Display" button: play the edited animation at "Speed X"."""
+        anim = self.state.animation
+        if speed is not None:
+            if not (math.isfinite(speed) and speed > 0):
+                raise DatabaseError(f"speed must be a positive multiplier, got {speed!r}")
+            anim.speed = float(speed)
+        self._player = self.edited_animation().player(
+            anim.speed, project=self.state.hand.constraints_on
+        )
+        anim.playing = True
+        anim.play_time_s = 0.0
+        self.state.pose = self._player.pose_at(0.0)
+
+    def stop(self) -> None:
+        """Stop playback (the hand keeps the last shown pose)."""
+        self.state.animation.playing = False
+        self._player = None
+
+    def tick(self, dt_s: float) -> None:
+        """Advance playback by ``dt_s`` seconds of wall-clock time (called every frame)."""
+        anim = self.state.animation
+        if not anim.playing or self._player is None:
+            return
+        anim.play_time_s += max(float(dt_s), 0.0)
+        self.state.pose = self._player.pose_at(anim.play_time_s)
+        if self._player.finished(anim.play_time_s):
+            self.stop()
+
+    def save_animation(self, group: str | None = None, name: str | None = None) -> None:
+        """The "Save" button: store the edited animation as ``group/name``."""
+        anim = self.state.animation
+        if group is not None:
+            anim.group = group
+        if name is not None:
+            anim.name = name
+        self._need_db().save_animation(self.edited_animation(), overwrite=True)
+        self.refresh_tree()
+        self._say(f"saved animation {anim.group}/{anim.name} ({len(anim.keyframes)} keyframes)")
+
+    def load_animation(self, group: str, name: str) -> None:
+        """Open a stored animation in the editor."""
+        stored = self._need_db().animation(group, name)
+        anim = self.state.animation
+        anim.group, anim.name = stored.group, stored.name
+        anim.keyframes = list(stored.keyframes)
+        anim.selected = None
+        self.stop()
+
+    # ------------------------------------------------------------------ recording
+    def set_record_camera(self, camera: int, on: bool) -> None:
+        """Tick or untick a camera in the Recording panel."""
+        self.state.recording.cameras[self._camera_index(camera)] = bool(on)
+
+    def record(self, progress: Callable[[int, int], None] | None = None) -> Path:
+        """The Record button: write a recording folder; returns its manifest path.
+
+        Records the current pose (one frame) or, when the source is ``animation``, the edited
+        animation at the panel's fps for its total frames.
+        """
+        rec = self.state.recording
+        raise NotImplementedError(rec)
+
+
+def _corrections_of(result: Any) -> dict[str, float]:
+    raw = getattr(result, "corrections_deg", None)
+    if raw is None:
+        return {}
+    if isinstance(raw, dict):
+        return {str(k): float(v) for k, v in raw.items()}
+    if isinstance(raw, (list, tuple)) and raw and isinstance(raw[0], dict):
+        return {str(k): float(v) for k, v in raw[0].items()}
+    return {}
+
+
+__all__ = ["FOCUS_RANGE_DEG", "HAND_SIZE_PRESETS", "GuiActions"]

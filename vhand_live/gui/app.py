@@ -1,0 +1,294 @@
+"""The GUI window: glfw + moderngl + Dear ImGui, laid out as the paper's figure 1.
+
+Menus on top; the upper half holds five display areas (one large, four small), each showing
+the hand from its bound rig camera; the lower half is the tab dialog of control panels; a status
+bar runs along the bottom. Every frame: poll input (and the daemon's stream when attached),
+advance playback, draw the display areas into their viewport rectangles, then the widgets.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import glfw
+import moderngl
+import numpy as np
+from imgui_bundle import imgui
+from numpy.typing import NDArray
+
+from vhand_live.errors import RenderError
+from vhand_live.gui.actions import GuiActions
+from vhand_live.gui.imgui_backend import GlfwImguiPlatform, ModernglImguiRenderer
+from vhand_live.gui.panels import draw_menu_bar, draw_status_bar, draw_tabs
+from vhand_live.gui.skeleton_view import SkeletonView, node_colours
+from vhand_live.gui.state import NUM_DISPLAYS
+from vhand_live.model.kinematics import kinematics_for
+
+MENU_HEIGHT_PX = 22
+STATUS_HEIGHT_PX = 26
+DISPLAY_FRACTION = 0.52  # of the window height below the menu, as in figure 1
+LARGE_DISPLAY_FRACTION = 0.42  # of the window width
+
+
+@dataclass(frozen=True)
+class Rect:
+    """A window rectangle in ImGui coordinates: origin top left, y down, pixels."""
+
+    x: int
+    y: int
+    w: int
+    h: int
+
+    def contains(self, px: float, py: float) -> bool:
+        return self.x <= px < self.x + self.w and self.y <= py < self.y + self.h
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where everything goes in a window of a given size."""
+
+    displays: tuple[Rect, ...]
+    panels: Rect
+    status: Rect
+
+    @classmethod
+    def for_window(cls, width: int, height: int) -> Layout:
+        top = MENU_HEIGHT_PX
+        display_h = int((height - top - STATUS_HEIGHT_PX) * DISPLAY_FRACTION)
+        large_w = int(width * LARGE_DISPLAY_FRACTION)
+        small_w = (width - large_w) // 2
+        small_h = display_h // 2
+        rects = [Rect(0, top, large_w, display_h)]
+        for row in range(2):
+            for col in range(2):
+                rects.append(Rect(large_w + col * small_w, top + row * small_h, small_w, small_h))
+        panels_y = top + display_h
+        panels = Rect(0, panels_y, width, height - STATUS_HEIGHT_PX - panels_y)
+        status = Rect(0, height - STATUS_HEIGHT_PX, width, STATUS_HEIGHT_PX)
+        return cls(tuple(rects), panels, status)
+
+
+class GuiApp:
+    """The window and its frame loop over a :class:`GuiActions`.
+
+    Parameters
+    ----------
+    actions : the action layer (it holds the state, rig, database, link).
+    size : window size in pixels.
+    visible : show the window (tests and benchmarks run hidden windows under Xvfb too).
+    vsync : wait for the display's refresh when swapping.
+    """
+
+    def __init__(
+        self,
+        actions: GuiActions,
+        *,
+        size: tuple[int, int] = (1280, 800),
+        visible: bool = True,
+        vsync: bool = True,
+        title: str = "vhand-live",
+    ) -> None:
+        self.actions = actions
+        self.state = actions.state
+        if not glfw.init():
+            raise RenderError("glfw could not initialise (is DISPLAY set? try xvfb-run)")
+        glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, 3)
+        glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, 3)
+        glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
+        glfw.window_hint(glfw.OPENGL_FORWARD_COMPAT, True)
+        glfw.window_hint(glfw.VISIBLE, visible)
+        self.window = glfw.create_window(size[0], size[1], title, None, None)
+        if not self.window:
+            glfw.terminate()
+            raise RenderError(f"glfw could not open a {size[0]}x{size[1]} OpenGL 3.3 window")
+        glfw.make_context_current(self.window)
+        glfw.swap_interval(1 if vsync else 0)
+        self.ctx = moderngl.create_context()
+        self._imgui = imgui.create_context()
+        imgui.get_io().set_ini_filename("")  # the layout is fixed: no imgui.ini next to the user
+        imgui.style_colors_dark()
+        self.imgui_renderer = ModernglImguiRenderer(self.ctx)
+        self.platform = GlfwImguiPlatform(self.window)
+        self.skeleton = SkeletonView(self.ctx)
+        self._last_frame_s = time.perf_counter()
+        self.frame_ms = 0.0
+        self._drag_from: tuple[float, float] | None = None
+
+    # ------------------------------------------------------------------ geometry
+    def size(self) -> tuple[int, int]:
+        """Window size (ImGui coordinates)."""
+        w, h = glfw.get_window_size(self.window)
+        return int(w), int(h)
+
+    def layout(self) -> Layout:
+        """The current layout."""
+        return Layout.for_window(*self.size())
+
+    # ------------------------------------------------------------------ frame
+    def frame(self) -> float:
+        """Run one frame; returns its duration in milliseconds (input to swap)."""
+        start = time.perf_counter()
+        dt = start - self._last_frame_s
+        self._last_frame_s = start
+        glfw.poll_events()
+        if self.actions.link is not None:
+            self.actions.link.poll(self.actions)
+        self.actions.tick(dt)
+        layout = self.layout()
+        self.platform.new_frame(start)
+        imgui.new_frame()
+        self._mouse_on_displays(layout)
+        self._draw_widgets(layout)
+        imgui.render()
+        self.ctx.screen.use()
+        self.ctx.clear(0.1, 0.1, 0.1)
+        self._draw_displays(layout)
+        self.imgui_renderer.render(imgui.get_draw_data())
+        self.frame_ms = (time.perf_counter() - start) * 1000.0
+        glfw.swap_buffers(self.window)
+        return self.frame_ms
+
+    def _draw_displays(self, layout: Layout) -> None:
+        state = self.state
+        fb_w, fb_h = glfw.get_framebuffer_size(self.window)
+        win_w, win_h = self.size()
+        sx, sy = fb_w / max(win_w, 1), fb_h / max(win_h, 1)
+        nodes = kinematics_for(self.actions.hand_size()).frames(state.pose).position_m[0]
+        colours = node_colours(state.viewing.colouring == "fingers")
+        bg = state.viewing.background_rgb
+        ctx = self.ctx
+        for display, rect in zip(state.viewing.displays, layout.displays, strict=True):
+            viewport = (
+                int(rect.x * sx),
+                int(fb_h - (rect.y + rect.h) * sy),
+                int(rect.w * sx),
+                int(rect.h * sy),
+            )
+            ctx.viewport = viewport
+            ctx.scissor = viewport
+            ctx.clear(bg[0], bg[1], bg[2], 1.0, depth=1.0)
+            ctx.scissor = None
+            camera = self.actions.rig[display.camera].copy()
+            camera.size = (max(viewport[2], 1), max(viewport[3], 1))
+            clip_from_world = camera.projection_gl @ camera.modelview_gl
+            ctx.enable(moderngl.DEPTH_TEST)
+            self.skeleton.draw(
+                nodes,
+                clip_from_world,
+                colours,
+                lines=display.style != "points",
+                points=display.style != "lines",
+                point_size=7.0 if display.style == "points" else 5.0,
+            )
+            ctx.disable(moderngl.DEPTH_TEST)
+
+    def _draw_widgets(self, layout: Layout) -> None:
+        actions = self.actions
+        draw_menu_bar(actions)
+        self._label_displays(layout)
+        fixed = (
+            imgui.WindowFlags_.no_move
+            | imgui.WindowFlags_.no_resize
+            | imgui.WindowFlags_.no_collapse
+            | imgui.WindowFlags_.no_title_bar
+            | imgui.WindowFlags_.no_bring_to_front_on_focus
+        )
+        p = layout.panels
+        imgui.set_next_window_pos(imgui.ImVec2(p.x, p.y))
+        imgui.set_next_window_size(imgui.ImVec2(p.w, p.h))
+        imgui.begin("Control panels", None, fixed)
+        draw_tabs(actions)
+        imgui.end()
+        s = layout.status
+        imgui.set_next_window_pos(imgui.ImVec2(s.x, s.y))
+        imgui.set_next_window_size(imgui.ImVec2(s.w, s.h))
+        imgui.begin("Status", None, fixed | imgui.WindowFlags_.no_scrollbar)
+        draw_status_bar(actions, self.frame_ms)
+        imgui.end()
+
+    def _label_displays(self, layout: Layout) -> None:
+        draw = imgui.get_background_draw_list()
+        viewing = self.state.viewing
+        for i, (display, rect) in enumerate(zip(viewing.displays, layout.displays, strict=True)):
+            cam = self.actions.rig[display.camera]
+            colour = imgui.get_color_u32(imgui.ImVec4(1.0, 1.0, 1.0, 0.85))
+            draw.add_text(
+                imgui.ImVec2(rect.x + 6, rect.y + 4),
+                colour,
+                f"{'Large' if i == 0 else f'Small {i}'}: camera {cam.id} ({cam.name}), "
+                f"{display.style}",
+            )
+            if i == viewing.selected_display:
+                border = imgui.get_color_u32(imgui.ImVec4(1.0, 0.8, 0.2, 1.0))
+                draw.add_rect(
+                    imgui.ImVec2(rect.x + 1, rect.y + 1),
+                    imgui.ImVec2(rect.x + rect.w - 1, rect.y + rect.h - 1),
+                    border,
+                    thickness=2.0,
+                )
+
+    def _mouse_on_displays(self, layout: Layout) -> None:
+        """Orbit (left drag) and zoom (wheel) the movable camera on a display showing it."""
+        io = imgui.get_io()
+        wheel, self.platform.scroll_y = self.platform.scroll_y, 0.0
+        if io.want_capture_mouse:
+            self._drag_from = None
+            return
+        mx, my = io.mouse_pos.x, io.mouse_pos.y
+        over_movable = any(
+            rect.contains(mx, my) and display.camera == 0
+            for display, rect in zip(self.state.viewing.displays, layout.displays, strict=True)
+        )
+        if wheel and over_movable:
+            self.actions.attempt(self.actions.zoom_movable, wheel)
+        if imgui.is_mouse_down(imgui.MouseButton_.left):
+            if self._drag_from is None and over_movable:
+                self._drag_from = (mx, my)
+            elif self._drag_from is not None:
+                dx, dy = mx - self._drag_from[0], my - self._drag_from[1]
+                self.actions.attempt(self.actions.orbit_movable, dx, dy)
+                self._drag_from = (mx, my)
+        else:
+            self._drag_from = None
+
+    # ------------------------------------------------------------------ outputs
+    def screenshot(self, rect: Rect | None = None) -> NDArray[np.uint8]:
+        """(H, W, 3) RGB of the last frame drawn (top row first), optionally a window rect."""
+        fb_w, fb_h = glfw.get_framebuffer_size(self.window)
+        data = self.ctx.screen.read(viewport=(0, 0, fb_w, fb_h), components=3, alignment=1)
+        image = np.frombuffer(data, dtype=np.uint8).reshape(fb_h, fb_w, 3)[::-1]
+        if rect is not None:
+            image = image[rect.y : rect.y + rect.h, rect.x : rect.x + rect.w]
+        return np.ascontiguousarray(image)
+
+    def should_close(self) -> bool:
+        """True once the user closed the window."""
+        return bool(glfw.window_should_close(self.window))
+
+    def run(self, seconds: float | None = None) -> None:
+        """Frame loop until the window closes (or ``seconds`` pass)."""
+        end = None if seconds is None else time.perf_counter() + seconds
+        while not self.should_close():
+            if end is not None and time.perf_counter() >= end:
+                break
+            self.frame()
+
+    def close(self) -> None:
+        """Release GL objects, ImGui and the window."""
+        self.skeleton.release()
+        self.imgui_renderer.release()
+        imgui.destroy_context(self._imgui)
+        self.ctx.release()
+        glfw.destroy_window(self.window)
+        glfw.terminate()
+
+    def __enter__(self) -> GuiApp:
+        return self
+
+    def __exit__(self, *_exc: Any) -> None:
+        self.close()
+
+
+assert NUM_DISPLAYS == 5

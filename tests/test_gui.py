@@ -17,13 +17,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vhand_live.errors import ConfigError, PoseError
+from vhand_live.db import GestureDB
+from vhand_live.errors import ConfigError, DatabaseError, PoseError
 from vhand_live.gui.actions import GuiActions
 from vhand_live.gui.app import Layout
 from vhand_live.gui.state import PANELS, GuiState
-from vhand_live.model.dofs import DOF_INDEX
+from vhand_live.model.dofs import DOF_INDEX, FINGERS
+from vhand_live.model.pose import HandPose
 from vhand_live.render.camera import CameraRig
 
+_CURL = {"mcp": 80.0, "pip": 95.0, "dip": 60.0}
+BASE_GESTURES = {
+    "open": {},
+    "fist": {f"{f}_{j}_flex": v for f in FINGERS for j, v in _CURL.items()},
+    "point": {f"{f}_{j}_flex": v for f in FINGERS[1:] for j, v in _CURL.items()},
+}
 SHOTS = Path(os.environ.get("VHAND_GUI_SHOTS", "")) if os.environ.get("VHAND_GUI_SHOTS") else None
 
 
@@ -177,10 +185,21 @@ def test_orbit_moves_the_movable_camera_around_the_hand() -> None:
 
 # ---------------------------------------------------------------------- the window
 @pytest.fixture(scope="module")
-def app(xvfb: str) -> Iterator[object]:
+def db(tmp_path_factory: pytest.TempPathFactory) -> Iterator[GestureDB]:
+    database = GestureDB.open(tmp_path_factory.mktemp("db") / "gestures.db")
+    for name, angles in BASE_GESTURES.items():
+        database.save_gesture("base", name, HandPose.from_angles(angles))
+    try:
+        yield database
+    finally:
+        database.close()
+
+
+@pytest.fixture(scope="module")
+def app(xvfb: str, db: GestureDB) -> Iterator[object]:
     from vhand_live.gui.app import GuiApp
 
-    gui = GuiApp(_actions(), visible=True, vsync=False)
+    gui = GuiApp(_actions(db=db), visible=True, vsync=False)
     try:
         yield gui
     finally:
@@ -255,3 +274,65 @@ def test_mouse_drag_on_the_movable_camera_orbits_it(app: object) -> None:
     platform._on_scroll(None, 0.0, 1.0)
     _frames(gui, 1)
     assert actions.rig[0].fov_y_deg < fov
+
+
+def test_constraints_on_move_the_dependants_of_a_joint() -> None:
+    actions = _actions()
+    actions.set_constraints(True)
+    kept = actions.set_joint("index_pip_flex", 90.0)
+    dip = actions.state.pose.angles_deg[0, DOF_INDEX["index_dip_flex"]]
+    assert kept == pytest.approx(90.0)
+    assert dip > 20.0  # the DIP follows the PIP (hand_reference.yaml DIP_from_PIP)
+    assert "index_dip_flex" in actions.state.status.corrections
+    actions.set_constraints(False)
+    actions.set_joint("index_dip_flex", 0.0)
+    assert actions.state.pose.angles_deg[0, DOF_INDEX["index_dip_flex"]] == 0.0
+    assert actions.state.status.corrections == {}
+
+
+def test_gesture_crud_through_the_actions(db: GestureDB) -> None:
+    actions = _actions(db=db)
+    assert actions.state.gestures.tree["base"] == ["fist", "open", "point"]
+    actions.load_gesture("base", "fist")
+    assert actions.state.pose.allclose(db.get_gesture("base/fist").pose)
+    actions.set_joint("thumb_ip_flex", 12.5)
+    actions.save_gesture("crud", "mine")
+    assert db.get_gesture("crud/mine").pose.angle("thumb_ip_flex")[0] == 12.5
+    assert actions.state.gestures.tree["crud"] == ["mine"]
+    actions.rename_gesture("renamed")
+    assert actions.state.gestures.tree["crud"] == ["renamed"]
+    actions.request_delete()
+    assert actions.state.gestures.confirm_delete == ("crud", "renamed")
+    actions.cancel_delete()
+    assert db.has_gesture("crud/renamed")
+    actions.request_delete()
+    actions.confirm_delete()
+    assert not db.has_gesture("crud/renamed")
+    assert actions.state.gestures.selected is None
+    with pytest.raises(DatabaseError):
+        actions.confirm_delete()
+    with pytest.raises(DatabaseError):
+        actions.rename_gesture("x")  # nothing selected
+
+
+def test_animation_editing_keeps_start_times_ordered(db: GestureDB) -> None:
+    actions = _actions(db=db)
+    actions.new_animation("edit-me", group="edits")
+    actions.copy_gesture("base", "open", 0.0)
+    actions.copy_gesture("base", "fist", 1.0)
+    actions.select_keyframe(0)
+    actions.copy_gesture("base", "point", 0.5)  # inserted after the selected keyframe
+    labels = [k.gesture for k in actions.state.animation.keyframes]
+    assert labels == ["base/open", "base/point", "base/fist"]
+    with pytest.raises(DatabaseError):
+        actions.set_keyframe_start(1, 2.0)  # would pass the keyframe after it
+    actions.set_keyframe_start(1, 0.25)
+    actions.delete_keyframe()
+    assert [k.start_s for k in actions.state.animation.keyframes] == [0.0, 1.0]
+    actions.play(speed=2.0)
+    actions.tick(0.25)  # 0.5 s of animation time at speed 2
+    expected = actions.edited_animation().poses_at([0.5], project=False)
+    assert actions.state.pose.allclose(expected, atol=1e-9)
+    actions.tick(1.0)
+    assert not actions.state.animation.playing
+    assert actions.state.pose.allclose(db.get_gesture("base/fist").pose)

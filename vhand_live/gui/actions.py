@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
+from vhand_live.db.names import check_name, join_key
 from vhand_live.errors import ConfigError, DatabaseError, PoseError, VHandError
 from vhand_live.gui.controls import DISPLACEMENT_AXES, DISPLACEMENT_RANGE_MM, control_for
 from vhand_live.gui.state import (
@@ -37,6 +38,7 @@ from vhand_live.model.pose import HandPose, check_hand
 from vhand_live.model.skeleton import HAND_SIZE_PRESETS, HandSize, hand_size
 
 if TYPE_CHECKING:
+    from vhand_live.constraints import ConstraintEngine
     from vhand_live.db.records import Animation
     from vhand_live.render.camera import CameraRig
 
@@ -57,8 +59,8 @@ class GuiActions:
     state : the state the panels draw.
     rig : the nine-camera rig the display areas show (camera 0 movable).
     db : an open gesture database, or ``None`` (the gesture/animation panels then say so).
-    constraints : the constraint engine used while the hand constraints are on (``vhand gui``
-        passes one built from ``ConstraintConfig.interactive()``).
+    constraints : the constraint engine used while the hand constraints are on; default one
+        built from ``ConstraintConfig.interactive()``.
     link : a :class:`~vhand_live.gui.daemon_link.DaemonLink` when attached to a daemon.
     """
 
@@ -68,7 +70,7 @@ class GuiActions:
         rig: CameraRig,
         *,
         db: Any = None,
-        constraints: Any = None,
+        constraints: ConstraintEngine | None = None,
         link: Any = None,
     ) -> None:
         self.state = state
@@ -95,10 +97,12 @@ class GuiActions:
         self.state.status.message = message
 
     @property
-    def constraints(self) -> Any:
-        """The constraint engine used while the hand constraints are on."""
+    def constraints(self) -> ConstraintEngine:
+        """The constraint engine used while the hand constraints are on (built on first use)."""
         if self._constraints is None:
-            raise ConfigError("hand constraints need a constraint engine; none was given")
+            from vhand_live.constraints import ConstraintConfig, ConstraintEngine
+
+            self._constraints = ConstraintEngine(ConstraintConfig.interactive())
         return self._constraints
 
     def _need_db(self) -> Any:
@@ -127,9 +131,10 @@ class GuiActions:
         if len(pose) != 1:
             raise PoseError(f"the GUI shows one pose at a time, got a batch of {len(pose)}")
         if self.state.hand.constraints_on:
-            result = self.constraints.apply(pose, active=active)
+            engine = self.constraints
+            result = engine.project(pose) if active is None else engine.apply(pose, active)
             pose = result.pose
-            self.state.status.corrections = _corrections_of(result)
+            self.state.status.corrections = result.changed(0)
         else:
             self.state.status.corrections = {}
         self.state.pose = pose
@@ -284,9 +289,13 @@ class GuiActions:
         db = self._need_db()
         tree: dict[str, list[str]] = {}
         anims: dict[str, list[str]] = {}
-        for group in db.groups():
-            tree[group.name] = [g.name for g in db.gestures(group.name)]
-            anims[group.name] = [a.name for a in db.animations(group.name)]
+        for group in db.list_groups():
+            tree[group.name] = []
+            anims[group.name] = []
+        for gesture in db.list_gestures():
+            tree[gesture.group].append(gesture.name)
+        for animation in db.list_animations():
+            anims[animation.group].append(animation.name)
         self.state.gestures.tree = tree
         self.state.gestures.animation_tree = anims
 
@@ -298,7 +307,7 @@ class GuiActions:
 
     def load_gesture(self, group: str, name: str) -> None:
         """Show a stored gesture; the control panels then fine-tune it."""
-        gesture = self._need_db().gesture(group, name)
+        gesture = self._need_db().get_gesture(join_key(group, name))
         self.select_gesture(group, name)
         self.state.pose = gesture.pose.replace(hand=self.state.pose.hand)
         self.state.status.corrections = {}
@@ -315,7 +324,7 @@ class GuiActions:
     def rename_gesture(self, new_name: str) -> None:
         """Rename the selected gesture within its group."""
         selected = self._selected_gesture()
-        self._need_db().rename_gesture(selected[0], selected[1], new_name)
+        self._need_db().move_gesture(join_key(*selected), join_key(selected[0], new_name))
         self.refresh_tree()
         self.select_gesture(selected[0], new_name)
         self._say(f"renamed {selected[0]}/{selected[1]} to {new_name}")
@@ -323,7 +332,7 @@ class GuiActions:
     def move_gesture(self, new_group: str) -> None:
         """Move the selected gesture to another group."""
         group, name = self._selected_gesture()
-        self._need_db().move_gesture(group, name, new_group)
+        self._need_db().move_gesture(join_key(group, name), join_key(new_group, name))
         self.refresh_tree()
         self.select_gesture(new_group, name)
 
@@ -332,19 +341,22 @@ class GuiActions:
         self.state.gestures.confirm_delete = self._selected_gesture()
 
     def confirm_delete(self) -> None:
-        """ "Yes" in the confirmation: delete the gesture that was asked about."""
+        """The confirmation's "Delete": delete the gesture that was asked about.
+
+        Animations that use it keep a copy of its pose (``detach``), so they play on unchanged.
+        """
         pending = self.state.gestures.confirm_delete
         if pending is None:
             raise DatabaseError("no delete is awaiting confirmation")
         self.state.gestures.confirm_delete = None
-        self._need_db().delete_gesture(*pending)
+        self._need_db().delete_gesture(join_key(*pending), detach=True)
         if self.state.gestures.selected == pending:
             self.state.gestures.selected = None
         self.refresh_tree()
         self._say(f"deleted {pending[0]}/{pending[1]}")
 
     def cancel_delete(self) -> None:
-        """ "No" in the confirmation."""
+        """The confirmation's "Cancel"."""
         self.state.gestures.confirm_delete = None
 
     def _selected_gesture(self) -> tuple[str, str]:
@@ -356,8 +368,6 @@ class GuiActions:
     # ------------------------------------------------------------------ animation
     def new_animation(self, name: str, group: str | None = None) -> None:
         """Start a new, empty animation."""
-        from vhand_live.db.names import check_name
-
         anim = self.state.animation
         anim.name = check_name("animation", name)
         if group is not None:
@@ -374,7 +384,8 @@ class GuiActions:
         """
         from vhand_live.db.records import Keyframe
 
-        pose = self._need_db().gesture(group, name).pose.replace(hand=self.state.pose.hand)
+        gesture = self._need_db().get_gesture(join_key(group, name))
+        pose = gesture.pose.replace(hand=self.state.pose.hand)
         anim = self.state.animation
         index = len(anim.keyframes) if anim.selected is None else anim.selected + 1
         frames = list(anim.keyframes)
@@ -475,13 +486,16 @@ class GuiActions:
             anim.group = group
         if name is not None:
             anim.name = name
-        self._need_db().save_animation(self.edited_animation(), overwrite=True)
+        edited = self.edited_animation()
+        self._need_db().save_animation(
+            edited.group, edited.name, edited.keyframes, hand_size=edited.hand_size, overwrite=True
+        )
         self.refresh_tree()
         self._say(f"saved animation {anim.group}/{anim.name} ({len(anim.keyframes)} keyframes)")
 
     def load_animation(self, group: str, name: str) -> None:
         """Open a stored animation in the editor."""
-        stored = self._need_db().animation(group, name)
+        stored = self._need_db().get_animation(join_key(group, name))
         anim = self.state.animation
         anim.group, anim.name = stored.group, stored.name
         anim.keyframes = list(stored.keyframes)
@@ -501,17 +515,6 @@ class GuiActions:
         """
         rec = self.state.recording
         raise NotImplementedError(rec)
-
-
-def _corrections_of(result: Any) -> dict[str, float]:
-    raw = getattr(result, "corrections_deg", None)
-    if raw is None:
-        return {}
-    if isinstance(raw, dict):
-        return {str(k): float(v) for k, v in raw.items()}
-    if isinstance(raw, (list, tuple)) and raw and isinstance(raw[0], dict):
-        return {str(k): float(v) for k, v in raw[0].items()}
-    return {}
 
 
 __all__ = ["FOCUS_RANGE_DEG", "HAND_SIZE_PRESETS", "GuiActions"]

@@ -1,0 +1,229 @@
+"""``vhand vision``: MediaPipe Hands on a video, an image folder or a camera drives the twin."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+DESCRIPTION = """\
+Run MediaPipe Hands on INPUT (a video file, an image folder, one image, or a camera index such
+as 0) and publish each detected hand as a vhand.observation/1 message (world keypoints, image
+keypoints, the camera K, confidence, handedness) to the daemon's observation endpoint. Start the
+daemon with `vhand serve --source observation`. With --overlay, the corrected pose coming back
+from the daemon (or a local fit with --local-fit) is placed in the camera by PnP and drawn over
+each frame; overlays go next to the input (INPUT_FOLDER/vision-overlay/) or to --out.
+"""
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "vision",
+        help="drive the twin from MediaPipe Hands on a video, image folder or camera",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("input", help="video file, image folder, image file, or camera index (0, 1...)")
+    p.add_argument(
+        "--observe", default=None, help="daemon observation endpoint (default tcp://127.0.0.1:5556)"
+    )
+    p.add_argument(
+        "--poses",
+        default=None,
+        help="daemon pose endpoint for the overlay (default tcp://127.0.0.1:5557)",
+    )
+    p.add_argument(
+        "--hand",
+        choices=("any", "right", "left"),
+        default="any",
+        help="which hand to follow (default: the most confident one)",
+    )
+    p.add_argument(
+        "--mirrored",
+        action="store_true",
+        help="the input is a mirrored selfie view (flipped back before detection)",
+    )
+    cam = p.add_argument_group("camera")
+    cam.add_argument(
+        "--fov",
+        type=float,
+        default=None,
+        help="field of view in degrees when there is no calibration (default 60)",
+    )
+    cam.add_argument(
+        "--fov-axis",
+        choices=("horizontal", "vertical", "diagonal"),
+        default="horizontal",
+        help="which extent --fov spans",
+    )
+    cam.add_argument(
+        "--calibration",
+        type=Path,
+        default=None,
+        help="camera calibration: JSON {K, size, dist} or OpenCV YAML/XML",
+    )
+    cam.add_argument(
+        "--camera-pose",
+        type=Path,
+        default=None,
+        help="JSON file with the camera's 4x4 world_from_camera (OpenCV axes)",
+    )
+    det = p.add_argument_group("detection")
+    det.add_argument(
+        "--static",
+        dest="static_images",
+        action="store_true",
+        default=None,
+        help="detect in every frame on its own (default for image folders)",
+    )
+    det.add_argument(
+        "--track",
+        dest="static_images",
+        action="store_false",
+        help="track the hand between frames (default for video and cameras)",
+    )
+    det.add_argument(
+        "--model-complexity",
+        type=int,
+        choices=(0, 1),
+        default=1,
+        help="MediaPipe landmark model: 0 lite, 1 full (default)",
+    )
+    det.add_argument(
+        "--min-detection",
+        type=float,
+        default=0.5,
+        help="palm detector confidence threshold in [0, 1] (default 0.5)",
+    )
+    out = p.add_argument_group("overlay")
+    out.add_argument(
+        "--overlay",
+        choices=("wireframe", "translucent"),
+        default=None,
+        help="draw the twin over each frame",
+    )
+    out.add_argument(
+        "--output",
+        choices=("images", "video"),
+        default="images",
+        help="write overlays as PNG images or one AVI video (default images)",
+    )
+    out.add_argument("--out", type=Path, default=None, help="overlay folder")
+    out.add_argument(
+        "--side-by-side",
+        action="store_true",
+        help="input with MediaPipe landmarks on the left, the twin on the right",
+    )
+    out.add_argument(
+        "--local-fit",
+        action="store_true",
+        help="fit in this process instead of waiting for the daemon's pose",
+    )
+    out.add_argument(
+        "--wait",
+        type=float,
+        default=1.0,
+        help="seconds to wait for the daemon's corrected pose per frame",
+    )
+    p.add_argument("--fps", type=float, default=30.0, help="nominal rate of an image folder")
+    p.add_argument("--frames", type=int, default=None, help="stop after N frames")
+    p.add_argument("--hand-size", default=None, help="hand size preset of the fitted model")
+    p.add_argument("--json", action="store_true", help="one JSON line per frame, then a summary")
+    p.set_defaults(func=run)
+
+
+def _camera_pose(path: Path) -> Any:
+    import numpy as np
+
+    from vhand_live.errors import ConfigError
+
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"camera pose file {str(path)!r} is not readable JSON: {exc}") from None
+    raw = data.get("world_from_camera") if isinstance(data, dict) else data
+    try:
+        m = np.array(raw, dtype=np.float64)
+    except (TypeError, ValueError):
+        m = np.zeros(0)
+    if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+        raise ConfigError(
+            f"camera pose file {str(path)!r} must hold a 4x4 world_from_camera matrix "
+            "(or a map with that key)"
+        )
+    return m
+
+
+def run(args: argparse.Namespace) -> int:
+    from vhand_live.vision.bridge import BridgeConfig, VisionBridge
+    from vhand_live.vision.intrinsics import DEFAULT_HFOV_DEG
+    from vhand_live.wire import DEFAULT_OBSERVE, DEFAULT_PUB
+
+    config = BridgeConfig(
+        source=args.input,
+        observe=args.observe or DEFAULT_OBSERVE,
+        poses=args.poses or DEFAULT_PUB,
+        hand=args.hand,
+        mirrored=args.mirrored,
+        fov_deg=DEFAULT_HFOV_DEG if args.fov is None else args.fov,
+        fov_axis=args.fov_axis,
+        calibration=args.calibration,
+        world_from_camera=None if args.camera_pose is None else _camera_pose(args.camera_pose),
+        static_images=args.static_images,
+        model_complexity=args.model_complexity,
+        min_detection_confidence=args.min_detection,
+        overlay=args.overlay,
+        output=args.output,
+        out_dir=args.out,
+        side_by_side=args.side_by_side,
+        local_fit=args.local_fit,
+        wait_s=args.wait,
+        fps=args.fps,
+        limit=args.frames,
+        hand_size=args.hand_size,
+    )
+    bridge = VisionBridge(config)
+    errors = []
+    for result in bridge.frames():
+        det = result.detection
+        if not math.isnan(result.reprojection_error_px):
+            errors.append(result.reprojection_error_px)
+        if args.json:
+            print(
+                json.dumps(
+                    {
+                        "frame": result.frame.index,
+                        "name": result.frame.name,
+                        "detected": det is not None,
+                        "seq": result.seq,
+                        "hand": None if det is None else det.hand,
+                        "score": None if det is None else round(det.score, 4),
+                        "posed": result.pose is not None,
+                        "reprojection_px": None
+                        if math.isnan(result.reprojection_error_px)
+                        else round(result.reprojection_error_px, 2),
+                        "ms": {k: round(v * 1000, 2) for k, v in result.timings_s.items()},
+                    }
+                ),
+                flush=True,
+            )
+    summary: dict[str, Any] = {
+        "frames": bridge.frames_seen,
+        "published": bridge.detected,
+        "placed": len(errors),
+        "mean_reprojection_px": round(sum(errors) / len(errors), 2) if errors else None,
+        "overlays": [str(p) for p in bridge.overlay_files],
+    }
+    if args.json:
+        print(json.dumps({"summary": summary}))
+    else:
+        print(
+            f"vhand vision: {summary['frames']} frames, {summary['published']} hands published "
+            f"to {config.observe}, {summary['placed']} placed"
+            + (f" (mean reprojection {summary['mean_reprojection_px']} px)" if errors else "")
+        )
+        if summary["overlays"]:
+            print(f"overlays: {Path(summary['overlays'][0]).parent}")
+    return 0

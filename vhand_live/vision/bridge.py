@@ -1,0 +1,329 @@
+"""The vision bridge loop behind ``vhand vision``: frames -> MediaPipe -> observations -> overlay.
+
+Per frame: un-mirror a selfie frame, detect hands, pick the one to follow, publish its
+``vhand.observation/1`` to the daemon; then, when an overlay is wanted, take the corrected pose
+(the daemon's answer on its pose stream, or an in-process fit with ``local_fit``), place it in
+the vision camera by PnP, draw it over the frame and write the result next to the input.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vhand_live.errors import ConfigError, FitError, VHandError
+from vhand_live.model.pose import HandPose
+from vhand_live.vision.detector import HandDetection, MediaPipeHands, select_hand
+from vhand_live.vision.intrinsics import (
+    DEFAULT_HFOV_DEG,
+    CameraIntrinsics,
+    intrinsics_from_fov,
+    load_calibration,
+)
+from vhand_live.vision.observation import observation_frames
+from vhand_live.vision.overlay import (
+    OVERLAY_STYLES,
+    VISION_COLOR_BGR,
+    OverlayWriter,
+    blend_twin,
+    draw_skeleton,
+    label,
+    side_by_side,
+)
+from vhand_live.vision.placement import place_hand, project, root_keypoints
+from vhand_live.vision.sources import Frame, open_frames
+from vhand_live.wire import DEFAULT_OBSERVE, DEFAULT_PUB
+
+log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
+UInt8Array = NDArray[np.uint8]
+
+
+@dataclass
+class BridgeConfig:
+    """Everything ``vhand vision`` can be told (flags map one to one, see the command's help)."""
+
+    source: str
+    observe: str = DEFAULT_OBSERVE
+    poses: str = DEFAULT_PUB
+    hand: str = "any"
+    mirrored: bool = False
+    fov_deg: float = DEFAULT_HFOV_DEG
+    fov_axis: str = "horizontal"
+    calibration: Path | None = None
+    world_from_camera: FloatArray | None = None
+    static_images: bool | None = None  # default: True for image folders, False for video
+    model_complexity: int = 1
+    min_detection_confidence: float = 0.5
+    overlay: str | None = None  # None, "wireframe" or "translucent"
+    output: str = "images"
+    out_dir: Path | None = None
+    side_by_side: bool = False
+    local_fit: bool = False
+    wait_s: float = 1.0
+    fps: float = 30.0
+    limit: int | None = None
+    hand_size: str | None = None
+    connect_timeout_s: float = 2.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.overlay is not None and self.overlay not in OVERLAY_STYLES:
+            raise ConfigError(
+                f"overlay must be one of {', '.join(OVERLAY_STYLES)}, got {self.overlay!r}"
+            )
+        if self.hand not in ("right", "left", "any"):
+            raise ConfigError(f"hand must be right, left or any, got {self.hand!r}")
+        if self.wait_s < 0:
+            raise ConfigError(f"pose wait must be >= 0 seconds, got {self.wait_s!r}")
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """What happened to one frame.
+
+    Attributes
+    ----------
+    detection : the hand that was published, or None.
+    pose : the corrected pose used for the overlay (daemon's or local fit), or None.
+    camera_from_hand : (4, 4) PnP placement of ``pose`` in the vision camera, or None.
+    reprojection_error_px : RMS of that placement, or NaN.
+    overlay_bgr : the composed overlay image, or None.
+    timings_s : seconds per stage: detect, publish, fit (waiting for or computing the pose),
+        place, overlay.
+    """
+
+    frame: Frame
+    detection: HandDetection | None
+    seq: int | None
+    pose: HandPose | None
+    camera_from_hand: FloatArray | None
+    reprojection_error_px: float
+    overlay_bgr: UInt8Array | None
+    timings_s: dict[str, float]
+
+
+class VisionBridge:
+    """Runs :class:`BridgeConfig` over its source; iterate :meth:`frames` (or call :meth:`run`)."""
+
+    def __init__(self, config: BridgeConfig) -> None:
+        from vhand_live.vision.publisher import ObservationPublisher, PoseSubscriber
+
+        self.config = config
+        self.source = open_frames(config.source, fps=config.fps, limit=config.limit)
+        static = config.static_images
+        if static is None:
+            static = self.source.kind in ("folder", "image")
+        self.detector = MediaPipeHands(
+            model_complexity=config.model_complexity,
+            min_detection_confidence=config.min_detection_confidence,
+            static_images=static,
+        )
+        self._calibration = load_calibration(config.calibration) if config.calibration else None
+        self._intrinsics: CameraIntrinsics | None = None
+        self.publisher = ObservationPublisher(config.observe)
+        self.subscriber = (
+            PoseSubscriber(config.poses)
+            if config.overlay is not None and not config.local_fit
+            else None
+        )
+        self._fitter: Any = None
+        self._renderer: Any = None
+        self._writer: OverlayWriter | None = None
+        self.seq = 0
+        self.detected = 0
+        self.frames_seen = 0
+        self._closed = False
+
+    @property
+    def overlay_files(self) -> list[Path]:
+        """The overlay images or video written so far."""
+        return [] if self._writer is None else list(self._writer.written)
+
+    # ----------------------------------------------------------------------------- per frame
+    def intrinsics_for(self, image_bgr: UInt8Array) -> CameraIntrinsics:
+        """The camera for this frame size (from the calibration, else the field of view)."""
+        h, w = image_bgr.shape[:2]
+        if self._intrinsics is None or self._intrinsics.size != (w, h):
+            if self._calibration is not None:
+                self._intrinsics = self._calibration.scaled_to((w, h))
+            else:
+                self._intrinsics = intrinsics_from_fov(
+                    (w, h), self.config.fov_deg, axis=self.config.fov_axis
+                )
+        return self._intrinsics
+
+    def frames(self) -> Iterator[FrameResult]:
+        """Process the source frame by frame; closes everything when exhausted or abandoned."""
+        if not self.publisher.wait_for_subscriber(self.config.connect_timeout_s):
+            log.warning(
+                "no daemon subscribed at %s yet; observations are dropped until one does "
+                "(start `vhand serve --source observation`)",
+                self.config.observe,
+            )
+        t_wall0 = time.time()
+        try:
+            for frame in self.source.frames:
+                yield self._process(frame, t_wall0)
+        finally:
+            self.close()
+
+    def run(self) -> int:
+        """Process the whole source; returns the number of frames with a published hand."""
+        for _ in self.frames():
+            pass
+        return self.detected
+
+    def _process(self, frame: Frame, t_wall0: float) -> FrameResult:
+        cfg = self.config
+        timings: dict[str, float] = {}
+        self.frames_seen += 1
+        image = frame.image_bgr[:, ::-1].copy() if cfg.mirrored else frame.image_bgr
+        t = time.perf_counter()
+        det = select_hand(self.detector.detect(image), cfg.hand)
+        timings["detect"] = time.perf_counter() - t
+        intr = self.intrinsics_for(image)
+        stamp = t_wall0 + frame.time_s
+        seq: int | None = None
+        t = time.perf_counter()
+        if det is not None:
+            seq = self.seq
+            self.publisher.send(
+                observation_frames(
+                    det, intr, seq=seq, stamp=stamp, world_from_camera=cfg.world_from_camera
+                )
+            )
+            self.seq += 1
+            self.detected += 1
+        timings["publish"] = time.perf_counter() - t
+        pose = None
+        camera_from_hand = None
+        err = float("nan")
+        overlay = None
+        if cfg.overlay is not None:
+            t = time.perf_counter()
+            pose = self._pose_for(det, stamp) if det is not None else None
+            timings["fit"] = time.perf_counter() - t
+            t = time.perf_counter()
+            if pose is not None and det is not None:
+                try:
+                    camera_from_hand, err = place_hand(
+                        root_keypoints(pose, cfg.hand_size),
+                        intr.undistort_px(det.keypoints_px),
+                        intr.K,
+                        confidence=det.confidence,
+                    )
+                except FitError as exc:
+                    log.info("frame %d: no placement: %s", frame.index, exc)
+            timings["place"] = time.perf_counter() - t
+            t = time.perf_counter()
+            overlay = self._compose(image, intr, det, pose, camera_from_hand, err)
+            if cfg.mirrored:
+                overlay = overlay[:, ::-1].copy()
+            self._write(overlay, frame.name)
+            timings["overlay"] = time.perf_counter() - t
+        return FrameResult(frame, det, seq, pose, camera_from_hand, err, overlay, timings)
+
+    def _pose_for(self, det: HandDetection, stamp: float) -> HandPose | None:
+        if self.config.local_fit:
+            fitter = self._get_fitter()
+            try:
+                return fitter.fit(det.keypoints_m, confidence=det.confidence, hand=det.hand).pose
+            except VHandError as exc:
+                log.info("local fit failed: %s", exc)
+                return None
+        assert self.subscriber is not None
+        msg = self.subscriber.wait_for_stamp(stamp, self.config.wait_s)
+        if msg is None:
+            log.info(
+                "no corrected pose from %s within %.1f s", self.config.poses, self.config.wait_s
+            )
+            return None
+        return msg.pose
+
+    def _get_fitter(self) -> Any:
+        if self._fitter is None:
+            import importlib
+
+            try:
+                fit_module = importlib.import_module("vhand_live.constraints.fit")
+            except ImportError as exc:
+                raise ConfigError(f"--local-fit needs vhand_live.constraints.fit: {exc}") from None
+            self._fitter = fit_module.KeypointFitter()
+        return self._fitter
+
+    def _compose(
+        self,
+        image: UInt8Array,
+        intr: CameraIntrinsics,
+        det: HandDetection | None,
+        pose: HandPose | None,
+        camera_from_hand: FloatArray | None,
+        err: float,
+    ) -> UInt8Array:
+        cfg = self.config
+        seen = image if det is None else draw_skeleton(image, det.keypoints_px, VISION_COLOR_BGR)
+        twin_view = image.copy()
+        if pose is not None and camera_from_hand is not None:
+            model = root_keypoints(pose, cfg.hand_size)
+            if cfg.overlay == "translucent":
+                rgb, mask = self._render(pose, intr, camera_from_hand)
+                twin_view = blend_twin(image, rgb, mask)
+            else:
+                twin_view = draw_skeleton(image, project(intr.K, camera_from_hand, model))
+            status = f"twin: reprojection {err:.1f} px"
+        else:
+            status = "no hand" if det is None else "hand seen, no corrected pose"
+        if cfg.side_by_side:
+            return side_by_side(label(seen, "vision"), label(twin_view, status))
+        if det is not None and cfg.overlay == "wireframe":
+            twin_view = draw_skeleton(twin_view, det.keypoints_px, VISION_COLOR_BGR, 1)
+        return label(twin_view, status)
+
+    def _render(
+        self, pose: HandPose, intr: CameraIntrinsics, camera_from_hand: FloatArray
+    ) -> tuple[UInt8Array, NDArray[np.bool_]]:
+        from vhand_live.render import CameraRig, Renderer
+        from vhand_live.render.camera import Camera
+        from vhand_live.vision.alignment import aligned_camera
+        from vhand_live.vision.placement import placed_pose
+
+        wfc = self.config.world_from_camera
+        base = Camera((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, -1.0, 0.0), size=intr.size)
+        cam = aligned_camera(intr.camera_model(wfc), base)
+        if self._renderer is None:
+            self._renderer = Renderer.offscreen(intr.size)
+        world_pose = placed_pose(pose, camera_from_hand, cam.world_from_camera)
+        out = self._renderer.render(world_pose, CameraRig([cam]), cameras=[cam.id])[cam.id]
+        return np.asarray(out.rgb, dtype=np.uint8), np.asarray(out.mask, dtype=bool)
+
+    def _write(self, overlay: UInt8Array, name: str) -> None:
+        cfg = self.config
+        if cfg.out_dir is None and self.source.output_dir is None:
+            return
+        if self._writer is None:
+            out_dir = cfg.out_dir or (self.source.output_dir / "vision-overlay")  # type: ignore[operator]
+            stem = Path(self.source.location).stem or "camera"
+            self._writer = OverlayWriter(out_dir, cfg.output, stem, self.source.fps)
+        self._writer.write(overlay, name)
+
+    def close(self) -> None:
+        """Release MediaPipe, the sockets, the writer and the renderer (safe to call twice)."""
+        if self._closed:
+            return
+        self._closed = True
+        self.detector.close()
+        self.publisher.close()
+        if self.subscriber is not None:
+            self.subscriber.close()
+        if self._writer is not None:
+            self._writer.close()
+        if self._renderer is not None and hasattr(self._renderer, "close"):
+            self._renderer.close()

@@ -120,6 +120,11 @@ class FileSink:
             ) from exc
         self.bytes_written += len(data)
 
+    def remove(self, name: str) -> None:
+        """Delete file ``name`` if it exists (the rest of a frame that failed)."""
+        with contextlib.suppress(FileNotFoundError):
+            self.path_for(name).unlink()
+
     def _write_all(self, fd: int, data: bytes) -> None:
         """The file-write boundary: every byte of a recording passes through here."""
         view = memoryview(data)

@@ -129,6 +129,12 @@ def _utc_now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds").replace("+00:00", "Z")
 
 
+def _hand_size_json(size: str | HandSize | None) -> Any:
+    if isinstance(size, HandSize):
+        return {"length_mm": size.length_mm, "breadth_mm": size.breadth_mm}
+    return size if size is not None else "default"
+
+
 class RecordingWriter:
     """Writes one recording folder (see the module docstring).
 
@@ -200,7 +206,7 @@ class RecordingWriter:
             "fps": fps,
             "prefix": prefix,
             "camera_suffix": self.names.with_suffix,
-            "hand_size": str(hand_size) if hand_size is not None else "default",
+            "hand_size": _hand_size_json(hand_size),
             "source": dict(source or {}),
             "outputs": {"rgb": True, "depth": depth, "masks": masks, "fingers": fingers},
             "depth_encoding": {
@@ -330,7 +336,7 @@ class RecordingWriter:
                     self.stats.failed += 1
                 continue
             try:
-                entry = self._write_frame(job)
+                entry = self._write_frame_or_clean(job)
             except RecordingError as exc:
                 with self._lock:
                     self.stats.failed += 1
@@ -354,7 +360,17 @@ class RecordingWriter:
             if time.monotonic() - self._last_flush >= self._flush_interval_s:
                 self._flush(final=False)
 
-    def _write_frame(self, job: _Job) -> str:
+    def _write_frame_or_clean(self, job: _Job) -> str:
+        """Write a frame; if any of its files fails, remove the ones already written."""
+        written: list[str] = []
+        try:
+            return self._write_frame(job, written)
+        except BaseException:
+            for name in written:
+                self.sink.remove(name)
+            raise
+
+    def _write_frame(self, job: _Job, written: list[str]) -> str:
         """Write every file of one frame; return its manifest entry as JSON text."""
         pose = job.pose[0]
         keypoints_m = self._kin.keypoints(pose)[0]
@@ -374,23 +390,23 @@ class RecordingWriter:
             if out.rgb is None:
                 raise RecordingError(f"frame {job.index}: camera {cam_id} rendered no colour image")
             images[key] = names.image(job.index, cam_id)
-            self.sink.write(images[key], png.encode_rgb(out.rgb))
+            self._put(written, images[key], png.encode_rgb(out.rgb))
             depth_buffer = out.depth_m
             if self.depth:
                 if depth_buffer is None:
                     raise RecordingError(f"frame {job.index}: camera {cam_id} rendered no depth")
                 depth_files[key] = names.image(job.index, cam_id, "depth")
-                self.sink.write(depth_files[key], png.encode_grey(png.depth_to_mm(depth_buffer)))
+                self._put(written, depth_files[key], png.encode_grey(png.depth_to_mm(depth_buffer)))
             if self.masks:
                 if out.mask is None:
                     raise RecordingError(f"frame {job.index}: camera {cam_id} rendered no mask")
                 mask_files[key] = names.image(job.index, cam_id, "mask")
-                self.sink.write(mask_files[key], png.encode_grey(np.asarray(out.mask, np.uint8)))
+                self._put(written, mask_files[key], png.encode_grey(np.asarray(out.mask, np.uint8)))
             if self.fingers:
                 if job.fingers is None or cam_id not in job.fingers:
                     raise RecordingError(f"frame {job.index}: camera {cam_id} has no finger image")
                 finger_files[key] = names.image(job.index, cam_id, "fingers")
-                self.sink.write(finger_files[key], png.encode_rgb(job.fingers[cam_id]))
+                self._put(written, finger_files[key], png.encode_rgb(job.fingers[cam_id]))
             K = np.asarray(cam["K"], np.float64)
             world_from_camera = np.asarray(cam["world_from_camera"], np.float64)
             px, kp_cam = project_opencv(keypoints_m, K, world_from_camera)
@@ -424,7 +440,7 @@ class RecordingWriter:
             **job.extra,
             "cameras": views,
         }
-        self.sink.write(text_name, json.dumps(frame_text, separators=(",", ":")).encode())
+        self._put(written, text_name, json.dumps(frame_text, separators=(",", ":")).encode())
         entry: dict[str, Any] = {
             "index": job.index,
             "time_s": job.time_s,
@@ -441,6 +457,10 @@ class RecordingWriter:
             entry["fingers"] = finger_files
         entry.update(job.extra)
         return json.dumps(entry, separators=(",", ":"))
+
+    def _put(self, written: list[str], name: str, data: bytes) -> None:
+        self.sink.write(name, data)
+        written.append(name)
 
     # ------------------------------------------------------------------ manifest
     def _header_with_frames(self, entries: list[str]) -> str:

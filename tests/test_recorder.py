@@ -1,0 +1,360 @@
+"""Recorder: names and paths, PNG codecs, projections, the writer, full disk, live drops.
+
+These tests feed the writer synthetic render outputs (real arrays, real files); the tests that
+render through real OpenGL are in ``test_recorder_render.py``.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import threading
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from vhand_live.errors import RecordingError
+from vhand_live.model import HandPose, kinematics_for
+from vhand_live.recorder import (
+    FileSink,
+    FrameNames,
+    LiveRecorder,
+    RecordingWriter,
+    check_prefix,
+    load_recording,
+    validate_manifest,
+    validate_recording,
+)
+from vhand_live.recorder.groundtruth import project_opencv, project_opengl, visibility
+from vhand_live.recorder.png import decode, depth_to_mm, encode_grey, encode_rgb
+from vhand_live.recorder.storage import prepare_folder
+from vhand_live.render.camera import Camera, CameraRig
+
+SIZE = (64, 48)
+
+
+def synthetic_outputs(cameras: list[int], value: int = 0) -> dict[int, Any]:
+    """Render outputs with a hand-shaped blob: rgb, depth (0.5 m) and a label mask."""
+    rgb = np.zeros((SIZE[1], SIZE[0], 3), np.uint8)
+    rgb[10:30, 20:40] = (200, 150, 120 + value % 100)
+    depth = np.zeros((SIZE[1], SIZE[0]), np.float32)
+    depth[10:30, 20:40] = 0.5
+    mask = np.zeros((SIZE[1], SIZE[0]), np.uint8)
+    mask[10:30, 20:40] = 4
+    return {c: SimpleNamespace(rgb=rgb, depth_m=depth, mask=mask) for c in cameras}
+
+
+def small_rig() -> CameraRig:
+    return CameraRig.default(size=SIZE)
+
+
+# ------------------------------------------------------------------ names and folders
+@pytest.mark.parametrize(
+    "prefix", ["", "../evil", "a/b", ".hidden", "a.b", "x" * 65, "-dash", "sp ace", "nul\0"]
+)
+def test_unsafe_prefixes_are_refused(prefix: str) -> None:
+    with pytest.raises(RecordingError, match="prefix"):
+        check_prefix(prefix)
+
+
+@given(st.text(min_size=1, max_size=70))
+def test_any_accepted_prefix_names_files_inside_the_folder(prefix: str) -> None:
+    try:
+        names = FrameNames(prefix, [0, 3])
+    except RecordingError:
+        return
+    folder = Path("/rec")
+    for name in (names.image(7, 3), names.image(7, 0, "depth"), names.text(7)):
+        assert (folder / name).resolve().parent == folder
+        assert "/" not in name and not name.startswith(".")
+
+
+def test_camera_suffix_only_with_several_cameras() -> None:
+    assert FrameNames("hand", [3]).image(12, 3) == "hand_000012.png"
+    assert FrameNames("hand", [0, 5]).image(12, 5) == "hand_000012_cam5.png"
+    assert FrameNames("hand", [0, 5]).image(12, 5, "mask") == "hand_000012_cam5_mask.png"
+    assert FrameNames("hand", [0, 5]).text(12) == "hand_000012.json"
+
+
+def test_sink_refuses_names_that_leave_the_folder(tmp_path: Path) -> None:
+    sink = FileSink(tmp_path)
+    for name in ("../x.png", "a/b.png", "..", "", "/etc/passwd"):
+        with pytest.raises(RecordingError):
+            sink.write(name, b"x")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_sink_does_not_follow_a_planted_symlink(tmp_path: Path) -> None:
+    outside = tmp_path / "outside.txt"
+    outside.write_text("keep")
+    rec = tmp_path / "rec"
+    rec.mkdir()
+    (rec / "frame_000000.png").symlink_to(outside)
+    FileSink(rec).write("frame_000000.png", b"new")
+    assert outside.read_text() == "keep"
+    assert (rec / "frame_000000.png").read_bytes() == b"new"
+    assert not (rec / "frame_000000.png").is_symlink()
+
+
+def test_existing_recording_needs_force_and_other_folders_are_refused(tmp_path: Path) -> None:
+    rig = small_rig()
+    rec = tmp_path / "rec"
+    with RecordingWriter(rec, [rig[0]], prefix="a") as w:
+        w.add_frame(0, 0.0, HandPose.rest(), synthetic_outputs([0]))
+    first = sorted(p.name for p in rec.iterdir())
+    with pytest.raises(RecordingError, match="--force"):
+        RecordingWriter(rec, [rig[0]], prefix="b")
+    assert sorted(p.name for p in rec.iterdir()) == first  # untouched
+    with RecordingWriter(rec, [rig[0]], prefix="b", force=True) as w:
+        w.add_frame(0, 0.0, HandPose.rest(), synthetic_outputs([0]))
+    assert sorted(p.name for p in rec.iterdir()) == [
+        "b_000000.json",
+        "b_000000.png",
+        "manifest.json",
+    ]
+
+    other = tmp_path / "photos"
+    other.mkdir()
+    (other / "holiday.png").write_bytes(b"\x89PNG")
+    for force in (False, True):
+        with pytest.raises(RecordingError, match="not empty"):
+            prepare_folder(other, force=force)
+    assert (other / "holiday.png").read_bytes() == b"\x89PNG"
+
+
+# ------------------------------------------------------------------ PNG codecs
+@given(hnp.arrays(np.uint16, hnp.array_shapes(min_dims=2, max_dims=2, max_side=40)))
+def test_grey16_png_round_trips(image: np.ndarray) -> None:
+    assert np.array_equal(decode(encode_grey(image)), image)
+
+
+@given(hnp.arrays(np.uint8, hnp.array_shapes(min_dims=2, max_dims=2, max_side=40)))
+def test_grey8_png_round_trips(image: np.ndarray) -> None:
+    assert np.array_equal(decode(encode_grey(image)), image)
+
+
+@given(hnp.arrays(np.uint8, st.tuples(st.integers(1, 30), st.integers(1, 30), st.just(3))))
+def test_rgb_png_round_trips(image: np.ndarray) -> None:
+    assert np.array_equal(decode(encode_rgb(image)), image)
+
+
+def test_depth_to_mm_rounds_and_marks_background() -> None:
+    depth = np.array([[0.0, np.nan, np.inf, -1.0, 0.4234, 0.0015, 70.0]], np.float32)
+    assert depth_to_mm(depth).tolist() == [[0, 0, 0, 0, 423, 2, 0]]
+
+
+def test_encoders_reject_wrong_shapes() -> None:
+    with pytest.raises(RecordingError, match="uint8"):
+        encode_rgb(np.zeros((4, 4), np.uint8))
+    with pytest.raises(RecordingError, match="uint16"):
+        encode_grey(np.zeros((4, 4), np.float32))  # type: ignore[arg-type]
+
+
+# ------------------------------------------------------------------ projections
+cams = st.builds(
+    lambda pos, fov, w, h: Camera(pos, (0.0, 0.07, 0.0), fov_y_deg=fov, size=(w, h)),
+    hnp.arrays(np.float64, 3, elements=st.floats(-1.0, 1.0)).filter(
+        lambda p: np.linalg.norm(p - (0.0, 0.07, 0.0)) > 0.2 and abs(p[0]) + abs(p[2]) > 0.05
+    ),
+    st.floats(20.0, 90.0),
+    st.integers(32, 1024),
+    st.integers(32, 1024),
+)
+
+
+@given(cams, hnp.arrays(np.float64, (21, 3), elements=st.floats(-0.1, 0.2)))
+def test_opengl_and_opencv_projections_agree(cam: Camera, points: np.ndarray) -> None:
+    px_cv, kp_cam = project_opencv(points, cam.K, cam.world_from_camera)
+    px_gl, depth_gl = project_opengl(points, cam.projection_gl, cam.modelview_gl, cam.size)
+    px_ref, depth_ref = cam.project(points)
+    front = kp_cam[:, 2] > 0.05
+    assert np.allclose(px_cv[front], px_ref[front], atol=1e-6)
+    assert np.allclose(px_gl[front], px_cv[front], atol=1e-6)
+    assert np.allclose(depth_gl, kp_cam[:, 2], atol=1e-9)
+    assert np.allclose(depth_ref, kp_cam[:, 2], atol=1e-9)
+
+
+def test_visibility_bounds_front_and_occlusion() -> None:
+    size = (10, 8)
+    depth_buffer = np.zeros((8, 10), np.float32)
+    depth_buffer[4, 5] = 0.50  # a surface at 0.5 m in front of pixel (5, 4)
+    px = np.array([[5.2, 3.9], [5.0, 4.0], [5.0, 4.0], [-0.6, 2.0], [9.4, 7.4], [1.0, 1.0]])
+    z = np.array([0.51, 0.60, 0.51, 0.5, 0.5, -0.2])
+    vis = visibility(px, z, size, depth_buffer, tolerance_m=0.02)
+    # near the surface, behind it by 10 cm (occluded), just behind, outside, last pixel, behind
+    assert vis.tolist() == [True, False, True, False, True, False]
+    assert visibility(px, z, size).tolist() == [True, True, True, False, True, False]
+
+
+# ------------------------------------------------------------------ the writer
+def test_manifest_lists_frames_with_pose_files_and_matching_keypoints(tmp_path: Path) -> None:
+    rig = small_rig()
+    ids = [0, 4, 7]
+    pose = HandPose.from_angles({"index_mcp_flex": 40.0, "thumb_cmc_abd": 20.0})
+    with RecordingWriter(
+        tmp_path / "rec", [rig[i] for i in ids], prefix="g", fps=10.0, depth=True, masks=True
+    ) as w:
+        for i in range(5):
+            w.add_frame(i, i / 10.0, pose, synthetic_outputs(ids, i))
+    rec = validate_recording(tmp_path / "rec")
+    m = rec.manifest
+    assert m["schema"] == "vhand.recording/1" and m["status"] == "complete"
+    assert validate_manifest(m) == []
+    assert [f["index"] for f in rec.frames] == [0, 1, 2, 3, 4]
+    assert m["stats"]["written"] == 5 and m["stats"]["dropped"] == 0
+    assert {c["id"] for c in m["cameras"]} == set(ids)
+    kp_world = kinematics_for().keypoints(pose)[0]
+    for frame in rec.frames:
+        assert HandPose.from_dict(frame["pose"]).allclose(pose)
+        text = rec.frame_text(frame)
+        assert text["schema"] == "vhand.frame/1"
+        assert np.allclose(text["keypoints_m"], kp_world, atol=1e-6)
+        for view in text["cameras"]:
+            key = str(view["id"])
+            assert view["image"] == frame["images"][key] == f"g_{frame['index']:06d}_cam{key}.png"
+            depth = decode(rec.path(frame["depth"][key]).read_bytes())
+            assert depth.dtype == np.uint16 and depth[20, 30] == 500
+            px_cv, _ = project_opencv(
+                np.array(text["keypoints_m"]),
+                np.array(view["K"]),
+                np.array(view["world_from_camera"]),
+            )
+            px_gl, _ = project_opengl(
+                np.array(text["keypoints_m"]),
+                np.array(view["projection"]),
+                np.array(view["modelview"]),
+                tuple(view["size"]),
+            )
+            saved = np.array(frame["keypoints_px"][key]["uv"])
+            assert np.abs(px_cv - saved).max() < 0.5 and np.abs(px_gl - saved).max() < 0.5
+
+
+def test_frames_may_arrive_out_of_order_and_are_listed_sorted(tmp_path: Path) -> None:
+    rig = small_rig()
+    with RecordingWriter(tmp_path / "r", [rig[0]], workers=3) as w:
+        for i in (4, 0, 2, 1, 3):
+            w.add_frame(i, float(i), HandPose.rest(), synthetic_outputs([0]))
+    assert [f["index"] for f in load_recording(tmp_path / "r").frames] == [0, 1, 2, 3, 4]
+
+
+def test_missing_camera_output_is_refused(tmp_path: Path) -> None:
+    rig = small_rig()
+    with RecordingWriter(tmp_path / "r", [rig[0], rig[1]]) as w:
+        with pytest.raises(RecordingError, match=r"camera\(s\) \[1\]"):
+            w.add_frame(0, 0.0, HandPose.rest(), synthetic_outputs([0]))
+
+
+class FullDiskSink(FileSink):
+    """A sink whose write boundary has ``free_bytes`` of room, then fails with ENOSPC."""
+
+    def __init__(self, folder: Path, free_bytes: int) -> None:
+        super().__init__(folder)
+        self.free_bytes = free_bytes
+
+    def _write_all(self, fd: int, data: bytes) -> None:
+        if len(data) > self.free_bytes:
+            room = max(self.free_bytes, 0)
+            super()._write_all(fd, data[:room])  # a partial write, as a real full disk does
+            self.free_bytes = 0
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self.free_bytes -= len(data)
+        super()._write_all(fd, data)
+
+
+def test_full_disk_stops_with_a_clear_error_and_keeps_earlier_frames(tmp_path: Path) -> None:
+    rig = small_rig()
+    folder = tmp_path / "rec"
+    folder.mkdir()
+    # Enough room for the initial manifest and a few frames, then the disk is full.
+    sink = FullDiskSink(folder, free_bytes=60_000)
+    w = RecordingWriter(
+        folder, [rig[0], rig[2]], prefix="f", depth=True, flush_interval_s=0.0, sink=sink, workers=1
+    )
+    with pytest.raises(RecordingError, match="disk full"):
+        for i in range(200):
+            w.add_frame(i, i / 20.0, HandPose.rest(), synthetic_outputs([0, 2], i))
+        w.close()
+    with pytest.raises(RecordingError, match="disk full"):
+        w.close()
+    rec = validate_recording(folder)  # every listed file exists and decodes
+    assert 0 < len(rec.frames) < 200
+    assert [f["index"] for f in rec.frames] == list(range(len(rec.frames)))
+    # The manifest on disk is the final one ("failed") or, if even that write found the disk
+    # full, the last periodic one: both list only complete frames.
+    assert rec.manifest["status"] in ("failed", "recording")
+    # The failed frame's files are removed; no temp file is left behind. Frames completed after
+    # the last manifest flush may remain on disk, complete, but unlisted.
+    complete = {p.name for p in folder.iterdir()}
+    assert not any(name.endswith(".tmp") for name in complete)
+    last = max(int(p.name.split("_")[1].split(".")[0]) for p in folder.glob("f_*.json"))
+    for cam in (0, 2):
+        for kind in ("", "_depth"):
+            assert f"f_{last:06d}_cam{cam}{kind}.png" in complete
+    assert not list(folder.glob(f"f_{last + 1:06d}*"))
+
+
+class GateSink(FileSink):
+    """A sink that blocks image writes until released: writers that cannot keep up."""
+
+    def __init__(self, folder: Path) -> None:
+        super().__init__(folder)
+        self.gate = threading.Event()
+        self.entered = threading.Event()
+
+    def write(self, name: str, data: bytes) -> None:
+        if name != "manifest.json":
+            self.entered.set()
+            self.gate.wait(timeout=30)
+        super().write(name, data)
+
+
+def test_live_recorder_never_blocks_and_counts_drops(tmp_path: Path) -> None:
+    rig = small_rig()
+    folder = tmp_path / "live"
+    folder.mkdir()
+    sink = GateSink(folder)
+    rec = LiveRecorder(folder, rig, [0, 1], SIZE, "live", queue_size=3, workers=1, sink=sink)
+    assert rec.submit(0, HandPose.rest(), synthetic_outputs([0, 1]))
+    assert sink.entered.wait(timeout=30)  # the writer holds frame 0
+    taken = [True]
+    taken += [rec.submit(i, HandPose.rest(), synthetic_outputs([0, 1], i)) for i in range(1, 20)]
+    # One frame in the writer, three queued: the rest were dropped without waiting.
+    assert taken.count(True) == 4 and rec.stats.dropped == 16
+    sink.gate.set()
+    stats = rec.close()
+    assert stats.written == 4 and stats.dropped == 16
+    manifest = validate_recording(folder).manifest
+    assert manifest["clock"] == "live" and manifest["stats"]["dropped"] == 16
+    assert len(manifest["frames"]) == 4
+
+
+def test_live_recorder_stores_moved_camera_with_the_frame(tmp_path: Path) -> None:
+    rig = small_rig()
+    rec = LiveRecorder(tmp_path / "r", rig, [0], SIZE, "mv")
+    rec.submit(0, HandPose.rest(), synthetic_outputs([0]))
+    rig[0].orbit("y", 30.0)
+    rec.submit(1, HandPose.rest(), synthetic_outputs([0]), moved_cameras=True)
+    rec.close()
+    r = load_recording(tmp_path / "r")
+    first, second = (r.frame_text(f)["cameras"][0] for f in r.frames)
+    assert np.allclose(first["world_from_camera"], r.cameras[0]["world_from_camera"])
+    assert np.allclose(second["world_from_camera"], rig[0].world_from_camera)
+    assert not np.allclose(first["world_from_camera"], second["world_from_camera"])
+
+
+def test_manifest_validation_reports_problems() -> None:
+    assert validate_manifest([]) != []
+    assert any("schema" in p for p in validate_manifest({"schema": "x", "cameras": []}))
+    rig = small_rig()
+    good = {"schema": "vhand.recording/1", "cameras": [rig[0].to_dict()], "frames": []}
+    assert validate_manifest(good) == []
+    bad_frame = {"index": 0, "time_s": 0.0, "pose": {"angles_deg": {}}, "text": "a.json"}
+    problems = validate_manifest({**good, "frames": [bad_frame]})
+    assert any("pose" in p for p in problems) and any("images" in p for p in problems)
+    assert json.loads(json.dumps(good)) == good

@@ -1,0 +1,283 @@
+"""``vhand render``: record a gesture or an animation from the nine-camera rig.
+
+Writes a recording folder (``manifest.json`` of schema ``vhand.recording/1``, one PNG per camera
+and frame, a ``vhand.frame/1`` JSON text file per frame); see :mod:`vhand_live.recorder`. With
+``--out FILE.png``, one camera and one frame, it writes just that image for a quick look.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+_STYLES = ("solid", "lines", "points")
+_LIGHTING = ("phong", "diffuse")
+_COLORS = ("skin", "fingers")
+_EXPORTS = ("freihand", "coco")
+_MAX_FRAMES = 1_000_000
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "render",
+        help="record images, hand configurations and camera matrices",
+        description="Render a gesture or an animation from the camera rig and write a recording "
+        "folder: one PNG per camera and frame, a JSON text file per frame (pose, keypoints in "
+        "world, camera and pixels with visibility, OpenGL and OpenCV matrices) and manifest.json. "
+        "Offline clock: frame i shows t = i / fps, nothing is skipped.",
+    )
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--gesture", metavar="GROUP/NAME", help="a gesture from the database")
+    src.add_argument("--animation", metavar="GROUP/NAME", help="an animation from the database")
+    src.add_argument(
+        "--pose", metavar="FILE", help="a vhand.pose/1 JSON file (a map, or a list of maps)"
+    )
+    p.add_argument("--cameras", default="0", help="camera ids, e.g. 0,3,5 (default 0); 'all'")
+    p.add_argument("--size", default="640x480", help="image size WIDTHxHEIGHT (default 640x480)")
+    p.add_argument("--frames", type=int, default=None, help="number of frames (default: all)")
+    p.add_argument("--fps", type=float, default=20.0, help="frames per second (default 20)")
+    p.add_argument("--speed", type=float, default=1.0, help="animation speed factor (default 1)")
+    p.add_argument("--style", choices=_STYLES, default="solid")
+    p.add_argument("--lighting", choices=_LIGHTING, default="phong")
+    p.add_argument("--colors", choices=_COLORS, default="skin")
+    p.add_argument("--depth", action="store_true", help="also write 16-bit depth PNGs (mm)")
+    p.add_argument("--masks", action="store_true", help="also write part-label mask PNGs")
+    p.add_argument(
+        "--finger-colors",
+        action="store_true",
+        help="also write a finger-coloured image per camera",
+    )
+    p.add_argument("--prefix", default=None, help="file-name prefix (default: from the source)")
+    p.add_argument(
+        "--export",
+        default="",
+        metavar="FORMATS",
+        help="after recording, export to freihand and/or coco (comma list) under OUT/export-*",
+    )
+    p.add_argument("--db", default=None, help="gesture database file (default $VHAND_DB)")
+    p.add_argument("--force", action="store_true", help="replace an existing recording")
+    p.add_argument("--progress", choices=("auto", "always", "never"), default="auto")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.add_argument("--out", required=True, help="recording folder, or FILE.png for one image")
+    p.set_defaults(func=run)
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    from vhand_live.errors import ConfigError
+
+    try:
+        w_text, h_text = text.lower().split("x")
+        w, h = int(w_text), int(h_text)
+    except ValueError:
+        raise ConfigError(f"--size must be WIDTHxHEIGHT, e.g. 640x480, got {text!r}") from None
+    if not (16 <= w <= 8192 and 16 <= h <= 8192):
+        raise ConfigError(f"--size must be between 16x16 and 8192x8192, got {text!r}")
+    return w, h
+
+
+def parse_cameras(text: str, available: list[int]) -> list[int]:
+    from vhand_live.errors import ConfigError
+
+    if text.strip().lower() == "all":
+        return list(available)
+    try:
+        ids = [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise ConfigError(f"--cameras must be ids like 0,3,5 or 'all', got {text!r}") from None
+    if not ids:
+        raise ConfigError("--cameras must name at least one camera")
+    bad = [i for i in ids if i not in available]
+    if bad:
+        raise ConfigError(f"--cameras: no camera {bad}; the rig has {available}")
+    if len(set(ids)) != len(ids):
+        raise ConfigError(f"--cameras lists a camera twice: {text!r}")
+    return ids
+
+
+def _load_pose_file(path: str) -> Any:
+    from vhand_live.errors import ConfigError
+    from vhand_live.model import HandPose
+
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"cannot read pose file {path!r}: {exc.strerror}") from None
+    except ValueError as exc:
+        raise ConfigError(f"pose file {path!r} is not JSON: {exc}") from None
+    items = data if isinstance(data, list) else [data]
+    if not items:
+        raise ConfigError(f"pose file {path!r} holds an empty list")
+    return HandPose.concatenate(HandPose.from_dict(d, partial=True) for d in items)
+
+
+def _source(args: argparse.Namespace, fps: float) -> tuple[Any, Any, str, dict[str, Any], Any]:
+    """(poses, times_s, default prefix, source map, hand size) for the chosen source."""
+    import numpy as np
+
+    from vhand_live.recorder import frame_times
+
+    n = args.frames
+    if args.pose is not None:
+        poses = _load_pose_file(args.pose)
+        total = n if n is not None else len(poses)
+        index = np.minimum(np.arange(total), len(poses) - 1)
+        poses = poses.concatenate(poses[int(i)] for i in index)
+        return poses, frame_times(total, fps), Path(args.pose).stem, {"pose_file": args.pose}, None
+    from vhand_live.db import GestureDB
+
+    with GestureDB.open(args.db) as db:
+        if args.gesture is not None:
+            gesture = db.get_gesture(args.gesture)
+            total = n if n is not None else 1
+            poses = gesture.pose.concatenate([gesture.pose] * total)
+            source = {"gesture": gesture.key}
+            return poses, frame_times(total, fps), gesture.name, source, gesture.hand_size
+        animation = db.get_animation(args.animation)
+    if n is None:
+        times, poses = animation.sample(fps=fps, speed=args.speed)
+    else:
+        # The stopped clock: frame i at t = i / fps of playback; past the end the last pose holds.
+        times = frame_times(n, fps)
+        poses = animation.poses_at(times * args.speed)
+    source = {"animation": animation.key, "speed": args.speed}
+    return poses, times, animation.name, source, animation.hand_size
+
+
+def _safe_prefix(text: str) -> str:
+    import re
+
+    cleaned = re.sub(r"[^A-Za-z0-9_-]+", "-", text).strip("-_") or "frame"
+    return cleaned[:64]
+
+
+class _ProgressBar:
+    """A one-line progress bar on stderr."""
+
+    def __init__(self, enabled: bool, width: int = 30) -> None:
+        self.enabled = enabled
+        self.width = width
+        self.t0 = time.perf_counter()
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        filled = int(self.width * done / max(total, 1))
+        rate = done / max(time.perf_counter() - self.t0, 1e-9)
+        bar = "#" * filled + "." * (self.width - filled)
+        sys.stderr.write(f"\r[{bar}] {done}/{total} frames  {rate:5.1f} frames/s")
+        if done == total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _style(args: argparse.Namespace, colors: str | None = None) -> Any:
+    from vhand_live.render import RenderStyle
+
+    return RenderStyle(mode=args.style, lighting=args.lighting, colors=colors or args.colors)
+
+
+def run(args: argparse.Namespace) -> int:
+    from vhand_live.errors import ConfigError, RecordingError
+    from vhand_live.render.camera import CameraRig
+
+    size = parse_size(args.size)
+    if args.frames is not None and not 1 <= args.frames <= _MAX_FRAMES:
+        raise ConfigError(f"--frames must be in 1..{_MAX_FRAMES}, got {args.frames}")
+    if not (args.fps > 0 and args.fps < 10_000):
+        raise ConfigError(f"--fps must be a positive number below 10000, got {args.fps}")
+    if not args.speed > 0:
+        raise ConfigError(f"--speed must be positive, got {args.speed}")
+    exports = [e.strip() for e in args.export.split(",") if e.strip()]
+    bad = [e for e in exports if e not in _EXPORTS]
+    if bad:
+        raise ConfigError(f"--export must list {' and/or '.join(_EXPORTS)}, got {bad}")
+    rig = CameraRig.default(size=size)
+    cameras = parse_cameras(args.cameras, [c.id for c in rig])
+    poses, times, default_prefix, source, hand_size = _source(args, args.fps)
+    prefix = args.prefix if args.prefix is not None else _safe_prefix(default_prefix)
+    out = Path(args.out)
+    if out.suffix.lower() == ".png":
+        if len(cameras) != 1 or len(poses) != 1:
+            raise ConfigError(
+                "--out FILE.png writes one image: give one camera and one frame, "
+                f"got {len(cameras)} camera(s) and {len(poses)} frame(s); use --out DIR"
+            )
+        return _quick_image(args, out, poses, rig, cameras[0], size)
+
+    from vhand_live.recorder import record_offline
+    from vhand_live.render import Renderer
+
+    show = args.progress == "always" or (args.progress == "auto" and sys.stderr.isatty())
+    progress = _ProgressBar(show)
+    t0 = time.perf_counter()
+    with Renderer.offscreen(size=size) as renderer:
+        stats = record_offline(
+            poses,
+            times,
+            renderer,
+            rig,
+            cameras,
+            out,
+            prefix=prefix,
+            fps=args.fps,
+            style=_style(args),
+            depth=args.depth,
+            masks=args.masks,
+            fingers=args.finger_colors,
+            finger_style=_style(args, "fingers") if args.finger_colors else None,
+            hand_size=hand_size,
+            source=source,
+            force=args.force,
+            progress=progress,
+        )
+    elapsed = time.perf_counter() - t0
+    from vhand_live.recorder.export import export_recording
+
+    exported = {}
+    for fmt in exports:
+        try:
+            exported[fmt] = export_recording(out, fmt, out / f"export-{fmt}", force=args.force)
+        except RecordingError as exc:
+            raise RecordingError(f"recording written, but the {fmt} export failed: {exc}") from exc
+    summary = {
+        "out": str(out.resolve()),
+        "frames": stats.written,
+        "cameras": cameras,
+        "seconds": round(elapsed, 3),
+        "frames_per_s": round(stats.written / max(elapsed, 1e-9), 2),
+        "bytes": stats.bytes_written,
+        "exports": exported,
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(
+            f"wrote {stats.written} frame(s) x {len(cameras)} camera(s) to {summary['out']} "
+            f"({summary['frames_per_s']} frames/s)"
+        )
+    return 0
+
+
+def _quick_image(
+    args: argparse.Namespace, out: Path, poses: Any, rig: Any, camera: int, size: tuple[int, int]
+) -> int:
+    from vhand_live.errors import RecordingError
+    from vhand_live.recorder.png import encode_rgb
+    from vhand_live.recorder.storage import FileSink
+    from vhand_live.render import Renderer
+
+    if out.exists() and not args.force:
+        raise RecordingError(f"{str(out)!r} exists; pass --force to overwrite it")
+    if not out.parent.is_dir():
+        raise RecordingError(f"folder {str(out.parent)!r} does not exist")
+    with Renderer.offscreen(size=size) as renderer:
+        result = renderer.render(
+            poses[0], rig, cameras=[camera], style=_style(args), outputs=("rgb",)
+        )
+    FileSink(out.parent).write(out.name, encode_rgb(result[camera].rgb))
+    print(f"wrote {out}")
+    return 0

@@ -245,9 +245,10 @@ def test_frames_may_arrive_out_of_order_and_are_listed_sorted(tmp_path: Path) ->
 
 def test_missing_camera_output_is_refused(tmp_path: Path) -> None:
     rig = small_rig()
-    with RecordingWriter(tmp_path / "r", [rig[0], rig[1]]) as w:
-        with pytest.raises(RecordingError, match=r"camera\(s\) \[1\]"):
-            w.add_frame(0, 0.0, HandPose.rest(), synthetic_outputs([0]))
+    w = RecordingWriter(tmp_path / "r", [rig[0], rig[1]])
+    with pytest.raises(RecordingError, match=r"camera\(s\) \[1\]"):
+        w.add_frame(0, 0.0, HandPose.rest(), synthetic_outputs([0]))
+    w.close()
 
 
 class FullDiskSink(FileSink):

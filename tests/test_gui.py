@@ -10,21 +10,24 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
+import zmq
 
 from vhand_live.db import GestureDB
-from vhand_live.errors import ConfigError, DatabaseError, PoseError
+from vhand_live.errors import ConfigError, DatabaseError, PoseError, ProtocolError
 from vhand_live.gui.actions import GuiActions
 from vhand_live.gui.app import Layout
 from vhand_live.gui.state import PANELS, GuiState
 from vhand_live.model.dofs import DOF_INDEX, FINGERS
 from vhand_live.model.pose import HandPose
 from vhand_live.render.camera import CameraRig
+from vhand_live.wire import decode_request, encode_pose, encode_reply
 
 _CURL = {"mcp": 80.0, "pip": 95.0, "dip": 60.0}
 BASE_GESTURES = {
@@ -336,3 +339,89 @@ def test_animation_editing_keeps_start_times_ordered(db: GestureDB) -> None:
     actions.tick(1.0)
     assert not actions.state.animation.playing
     assert actions.state.pose.allclose(db.get_gesture("base/fist").pose)
+
+
+# ---------------------------------------------------------------------- attached mode
+@pytest.fixture
+def fake_daemon() -> Iterator[tuple[str, str, zmq.Socket, list[tuple[str, dict]]]]:
+    """A real PUB socket and a REP thread on random loopback ports, speaking the wire format."""
+    ctx = zmq.Context()
+    pub = ctx.socket(zmq.PUB)
+    pub.setsockopt(zmq.LINGER, 0)
+    pub_port = pub.bind_to_random_port("tcp://127.0.0.1")
+    rep = ctx.socket(zmq.REP)
+    rep.setsockopt(zmq.LINGER, 0)
+    rep_port = rep.bind_to_random_port("tcp://127.0.0.1")
+    requests: list[tuple[str, dict]] = []
+    stop = threading.Event()
+
+    def serve() -> None:
+        while not stop.is_set():
+            if not rep.poll(20):
+                continue
+            cmd, fields = decode_request(rep.recv())
+            requests.append((cmd, fields))
+            if cmd == "record_start":
+                rep.send(encode_reply(True, path="/tmp/daemon-rec"))
+            elif cmd == "play" and fields.get("name") == "no/such":
+                rep.send(encode_reply(False, "no gesture or animation no/such"))
+            else:
+                rep.send(encode_reply(True))
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    try:
+        yield f"tcp://127.0.0.1:{pub_port}", f"tcp://127.0.0.1:{rep_port}", pub, requests
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+        rep.close(linger=0)
+        pub.close(linger=0)
+        ctx.term()
+
+
+def test_attached_mode_shows_the_stream_and_sends_commands(fake_daemon: tuple) -> None:
+    from vhand_live.gui.daemon_link import DaemonLink
+
+    pub_endpoint, control_endpoint, pub, requests = fake_daemon
+    link = DaemonLink(pub_endpoint, control_endpoint, timeout_s=2.0)
+    actions = _actions(link=link)
+    try:
+        pose = HandPose.from_angles({"index_pip_flex": 42.0, "index_dip_flex": 28.0})
+        deadline = time.monotonic() + 10.0
+        seq = 0
+        while link.received < 3 and time.monotonic() < deadline:  # slow-joiner: resend
+            seq += 1
+            pub.send_multipart(
+                encode_pose(
+                    pose,
+                    seq=seq,
+                    stamp=time.time(),
+                    source="sim:test",
+                    corrections_deg={"index_dip_flex": -1.5},
+                )
+            )
+            pub.send_multipart([b"pose", b"\xc1 not msgpack"])
+            time.sleep(0.02)
+            link.poll(actions)
+        assert link.received >= 3 and link.dropped >= 1
+        assert actions.state.pose.allclose(pose)
+        assert actions.state.status.corrections == {"index_dip_flex": -1.5}
+        assert "sim:test" in actions.state.status.source
+        assert actions.state.status.rate_hz > 0 and actions.state.status.latency_ms is not None
+        actions.daemon_recording(True)
+        assert "/tmp/daemon-rec" in actions.state.status.recording
+        actions.daemon_snapshot("live", "grab")
+        with pytest.raises(ProtocolError, match="no gesture or animation"):
+            actions.daemon_play("no/such")
+        assert [c for c, _ in requests] == ["record_start", "snapshot", "play"]
+        assert requests[1][1] == {"group": "live", "name": "grab", "overwrite": True}
+        # not following: the stream no longer moves the hand
+        actions.state.follow_stream = False
+        actions.reset_pose()
+        pub.send_multipart(encode_pose(pose, seq=seq + 1, stamp=time.time(), source="sim:test"))
+        time.sleep(0.1)
+        link.poll(actions)
+        assert actions.state.pose.allclose(HandPose.rest())
+    finally:
+        link.close()

@@ -502,6 +502,46 @@ class GuiActions:
         anim.selected = None
         self.stop()
 
+    # ------------------------------------------------------------------ attached mode
+    def _need_link(self) -> Any:
+        if self.link is None:
+            raise ConfigError("not attached to a daemon (start with --attach)")
+        return self.link
+
+    def daemon_command(self, cmd: str, **fields: Any) -> dict[str, Any]:
+        """Send a control command to the attached daemon; the reply map."""
+        reply: dict[str, Any] = self._need_link().request(cmd, **fields)
+        self._say(f"daemon: {cmd} ok")
+        return reply
+
+    def daemon_snapshot(self, group: str, name: str) -> None:
+        """Ask the daemon to store its current pose as ``group/name`` (in its database)."""
+        self.daemon_command("snapshot", group=group, name=name, overwrite=True)
+        if self.db is not None:
+            self.refresh_tree()
+
+    def daemon_play(self, key: str, speed: float = 1.0) -> None:
+        """Make the daemon play a gesture or animation ``GROUP/NAME`` as its source."""
+        self.daemon_command("play", name=key, speed=float(speed))
+
+    def daemon_recording(self, on: bool) -> None:
+        """Start or stop the daemon's live recording (it writes on the daemon's machine)."""
+        if on:
+            reply = self.daemon_command("record_start")
+            self.state.status.recording = f"daemon recording to {reply.get('path', '?')}"
+        else:
+            self.daemon_command("record_stop")
+            self.state.status.recording = "idle"
+
+    def daemon_take(self, on: bool, group: str = "takes", name: str = "take-1") -> None:
+        """Start capturing the daemon's stream as an animation, or stop and store it."""
+        if on:
+            self.daemon_command("take_start", group=group, name=name)
+        else:
+            self.daemon_command("take_stop")
+            if self.db is not None:
+                self.refresh_tree()
+
     # ------------------------------------------------------------------ recording
     def set_record_camera(self, camera: int, on: bool) -> None:
         """Tick or untick a camera in the Recording panel."""

@@ -426,12 +426,39 @@ def draw_menu_bar(actions: GuiActions) -> None:
         if imgui.menu_item("Reset pose", "", False)[0]:
             actions.reset_pose()
         imgui.end_menu()
+    if actions.link is not None and imgui.begin_menu("Daemon"):
+        _daemon_menu(actions)
+        imgui.end_menu()
     if imgui.begin_menu("Panels"):
         for name in PANELS:
             if imgui.menu_item(name, "", actions.state.active_panel == name)[0]:
                 actions.select_panel(name)
         imgui.end_menu()
     imgui.end_main_menu_bar()
+
+
+def _daemon_menu(actions: GuiActions) -> None:
+    state = actions.state
+    clicked, follow = imgui.menu_item("Follow the stream", "", state.follow_stream)
+    if clicked:
+        state.follow_stream = follow
+    browser = state.gestures
+    if imgui.menu_item(f"Snapshot to {browser.save_group}/{browser.save_name}", "", False)[0]:
+        actions.attempt(actions.daemon_snapshot, browser.save_group, browser.save_name)
+    if browser.selected and imgui.menu_item(f"Play {'/'.join(browser.selected)}", "", False)[0]:
+        actions.attempt(actions.daemon_play, "/".join(browser.selected))
+    anim = state.animation
+    if imgui.menu_item(f"Play animation {anim.group}/{anim.name}", "", False)[0]:
+        actions.attempt(actions.daemon_play, f"{anim.group}/{anim.name}", anim.speed)
+    imgui.separator()
+    if imgui.menu_item("Start recording", "", False)[0]:
+        actions.attempt(actions.daemon_recording, True)
+    if imgui.menu_item("Stop recording", "", False)[0]:
+        actions.attempt(actions.daemon_recording, False)
+    if imgui.menu_item("Start take", "", False)[0]:
+        actions.attempt(actions.daemon_take, True)
+    if imgui.menu_item("Stop take", "", False)[0]:
+        actions.attempt(actions.daemon_take, False)
 
 
 def draw_status_bar(actions: GuiActions, frame_ms: float) -> None:

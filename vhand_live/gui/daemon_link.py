@@ -1,0 +1,130 @@
+"""Attached mode: the GUI shows a running daemon's pose stream and sends it control commands.
+
+The link subscribes to the daemon's ``vhand.pose/1`` PUB stream and talks to its control REP
+endpoint through :class:`~vhand_live.daemon.control.ControlClient`. It is polled once per GUI
+frame, never blocks the frame on the stream, and keeps the newest pose of the frame only: the
+GUI shows a live hand, not a backlog. Bad messages are counted, logged (rate-limited) and
+dropped.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import TYPE_CHECKING, Any
+
+import zmq
+
+from vhand_live.errors import ProtocolError
+from vhand_live.wire import DEFAULT_CONTROL, DEFAULT_PUB, POSE_TOPIC, PoseMessage, decode_pose
+
+if TYPE_CHECKING:
+    from vhand_live.gui.actions import GuiActions
+
+log = logging.getLogger(__name__)
+
+# Messages read per frame at most: at 60 frames/s this drains a 6 kHz stream.
+MAX_MESSAGES_PER_POLL = 100
+RATE_SMOOTHING = 0.1  # weight of the newest interval in the rate estimate
+LOG_INTERVAL_S = 5.0
+
+
+class DaemonLink:
+    """The SUB stream and the control client of one daemon.
+
+    Parameters
+    ----------
+    pub : the daemon's pose PUB endpoint.
+    control : its control REP endpoint.
+    timeout_s : how long a control command may take before it fails.
+    """
+
+    def __init__(
+        self,
+        pub: str = DEFAULT_PUB,
+        control: str = DEFAULT_CONTROL,
+        *,
+        timeout_s: float = 2.0,
+    ) -> None:
+        from vhand_live.daemon.control import ControlClient
+
+        self.pub = pub
+        self._ctx: zmq.Context[zmq.Socket[bytes]] = zmq.Context()
+        self._sub: zmq.Socket[bytes] = self._ctx.socket(zmq.SUB)
+        self._sub.setsockopt(zmq.LINGER, 0)
+        self._sub.setsockopt(zmq.RCVHWM, 1000)
+        self._sub.setsockopt(zmq.SUBSCRIBE, POSE_TOPIC)
+        self._sub.connect(pub)
+        self.control = ControlClient(control, timeout_s=timeout_s, context=self._ctx)
+        self.received = 0
+        self.dropped = 0
+        self.last: PoseMessage | None = None
+        self.rate_hz = 0.0
+        self._last_arrival: float | None = None
+        self._last_log = 0.0
+
+    def poll(self, actions: GuiActions) -> int:
+        """Read what arrived since the last frame; show the newest pose. Returns messages read."""
+        newest: PoseMessage | None = None
+        count = 0
+        while count < MAX_MESSAGES_PER_POLL:
+            try:
+                frames = self._sub.recv_multipart(zmq.NOBLOCK)
+            except zmq.Again:
+                break
+            count += 1
+            try:
+                message = decode_pose(frames)
+            except ProtocolError as exc:
+                self.dropped += 1
+                self._log_bad(exc)
+                continue
+            self.received += 1
+            self._count_arrival(time.perf_counter())
+            newest = message
+        if newest is not None:
+            self._show(actions, newest)
+        return count
+
+    def _count_arrival(self, now: float) -> None:
+        if self._last_arrival is not None:
+            interval = now - self._last_arrival
+            if interval > 0:
+                rate = 1.0 / interval
+                self.rate_hz = (
+                    rate
+                    if self.rate_hz == 0.0
+                    else (1 - RATE_SMOOTHING) * self.rate_hz + RATE_SMOOTHING * rate
+                )
+        self._last_arrival = now
+
+    def _show(self, actions: GuiActions, message: PoseMessage) -> None:
+        self.last = message
+        state = actions.state
+        status = state.status
+        status.source = f"daemon {self.pub} ({message.source or 'unnamed source'})"
+        status.rate_hz = self.rate_hz
+        # Both stamps are the daemon's Unix-epoch clock (vhand.pose/1).
+        status.latency_ms = max(time.time() - message.published, 0.0) * 1000.0
+        if state.follow_stream and not state.animation.playing:
+            state.pose = message.pose
+            status.corrections = dict(message.corrections_deg)
+
+    def _log_bad(self, exc: Exception) -> None:
+        now = time.monotonic()
+        if now - self._last_log >= LOG_INTERVAL_S:
+            self._last_log = now
+            log.warning("dropped a bad pose message (%d so far): %s", self.dropped, exc)
+
+    def request(self, cmd: str, **fields: Any) -> dict[str, Any]:
+        """Send a control command; raises :class:`ProtocolError` when the daemon refuses it."""
+        reply = self.control.request(cmd, **fields)
+        if not reply.get("ok"):
+            raise ProtocolError(f"daemon refused {cmd}: {reply.get('error', 'no reason given')}")
+        return reply
+
+    def close(self) -> None:
+        """Close both sockets and the context."""
+        self._sub.close(linger=0)
+        self.control.close()
+        self._ctx.term()

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -425,3 +426,48 @@ def test_attached_mode_shows_the_stream_and_sends_commands(fake_daemon: tuple) -
         assert actions.state.pose.allclose(HandPose.rest())
     finally:
         link.close()
+
+
+# ---------------------------------------------------------------------- the command
+def test_vhand_gui_command_opens_the_window_and_saves_a_screenshot(
+    xvfb: str, tmp_path: Path
+) -> None:
+    shot = tmp_path / "gui.png"
+    env = dict(os.environ, DISPLAY=xvfb)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "vhand_live.cli",
+            "gui",
+            "--db",
+            str(tmp_path / "g.db"),
+            "--seconds",
+            "1",
+            "--panel",
+            "viewing",
+            "--screenshot",
+            str(shot),
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=100,
+    )
+    assert result.returncode == 0, result.stderr
+    from PIL import Image
+
+    image = np.asarray(Image.open(shot).convert("RGB"))
+    assert image.shape == (800, 1280, 3)
+    assert _non_blank(image)
+
+
+def test_vhand_gui_rejects_bad_options_with_one_line(tmp_path: Path) -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "vhand_live.cli", "gui", "--size", "12"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 2
+    assert "--size must be WIDTHxHEIGHT" in result.stderr.strip().splitlines()[-1]

@@ -1,0 +1,108 @@
+"""``vhand gui``: the interactive twin, the paper's control panels in a live window."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+_PANEL_NAMES = ("viewing", "thumb", "finger", "wrist", "gestures", "animation", "recording")
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "gui",
+        help="the interactive twin: display areas and control panels in a window",
+        description="Open the vHand user interface: five display areas over the nine-camera "
+        "rig, the Viewing, Thumb/Finger/Wrist control, Gestures, Animation and Recording panels, "
+        "the Hand menu and a status bar. Standalone it edits the hand itself; with --attach it "
+        "shows a running daemon's pose stream and sends it control commands.",
+    )
+    p.add_argument(
+        "--db",
+        default=None,
+        metavar="FILE",
+        help="gesture database (default: $VHAND_DB or the user data dir)",
+    )
+    p.add_argument("--attach", action="store_true", help="attach to a running `vhand serve`")
+    p.add_argument(
+        "--pub",
+        default=None,
+        metavar="ENDPOINT",
+        help="daemon pose stream (default tcp://127.0.0.1:5557)",
+    )
+    p.add_argument(
+        "--control",
+        default=None,
+        metavar="ENDPOINT",
+        help="daemon control endpoint (default tcp://127.0.0.1:5558)",
+    )
+    p.add_argument(
+        "--size", default="1280x800", metavar="WxH", help="window size (default 1280x800)"
+    )
+    p.add_argument("--hand", choices=("right", "left"), default="right")
+    p.add_argument(
+        "--hand-size", default=None, metavar="PRESET", help="e.g. female-p50 (default male-p50)"
+    )
+    p.add_argument(
+        "--no-constraints", action="store_true", help="start with the hand constraints off"
+    )
+    p.add_argument("--panel", choices=_PANEL_NAMES, default="finger", help="panel shown first")
+    p.add_argument("--seconds", type=float, default=None, help="close after N seconds")
+    p.add_argument(
+        "--screenshot",
+        default=None,
+        metavar="FILE.png",
+        help="save the last frame as a PNG on exit",
+    )
+    p.set_defaults(func=run)
+
+
+def _window_size(text: str) -> tuple[int, int]:
+    from vhand_live.errors import ConfigError
+
+    try:
+        w_text, h_text = text.lower().split("x")
+        w, h = int(w_text), int(h_text)
+    except ValueError:
+        raise ConfigError(f"--size must be WIDTHxHEIGHT, e.g. 1280x800, got {text!r}") from None
+    if not (640 <= w <= 8192 and 480 <= h <= 8192):
+        raise ConfigError(f"--size must be between 640x480 and 8192x8192, got {text!r}")
+    return w, h
+
+
+def run(args: argparse.Namespace) -> int:
+    from vhand_live.db import GestureDB
+    from vhand_live.errors import ConfigError
+    from vhand_live.gui import GuiActions, GuiApp, GuiState
+    from vhand_live.gui.state import PANELS
+    from vhand_live.model import HandPose
+    from vhand_live.render.camera import CameraRig
+    from vhand_live.wire import DEFAULT_CONTROL, DEFAULT_PUB
+
+    size = _window_size(args.size)
+    if (args.pub or args.control) and not args.attach:
+        raise ConfigError("--pub and --control only apply with --attach")
+    state = GuiState(pose=HandPose.rest(hand=args.hand))
+    state.hand.constraints_on = not args.no_constraints
+    link = None
+    if args.attach:
+        from vhand_live.gui.daemon_link import DaemonLink
+
+        link = DaemonLink(args.pub or DEFAULT_PUB, args.control or DEFAULT_CONTROL)
+    db = GestureDB.open(args.db)
+    try:
+        actions = GuiActions(state, CameraRig.default(), db=db, link=link)
+        if args.hand_size is not None:
+            actions.set_hand_size_preset(args.hand_size)
+        actions.select_panel(next(p for p in PANELS if p.lower().startswith(args.panel)))
+        with GuiApp(actions, size=size) as app:
+            app.run(args.seconds)
+            if args.screenshot:
+                from PIL import Image
+
+                Image.fromarray(app.screenshot()).save(args.screenshot)
+    finally:
+        db.close()
+        if link is not None:
+            link.close()
+    return 0

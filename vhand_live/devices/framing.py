@@ -1,0 +1,258 @@
+"""Framing: cut a byte stream into candidate frames, independent of any transport.
+
+Framers are pure: ``feed(data, t_s)`` takes whatever bytes a transport delivered (any split,
+any garbage) and returns the complete frames found so far, each stamped with the time of the
+chunk that held its first byte. They never raise on input; they bound their buffers, and they
+count what they had to throw away:
+
+- ``bad_frames``: a delimited unit that cannot be a frame (overlong line, wrong length, bad
+  checksum);
+- ``resyncs``: bytes skipped to find the start of the next frame (garbage between frames).
+
+Decoding a frame's content into channels is the drivers' job (:mod:`vhand_live.devices`).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """One candidate frame: its bytes (without delimiters) and the time of its first byte."""
+
+    t_s: float
+    data: bytes
+
+
+class Framer(ABC):
+    """Common counters and the ``feed`` contract of every framer."""
+
+    def __init__(self) -> None:
+        self.bad_frames = 0
+        self.resyncs = 0
+
+    @abstractmethod
+    def feed(self, data: bytes, t_s: float) -> list[Frame]:
+        """Consume ``data`` (arrived at ``t_s``) and return the frames it completed."""
+
+    @abstractmethod
+    def reset(self) -> None:
+        """Forget any partial frame (after a reconnect)."""
+
+
+class LineFramer(Framer):
+    """Lines terminated by ``\\n`` (a trailing ``\\r`` is dropped), at most ``max_len`` bytes.
+
+    An overlong line is discarded up to its terminator and counted as one bad frame; empty
+    lines are ignored. ``keep_empty=True`` returns empty lines too (a host's bare reply).
+    """
+
+    def __init__(self, max_len: int = 256, *, keep_empty: bool = False) -> None:
+        super().__init__()
+        self.max_len = max_len
+        self.keep_empty = keep_empty
+        self._buf = bytearray()
+        self._start_t = 0.0
+        self._discarding = False
+
+    def reset(self) -> None:
+        self._buf.clear()
+        self._discarding = False
+
+    def feed(self, data: bytes, t_s: float) -> list[Frame]:
+        out: list[Frame] = []
+        pos = 0
+        n = len(data)
+        while pos < n:
+            nl = data.find(b"\n", pos)
+            end = n if nl < 0 else nl
+            piece = data[pos:end]
+            if self._discarding:
+                pass
+            else:
+                if not self._buf:
+                    self._start_t = t_s
+                self._buf += piece
+                if len(self._buf) > self.max_len:
+                    # Overlong: drop it now (bounded memory) and skip to the next terminator.
+                    self.bad_frames += 1
+                    self._buf.clear()
+                    self._discarding = True
+            if nl < 0:
+                break
+            if self._discarding:
+                self._discarding = False
+            else:
+                line = bytes(self._buf)
+                self._buf.clear()
+                if line.endswith(b"\r"):
+                    line = line[:-1]
+                if line or self.keep_empty:
+                    out.append(Frame(self._start_t, line))
+            pos = nl + 1
+        return out
+
+
+class TerminatedPacketFramer(Framer):
+    """Packets that end with a terminator byte and start with one of ``headers``.
+
+    Used for the CyberGlove (``'S'``/``'G'`` ... ``0x00``). ``valid_lengths`` lists the lengths
+    (header included, terminator excluded) a packet may have; within one terminated unit the
+    packet is its *last* ``L`` bytes, so garbage or a truncated packet before it is skipped and
+    counted as a resync. Short units that ``accept_short`` approves (error replies, command
+    echoes) are passed through unchanged for the driver to interpret.
+    """
+
+    def __init__(
+        self,
+        headers: bytes,
+        valid_lengths: tuple[int, ...],
+        *,
+        terminator: int = 0x00,
+        accept_short: Callable[[bytes], bool] | None = None,
+    ) -> None:
+        super().__init__()
+        self.headers = headers
+        self.valid_lengths = tuple(sorted(valid_lengths, reverse=True))
+        self.terminator = terminator
+        self.accept_short = accept_short
+        self.max_len = max(valid_lengths) * 4
+        self._buf = bytearray()
+        self._start_t = 0.0
+        self._discarding = False
+
+    def reset(self) -> None:
+        self._buf.clear()
+        self._discarding = False
+
+    def feed(self, data: bytes, t_s: float) -> list[Frame]:
+        out: list[Frame] = []
+        term = bytes([self.terminator])
+        pos = 0
+        n = len(data)
+        while pos < n:
+            end_idx = data.find(term, pos)
+            end = n if end_idx < 0 else end_idx
+            if not self._discarding:
+                if not self._buf:
+                    self._start_t = t_s
+                self._buf += data[pos:end]
+                if len(self._buf) > self.max_len:
+                    self.bad_frames += 1
+                    self._buf.clear()
+                    self._discarding = True
+            if end_idx < 0:
+                break
+            if self._discarding:
+                self._discarding = False
+            else:
+                unit = bytes(self._buf)
+                self._buf.clear()
+                frame = self._cut(unit)
+                if frame is not None:
+                    out.append(Frame(self._start_t, frame))
+            pos = end_idx + 1
+        return out
+
+    def _cut(self, unit: bytes) -> bytes | None:
+        if not unit:
+            return None
+        for length in self.valid_lengths:
+            if len(unit) >= length and unit[len(unit) - length] in self.headers:
+                if len(unit) > length:
+                    self.resyncs += 1
+                return unit[len(unit) - length :]
+        if self.accept_short is not None and self.accept_short(unit):
+            return unit
+        self.bad_frames += 1
+        return None
+
+
+class FixedPacketFramer(Framer):
+    """Fixed-length packets that start with ``header`` and pass ``check`` (e.g. a checksum).
+
+    Bytes before a header are skipped (one resync per skipped run); a header whose packet fails
+    ``check`` is counted as a bad frame and the search restarts one byte later, so a header
+    value occurring inside data cannot lock the framer onto a wrong phase. ``optional_trailer``
+    is a byte some units append after each packet; it is skipped silently.
+    """
+
+    def __init__(
+        self,
+        header: bytes,
+        length: int,
+        check: Callable[[bytes], bool] | None = None,
+        *,
+        optional_trailer: bytes = b"",
+    ) -> None:
+        super().__init__()
+        if not header or length < len(header):
+            raise ValueError(f"need a header and length >= {len(header)}, got {length}")
+        self.header = header
+        self.length = length
+        self.check = check
+        self.optional_trailer = optional_trailer
+        self._buf = bytearray()
+        self._times: list[tuple[int, float]] = []  # (buffer offset where a chunk starts, t)
+
+    def reset(self) -> None:
+        self._buf.clear()
+        self._times.clear()
+
+    def _time_at(self, offset: int) -> float:
+        t = self._times[0][1] if self._times else 0.0
+        for start, ts in self._times:
+            if start > offset:
+                break
+            t = ts
+        return t
+
+    def _consume(self, count: int) -> None:
+        del self._buf[:count]
+        shifted = [(s - count, t) for s, t in self._times]
+        # Keep the last chunk that starts at or before the new offset 0.
+        keep = [(s, t) for s, t in shifted if s > 0]
+        before = [(0, t) for s, t in shifted if s <= 0]
+        self._times = before[-1:] + keep
+
+    def feed(self, data: bytes, t_s: float) -> list[Frame]:
+        out: list[Frame] = []
+        if data:
+            self._times.append((len(self._buf), t_s))
+            self._buf += data
+        skipping = False
+        while True:
+            if self.optional_trailer and self._buf.startswith(self.optional_trailer):
+                self._consume(len(self.optional_trailer))
+                continue
+            idx = self._buf.find(self.header)
+            if idx < 0:
+                # Keep a possible partial header at the end; drop the rest.
+                keep = len(self.header) - 1
+                drop = max(0, len(self._buf) - keep)
+                if drop:
+                    if not skipping:
+                        self.resyncs += 1
+                    self._consume(drop)
+                break
+            if idx > 0:
+                if not skipping:
+                    self.resyncs += 1
+                    skipping = True
+                self._consume(idx)
+                continue
+            if len(self._buf) < self.length:
+                break
+            packet = bytes(self._buf[: self.length])
+            if self.check is None or self.check(packet):
+                out.append(Frame(self._time_at(0), packet))
+                self._consume(self.length)
+                skipping = False
+            else:
+                self.bad_frames += 1
+                skipping = True
+                self._consume(1)
+        return out

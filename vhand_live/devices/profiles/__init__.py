@@ -1,0 +1,1 @@
+"""Built-in HID glove profiles (TOML files; see vhand_live.devices.hid)."""

@@ -1,0 +1,12 @@
+"""Simulated gloves that speak the real wire formats through real transports.
+
+- :class:`SimulatedGlove`: LucidGloves, CyberGlove and 5DT firmware behind a pseudo-terminal,
+  driven by any pose source, with fault injection (used by the tests and by ``vhand demo``).
+- :mod:`vhand_live.devices.sim.fakehid`: a stand-in for the ``hid`` module (hidapi) whose
+  devices produce the input reports of an HID profile.
+"""
+
+from vhand_live.devices.sim.glove import FAULTS, SimulatedGlove, pose_angles
+from vhand_live.devices.sim.pty import PtyPort
+
+__all__ = ["FAULTS", "PtyPort", "SimulatedGlove", "pose_angles"]

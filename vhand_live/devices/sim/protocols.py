@@ -1,0 +1,235 @@
+"""Glove-side wire behaviour of the simulated gloves: what each firmware sends and answers.
+
+A protocol turns joint angles into the exact bytes of its format (through the sensor models of
+:mod:`vhand_live.devices.sim.sensors`), answers host commands, and makes realistic faults.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+import vhand_live.devices.cyberglove as cg
+import vhand_live.devices.fivedt as fivedt
+import vhand_live.devices.lucidgloves as lg
+from vhand_live.devices.sim import sensors
+from vhand_live.errors import ConfigError
+
+FloatArray = NDArray[np.float64]
+AnglesNow = Callable[[], FloatArray]
+
+
+class SimProtocol:
+    """Base: a streaming glove that ignores the host."""
+
+    default_rate_hz = 100.0
+    lockstep = False
+
+    def __init__(self) -> None:
+        self.streaming = True
+        self.host_lines: list[bytes] = []
+
+    def encode(self, angles_deg: FloatArray) -> bytes:
+        """The bytes of one sample for a pose ``(24,)``."""
+        raise NotImplementedError
+
+    def on_host(self, data: bytes, angles_now: AnglesNow) -> tuple[bytes, int]:
+        """React to host bytes: (bytes to send at once, number of host lines completed)."""
+        return b"", 0
+
+    def garbage(self, rng: random.Random) -> bytes:
+        """Line noise: bytes that are no valid frame (ending where the format resyncs)."""
+        return bytes(rng.randrange(0x80, 0x100) for _ in range(rng.randrange(5, 40)))
+
+    def truncated(self, frame: bytes) -> bytes:
+        """A frame cut short (the rest lost), without its terminator."""
+        return frame[: max(1, len(frame) // 2)]
+
+
+class LucidGlovesSim(SimProtocol):
+    """LucidGloves firmware: one alpha (or legacy) line per loop, lock-step with the host."""
+
+    default_rate_hz = 200.0
+
+    def __init__(
+        self,
+        *,
+        analog_max: int = 4095,
+        encoding: str = "alpha",
+        per_joint: bool = True,
+        splay: bool = True,
+        lockstep: bool = True,
+    ) -> None:
+        super().__init__()
+        if encoding not in ("alpha", "legacy"):
+            raise ConfigError(f"encoding must be 'alpha' or 'legacy', got {encoding!r}")
+        self.analog_max = analog_max
+        self.encoding = encoding
+        self.per_joint = per_joint
+        self.splay = splay
+        self.lockstep = lockstep
+        self.force_feedback: dict[str, int] | None = None
+        self._host_buf = bytearray()
+
+    def counts(self, angles_deg: FloatArray) -> dict[str, object]:
+        """The integer readings for a pose (curls, joints, splay, trigger, flags)."""
+        m = self.analog_max
+        v = sensors.lucidgloves_values(angles_deg)
+        curls = [round(float(x) * m) for x in v["curls"]]
+        joints = [[round(float(x) * m) for x in j] for j in v["joints"]]
+        splay = [round(float(x) * m) for x in v["splay"]]
+        half = m // 2
+        index = curls[1]
+        # Firmware gestures (glove_protocols.md section 1): trigger = index > max/2,
+        # grab = mean(index..pinky) > max/2, pinch = mean(thumb, index) > max/2;
+        # P = (index - max/2) * 2, which reaches max + 1.
+        flags = {
+            "trigger_button": index > half,
+            "grab": sum(curls[1:]) / 4 > half,
+            "pinch": (curls[0] + curls[1]) / 2 > half,
+        }
+        trigger = max(0, (index - half) * 2)
+        return {"curls": curls, "joints": joints, "splay": splay, "trigger": trigger,
+                "flags": flags, "joystick": (half, half)}  # fmt: skip
+
+    def encode(self, angles_deg: FloatArray) -> bytes:
+        c = self.counts(angles_deg)
+        if self.encoding == "legacy":
+            return lg.format_legacy(c["curls"], c["joystick"], c["flags"])  # type: ignore[arg-type]
+        return lg.format_alpha(
+            c["curls"],  # type: ignore[arg-type]
+            joints=c["joints"] if self.per_joint else None,  # type: ignore[arg-type]
+            splay=c["splay"] if self.splay else None,  # type: ignore[arg-type]
+            joystick=c["joystick"],  # type: ignore[arg-type]
+            trigger=c["trigger"],  # type: ignore[arg-type]
+            flags=c["flags"],  # type: ignore[arg-type]
+        )
+
+    def on_host(self, data: bytes, angles_now: AnglesNow) -> tuple[bytes, int]:
+        self._host_buf += data
+        lines = 0
+        while (nl := self._host_buf.find(b"\n")) >= 0:
+            line = bytes(self._host_buf[:nl])
+            del self._host_buf[: nl + 1]
+            lines += 1
+            if line.strip():
+                self.host_lines.append(line)
+                ff = lg.parse_host_line(line)
+                if ff is not None:
+                    self.force_feedback = ff
+        if len(self._host_buf) > 1024:
+            self._host_buf.clear()
+        return b"", lines
+
+    def garbage(self, rng: random.Random) -> bytes:
+        noise = bytes(rng.choice(b"#$%@!?\x7f\x1b~QRSTUVWXYZ") for _ in range(rng.randrange(4, 30)))
+        return noise + b"\n"
+
+
+class CyberGloveSim(SimProtocol):
+    """CyberGlove: answers ``G`` with one sample, streams after ``S`` until ``^C``."""
+
+    default_rate_hz = 100.0
+
+    def __init__(self, *, sensors: int = 22, status: bool = True) -> None:
+        super().__init__()
+        if sensors not in (18, 22):
+            raise ConfigError(f"CyberGlove has 18 or 22 sensors, got {sensors}")
+        self.sensors = sensors
+        self.status = status
+        self.streaming = False
+        self.wrist_switch = False
+
+    def _body(self, angles_deg: FloatArray) -> bytes:
+        u = sensors.cyberglove_values(angles_deg, self.sensors)
+        return cg.format_sensor_bytes(u)
+
+    def _frame(self, header: bytes, angles_deg: FloatArray) -> bytes:
+        status = None
+        if self.status:
+            status = cg.STATUS_PLUGGED | (cg.STATUS_WRIST_SWITCH if self.wrist_switch else 0)
+        return cg.format_frame(header, self._body(angles_deg), status=status)
+
+    def encode(self, angles_deg: FloatArray) -> bytes:
+        return self._frame(b"S", angles_deg)
+
+    def on_host(self, data: bytes, angles_now: AnglesNow) -> tuple[bytes, int]:
+        out = bytearray()
+        i = 0
+        while i < len(data):
+            c = data[i : i + 1]
+            if c == b"G":
+                out += self._frame(b"G", angles_now())
+            elif c == b"S":
+                self.streaming = True
+            elif c == b"\x03":  # ^C stops the stream
+                self.streaming = False
+            elif c == b"?" and data[i + 1 : i + 2] == b"S":
+                out += b"?S" + bytes([self.sensors]) + b"\x00"
+                i += 1
+            i += 1
+            self.host_lines.append(c)
+        return bytes(out), 0
+
+    def error_reply(self, kind: str = "g") -> bytes:
+        """The ``e g`` (glove unplugged) or ``e s`` (sample error) reply."""
+        return b"Se" + kind.encode() + b"\x00"
+
+    def garbage(self, rng: random.Random) -> bytes:
+        return bytes(rng.randrange(0x60, 0x100) for _ in range(rng.randrange(3, 12))) + b"\x00"
+
+
+class FiveDTSim(SimProtocol):
+    """5DT gloves: Glove 5 (commands ``A``/``G``/``C``/``D``), Glove 16 and Ultra (streaming)."""
+
+    def __init__(self, *, variant: str = "glove5", trailer: bool = False) -> None:
+        super().__init__()
+        if variant not in ("glove5", "glove16", "ultra"):
+            raise ConfigError(f"5DT variant must be glove5, glove16 or ultra, got {variant!r}")
+        self.variant = variant
+        self.trailer = trailer
+        self.streaming = variant != "glove5"
+        self.default_rate_hz = 75.0 if variant == "ultra" else 100.0
+
+    def encode(self, angles_deg: FloatArray) -> bytes:
+        if self.variant == "glove5":
+            u = sensors.fivedt5_values(angles_deg)
+            packet = fivedt.format_glove5([round(float(x) * 255) for x in u])
+            return packet + (b"\x55" if self.trailer else b"")
+        u = sensors.fivedt16_values(angles_deg)
+        values = [round(float(x) * 4095) for x in u]
+        if self.variant == "glove16":
+            return fivedt.format_glove16(values)
+        return fivedt.format_ultra(values)
+
+    def on_host(self, data: bytes, angles_now: AnglesNow) -> tuple[bytes, int]:
+        out = bytearray()
+        if self.variant != "glove5":
+            return b"", 0
+        for c in data:
+            if c == ord("A"):
+                out += b"\x55"
+            elif c == ord("G"):
+                out += fivedt.format_glove5_info(right_hand=True, pitch_roll=True)
+            elif c == ord("C"):
+                out += self.encode(angles_now())
+            elif c == ord("D"):
+                self.streaming = True
+        return bytes(out), 0
+
+
+def make_protocol(driver: str, **options: object) -> SimProtocol:
+    """The simulated firmware for a driver name (options are the protocol's keywords)."""
+    if driver in ("lucidgloves", "opengloves"):
+        return LucidGlovesSim(**options)  # type: ignore[arg-type]
+    if driver == "cyberglove":
+        return CyberGloveSim(**options)  # type: ignore[arg-type]
+    if driver == "5dt":
+        return FiveDTSim(**options)  # type: ignore[arg-type]
+    raise ConfigError(
+        f"no simulated serial glove for driver {driver!r}; expected lucidgloves, cyberglove or "
+        "5dt (HID gloves: vhand_live.devices.sim.fakehid)"
+    )

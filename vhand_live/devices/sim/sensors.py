@@ -1,0 +1,138 @@
+"""Sensor models of the simulated gloves: joint angles -> raw channel values.
+
+These are the physical side of each simulated glove: what a bend or spread sensor would read
+for a pose. The default calibrations (:mod:`vhand_live.devices.defaults`) invert them.
+Angles outside a sensor's span saturate (the sensor cannot report them).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vhand_live.devices.calibration import ABD_RANGES_DEG, FLEX_RANGES_DEG, WRIST_RANGES_DEG
+from vhand_live.devices.defaults import (
+    CYBERGLOVE_18,
+    CYBERGLOVE_22,
+    CYBERGLOVE_SPREAD_RANGES_DEG,
+    CYBERGLOVE_THUMB_MIX,
+    FINGERS,
+    FIVEDT_SPREAD_RANGES_DEG,
+    fivedt_near_far_dofs,
+    fivedt_whole_finger_dofs,
+)
+from vhand_live.model.dofs import DOF_INDEX
+
+FloatArray = NDArray[np.float64]
+DIGITS = ("thumb", *FINGERS)
+
+
+def _norm(angles: FloatArray, dof: str, lo_hi: tuple[float, float]) -> float:
+    lo, hi = lo_hi
+    return float(np.clip((angles[DOF_INDEX[dof]] - lo) / (hi - lo), 0.0, 1.0))
+
+
+def _flex(angles: FloatArray, dof: str) -> float:
+    return _norm(angles, dof, FLEX_RANGES_DEG[dof])
+
+
+def _spread(value_deg: float, lo_hi: tuple[float, float]) -> float:
+    lo, hi = lo_hi
+    return float(np.clip((value_deg - lo) / (hi - lo), 0.0, 1.0))
+
+
+def _a(angles: FloatArray, dof: str) -> float:
+    return float(angles[DOF_INDEX[dof]])
+
+
+def whole_curl(angles: FloatArray, dofs: tuple[str, ...]) -> float:
+    """Normalised whole-digit curl: the flexion sum over the summed ranges, in [0, 1]."""
+    total = sum(
+        float(np.clip(angles[DOF_INDEX[d]], *FLEX_RANGES_DEG[d])) - FLEX_RANGES_DEG[d][0]
+        for d in dofs
+    )
+    span = sum(FLEX_RANGES_DEG[d][1] - FLEX_RANGES_DEG[d][0] for d in dofs)
+    return total / span
+
+
+LUCID_DIGIT_JOINTS = {
+    "thumb": ("thumb_cmc_flex", "thumb_mcp_flex", "thumb_ip_flex"),
+    **{f: (f"{f}_mcp_flex", f"{f}_pip_flex", f"{f}_dip_flex") for f in FINGERS},
+}
+LUCID_SPLAY_DOFS = ("thumb_cmc_abd", *(f"{f}_mcp_abd" for f in FINGERS))
+
+
+def lucidgloves_values(angles_deg: FloatArray) -> dict[str, FloatArray]:
+    """Normalised LucidGloves readings in [0, 1] for one pose ``(24,)``.
+
+    Returns ``curls`` (5,), ``joints`` (list of 5 arrays: 3 for the thumb, 4 for fingers) and
+    ``splay`` (5,). Finger joint 0 (the metacarpal, no DOF in the model) reports the finger's
+    whole curl, as the firmware does for a joint it has no sensor for.
+    """
+    curls = np.array([whole_curl(angles_deg, LUCID_DIGIT_JOINTS[d]) for d in DIGITS])
+    joints = [np.array([_flex(angles_deg, dof) for dof in LUCID_DIGIT_JOINTS["thumb"]])]
+    for i, f in enumerate(FINGERS, start=1):
+        per_joint = [_flex(angles_deg, dof) for dof in LUCID_DIGIT_JOINTS[f]]
+        joints.append(np.array([curls[i], *per_joint]))
+    splay = np.array([_norm(angles_deg, dof, ABD_RANGES_DEG[dof]) for dof in LUCID_SPLAY_DOFS])
+    return {"curls": curls, "joints": joints, "splay": splay}  # type: ignore[dict-item]
+
+
+def cyberglove_values(angles_deg: FloatArray, sensors: int = 22) -> FloatArray:
+    """Normalised CyberGlove readings in [0, 1] in the 18- or 22-sensor order."""
+    a = angles_deg
+    f = _flex(a, "thumb_cmc_flex")
+    ab = _norm(a, "thumb_cmc_abd", ABD_RANGES_DEG["thumb_cmc_abd"])
+    (m00, m01), (m10, m11) = CYBERGLOVE_THUMB_MIX
+    spread = CYBERGLOVE_SPREAD_RANGES_DEG
+    middle_abd = _a(a, "middle_mcp_abd")
+    values = {
+        "thumb_rotation": m00 * f + m01 * ab,
+        "thumb_mcp": _flex(a, "thumb_mcp_flex"),
+        "thumb_ip": _flex(a, "thumb_ip_flex"),
+        "thumb_abduction": m10 * f + m11 * ab,
+        "middle_index_abduction": _spread(
+            _a(a, "index_mcp_abd") - middle_abd, spread["middle_index_abduction"]
+        ),
+        "ring_middle_abduction": _spread(
+            _a(a, "ring_mcp_abd") + middle_abd, spread["ring_middle_abduction"]
+        ),
+        "pinky_ring_abduction": _spread(
+            _a(a, "pinky_mcp_abd") - _a(a, "ring_mcp_abd"), spread["pinky_ring_abduction"]
+        ),
+        "palm_arch": 0.0,
+        "wrist_pitch": _norm(a, "wrist_flex", WRIST_RANGES_DEG["wrist_flex"]),
+        "wrist_yaw": _norm(a, "wrist_dev", WRIST_RANGES_DEG["wrist_dev"]),
+    }
+    for finger in FINGERS:
+        for joint in ("mcp", "pip", "dip"):
+            values[f"{finger}_{joint}"] = _flex(a, f"{finger}_{joint}_flex")
+    names = CYBERGLOVE_18 if sensors == 18 else CYBERGLOVE_22
+    return np.array([values[n] for n in names])
+
+
+def fivedt5_values(angles_deg: FloatArray) -> FloatArray:
+    """Normalised 5DT Glove 5 readings: thumb..little curls, then pitch and roll at 0.5."""
+    curls = [whole_curl(angles_deg, fivedt_whole_finger_dofs(d)) for d in DIGITS]
+    return np.array([*curls, 0.5, 0.5])
+
+
+def fivedt16_values(angles_deg: FloatArray) -> FloatArray:
+    """Normalised 5DT 16-sensor readings in the 16-sensor order."""
+    a = angles_deg
+    out: list[float] = []
+    spreads = FIVEDT_SPREAD_RANGES_DEG
+    middle_abd = _a(a, "middle_mcp_abd")
+    spread_values = {
+        "thumb": _spread(_a(a, "thumb_cmc_abd"), spreads["thumb_index"]),
+        "index": _spread(_a(a, "index_mcp_abd") - middle_abd, spreads["index_middle"]),
+        "middle": _spread(_a(a, "ring_mcp_abd") + middle_abd, spreads["middle_ring"]),
+        "ring": _spread(_a(a, "pinky_mcp_abd") - _a(a, "ring_mcp_abd"), spreads["ring_little"]),
+    }
+    for digit in DIGITS:
+        near, far = fivedt_near_far_dofs(digit)
+        out += [_flex(a, near), _flex(a, far)]
+        if digit in spread_values:
+            out.append(spread_values[digit])
+    out += [_flex(a, "thumb_cmc_flex"), _norm(a, "wrist_flex", WRIST_RANGES_DEG["wrist_flex"])]
+    return np.array(out)

@@ -371,6 +371,13 @@ class Camera:
         """An independent copy."""
         return Camera.from_dict(self.to_dict())
 
+    def resized(self, size: Sequence[int]) -> Camera:
+        """A copy with another image size, same vertical field of view, centred principal point."""
+        cam = self.copy()
+        cam._size = _size(size)
+        cam._principal = None
+        return cam
+
     def __repr__(self) -> str:
         p = ", ".join(f"{v:.3f}" for v in self._position)
         return (
@@ -490,11 +497,7 @@ class CameraRig:
 
     def with_size(self, size: Sequence[int]) -> CameraRig:
         """A copy of the rig with every camera's image size changed (field of view kept)."""
-        cams = [c.copy() for c in self.cameras]
-        for c in cams:
-            c.size = size
-            c._principal = None
-        return CameraRig(cams, self.box)
+        return CameraRig([c.resized(size) for c in self.cameras], self.box)
 
     def to_dict(self) -> list[dict[str, Any]]:
         """The manifest's camera list."""

@@ -1,0 +1,659 @@
+"""The hand renderer: one moderngl pipeline, two surfaces (offscreen EGL, glfw window).
+
+Offscreen, every requested camera is drawn into its own tile of one framebuffer, and each output
+(RGB, metric depth, part-label mask) is read back with a single ``glReadPixels`` straight into a
+numpy array; the tiles are drawn upside down so the rows come back top-down without a copy.
+
+Outputs (:class:`RenderOutput`), per camera, OpenCV pixel layout (row 0 = image top):
+
+- ``rgb`` (H, W, 3) uint8, sRGB.
+- ``depth_m`` (H, W) float32: camera-frame ``z`` in metres (distance along the optical axis,
+  as :meth:`Camera.project` returns it); **0.0 where there is no hand** (background).
+- ``mask`` (H, W) uint8: the part label of :data:`~vhand_live.render.mesh.PART_NAMES`
+  (0 = background, 1 palm, 2-16 the fifteen digit parts, 17 forearm).
+
+Windowed, :meth:`Renderer.draw` renders a camera into a rectangle of whatever framebuffer is
+bound, so a GUI can lay out display areas (the paper's five windows, :func:`default_layout`)
+and draw its own widgets over them with :attr:`Renderer.ctx`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+from typing import Any, Final, Literal
+
+import moderngl
+import numpy as np
+from numpy.typing import NDArray
+
+from vhand_live.errors import ConfigError, RenderError
+from vhand_live.model.kinematics import kinematics_for
+from vhand_live.model.pose import Hand, HandPose
+from vhand_live.model.skeleton import HandSize, HandSkeleton
+from vhand_live.render.camera import Camera, CameraRig
+from vhand_live.render.mesh import DEFAULT_VOXEL_M, NUM_PARTS, HandMesh, build_hand_mesh
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+Drawing = Literal["solid", "lines", "points"]
+Lighting = Literal["phong", "diffuse"]
+Colors = Literal["skin", "fingers"]
+OUTPUTS: Final = ("rgb", "depth", "mask")
+DRAWINGS: Final = ("solid", "lines", "points")
+LIGHTINGS: Final = ("phong", "diffuse")
+COLORS: Final = ("skin", "fingers")
+
+# A light-to-medium skin tone and nail tint, sRGB (shape choices, picked by eye).
+SKIN_RGB: Final = (0.86, 0.64, 0.52)
+NAIL_RGB: Final = (0.93, 0.76, 0.72)
+BACKGROUND_RGB: Final = (0.93, 0.93, 0.93)
+# Per-finger colours (sRGB) for the coloured hand; the three parts of a digit get three shades.
+DIGIT_RGB: Final = (
+    (0.90, 0.30, 0.25),  # thumb
+    (0.95, 0.75, 0.20),  # index
+    (0.35, 0.75, 0.30),  # middle
+    (0.25, 0.55, 0.90),  # ring
+    (0.65, 0.40, 0.85),  # pinky
+)
+PALM_RGB: Final = (0.80, 0.80, 0.78)
+FOREARM_RGB: Final = (0.55, 0.55, 0.55)
+# Lights fixed in the camera's OpenGL eye frame (RUB): a key from the upper left, a soft fill.
+KEY_DIR: Final = (-0.35, 0.5, 0.8)
+FILL_DIR: Final = (0.6, -0.15, 0.8)
+MAX_TEXTURE_PX: Final = 8192  # atlas height/width we allow (llvmpipe and GPUs support 16384)
+_FLIP_Y: Final = np.diag([1.0, -1.0, 1.0, 1.0])
+
+
+def _rgb(name: str, value: Sequence[float]) -> tuple[float, float, float]:
+    try:
+        r, g, b = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be 3 numbers in [0, 1], got {value!r}") from None
+    if not all(0.0 <= c <= 1.0 for c in (r, g, b)):
+        raise ConfigError(f"{name} must be 3 numbers in [0, 1], got {value!r}")
+    return r, g, b
+
+
+def _linear(rgb: Sequence[float]) -> tuple[float, ...]:
+    return tuple(c**2.2 for c in rgb)
+
+
+@dataclass(frozen=True)
+class RenderStyle:
+    """How the hand is drawn (the paper's drawing styles, lighting models and colours).
+
+    Attributes
+    ----------
+    drawing : ``"solid"``, ``"lines"`` (wireframe) or ``"points"``.
+    lighting : ``"phong"`` or ``"diffuse"`` (base colour with diffuse light only).
+    colors : ``"skin"`` (lifelike) or ``"fingers"`` (one colour per digit, shaded per part).
+    skin_rgb, background_rgb : sRGB in [0, 1].
+    point_size_px : size of the points in the ``"points"`` style.
+    """
+
+    drawing: Drawing = "solid"
+    lighting: Lighting = "phong"
+    colors: Colors = "skin"
+    skin_rgb: tuple[float, float, float] = SKIN_RGB
+    background_rgb: tuple[float, float, float] = BACKGROUND_RGB
+    point_size_px: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name, value, allowed in (
+            ("drawing", self.drawing, DRAWINGS),
+            ("lighting", self.lighting, LIGHTINGS),
+            ("colors", self.colors, COLORS),
+        ):
+            if value not in allowed:
+                raise ConfigError(f"{name} must be one of {', '.join(allowed)}, got {value!r}")
+        object.__setattr__(self, "skin_rgb", _rgb("skin_rgb", self.skin_rgb))
+        object.__setattr__(self, "background_rgb", _rgb("background_rgb", self.background_rgb))
+        if not (math.isfinite(self.point_size_px) and 1.0 <= self.point_size_px <= 64.0):
+            raise ConfigError(f"point_size_px must be in [1, 64], got {self.point_size_px!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class RenderOutput:
+    """One camera's images (see the module docstring for units and background values)."""
+
+    camera_id: int
+    rgb: NDArray[np.uint8] | None = field(default=None, repr=False)
+    depth_m: NDArray[np.float32] | None = field(default=None, repr=False)
+    mask: NDArray[np.uint8] | None = field(default=None, repr=False)
+
+
+@dataclass(frozen=True)
+class Viewport:
+    """A display area bound to a camera: ``rect = (x, y, width, height)`` in framebuffer
+    pixels with the origin at the **top-left** (as GUI toolkits measure)."""
+
+    camera_id: int
+    rect: tuple[int, int, int, int]
+
+
+def default_layout(
+    framebuffer_size: Sequence[int], camera_ids: Sequence[int] = (0, 1, 2, 5, 6)
+) -> list[Viewport]:
+    """The paper's five display areas: a large one on the left, four small ones in a 2x2 grid."""
+    w, h = (int(v) for v in framebuffer_size)
+    ids = list(camera_ids)
+    if not 1 <= len(ids) <= 5:
+        raise ConfigError(f"a layout has 1 to 5 display areas, got {len(ids)}")
+    half_w, half_h = w // 2, h // 2
+    rects = [
+        (0, 0, half_w, h),
+        (half_w, 0, w - half_w - half_w // 2, half_h),
+        (half_w + half_w // 2, 0, w - half_w - half_w // 2, half_h),
+        (half_w, half_h, w - half_w - half_w // 2, h - half_h),
+        (half_w + half_w // 2, half_h, w - half_w - half_w // 2, h - half_h),
+    ]
+    return [Viewport(cid, rect) for cid, rect in zip(ids, rects, strict=False)]
+
+
+def _uniform(program: moderngl.Program, name: str) -> moderngl.Uniform:
+    member = program[name]
+    if not isinstance(member, moderngl.Uniform):
+        raise RenderError(f"shader program has no uniform {name!r}")
+    return member
+
+
+def _shader_source(name: str) -> str:
+    return resources.files("vhand_live.render").joinpath("shaders", name).read_text("utf-8")
+
+
+def _part_palette(style: RenderStyle) -> list[tuple[float, ...]]:
+    palette: list[tuple[float, ...]] = [_linear(style.background_rgb), _linear(PALM_RGB)]
+    for rgb in DIGIT_RGB:
+        for shade in (0.75, 0.9, 1.05):
+            palette.append(_linear(tuple(min(1.0, c * shade) for c in rgb)))
+    palette.append(_linear(FOREARM_RGB))
+    assert len(palette) == NUM_PARTS
+    return palette
+
+
+@dataclass
+class _Atlas:
+    """The offscreen framebuffer holding one tile per camera."""
+
+    size: tuple[int, int]
+    color: moderngl.Texture
+    depth_m: moderngl.Texture
+    label: moderngl.Texture
+    zbuffer: moderngl.Renderbuffer
+    full: moderngl.Framebuffer
+    color_only: moderngl.Framebuffer
+    aux_only: moderngl.Framebuffer
+
+    def release(self) -> None:
+        for obj in (
+            self.full,
+            self.color_only,
+            self.aux_only,
+            self.color,
+            self.depth_m,
+            self.label,
+            self.zbuffer,
+        ):
+            obj.release()
+
+
+class Renderer:
+    """Renders a posed hand from cameras; see the module docstring.
+
+    Build one with :meth:`offscreen` (EGL, no display needed) or :meth:`windowed` (glfw).
+    ``hand_size`` picks the skeleton (a preset name or :class:`HandSize`) the mesh is built on.
+    """
+
+    def __init__(
+        self,
+        ctx: moderngl.Context,
+        window: Any = None,
+        hand_size: str | HandSize | None = None,
+        voxel_m: float = DEFAULT_VOXEL_M,
+    ) -> None:
+        self.ctx = ctx
+        self.window = window
+        self._voxel_m = voxel_m
+        self._program = ctx.program(
+            vertex_shader=_shader_source("hand.vert"), fragment_shader=_shader_source("hand.frag")
+        )
+        self._meshes: dict[Hand, HandMesh] = {}
+        self._vaos: dict[Hand, tuple[moderngl.VertexArray, moderngl.VertexArray]] = {}
+        self._buffers: list[moderngl.Buffer] = []
+        self._atlas: _Atlas | None = None
+        self._size = HandSkeleton.from_size(hand_size).size
+        self._set_static_uniforms()
+
+    # ----- construction -----------------------------------------------------------------------
+    @classmethod
+    def offscreen(
+        cls,
+        size: Sequence[int] = (640, 480),
+        hand_size: str | HandSize | None = None,
+        backend: str = "egl",
+        voxel_m: float = DEFAULT_VOXEL_M,
+    ) -> Renderer:
+        """A headless renderer (EGL: Mesa llvmpipe without a GPU). ``size`` pre-allocates the
+        framebuffer for one camera of that size; larger requests grow it."""
+        try:
+            ctx = moderngl.create_standalone_context(require=330, backend=backend)  # type: ignore[arg-type]
+        except Exception as exc:
+            raise RenderError(
+                f"could not create an offscreen OpenGL 3.3 context ({backend}): {exc}"
+            ) from exc
+        renderer = cls(ctx, hand_size=hand_size, voxel_m=voxel_m)
+        w, h = (int(v) for v in size)
+        renderer._ensure_atlas((w, h))
+        return renderer
+
+    @classmethod
+    def windowed(
+        cls,
+        size: Sequence[int] = (1280, 720),
+        title: str = "vhand-live",
+        visible: bool = True,
+        hand_size: str | HandSize | None = None,
+        voxel_m: float = DEFAULT_VOXEL_M,
+    ) -> Renderer:
+        """A renderer drawing into a new glfw window (OpenGL 3.3 core); needs a display."""
+        import glfw
+
+        if not glfw.init():
+            raise RenderError("glfw could not initialise (is there a display? try Xvfb)")
+        glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, 3)
+        glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, 3)
+        glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
+        glfw.window_hint(glfw.OPENGL_FORWARD_COMPAT, True)
+        glfw.window_hint(glfw.VISIBLE, visible)
+        w, h = (int(v) for v in size)
+        window = glfw.create_window(w, h, title, None, None)
+        if not window:
+            glfw.terminate()
+            raise RenderError(f"glfw could not open a {w}x{h} OpenGL 3.3 window")
+        glfw.make_context_current(window)
+        try:
+            ctx = moderngl.create_context(require=330)
+        except Exception as exc:
+            glfw.destroy_window(window)
+            glfw.terminate()
+            raise RenderError(f"could not use the window's OpenGL context: {exc}") from exc
+        return cls(ctx, window=window, hand_size=hand_size, voxel_m=voxel_m)
+
+    # ----- state ------------------------------------------------------------------------------
+    @property
+    def hand_size(self) -> HandSize:
+        return self._size
+
+    def set_hand_size(self, size: str | HandSize) -> None:
+        """Switch the skeleton (and mesh) the renderer draws."""
+        new = HandSkeleton.from_size(size).size
+        if new != self._size:
+            self._release_meshes()
+            self._size = new
+
+    def mesh(self, hand: Hand = "right") -> HandMesh:
+        """The mesh drawn for ``hand`` (built on first use)."""
+        if hand not in self._meshes:
+            self._meshes[hand] = build_hand_mesh(self._size, hand=hand, voxel_m=self._voxel_m)
+        return self._meshes[hand]
+
+    def _vao(self, hand: Hand) -> tuple[moderngl.VertexArray, moderngl.VertexArray]:
+        if hand not in self._vaos:
+            mesh = self.mesh(hand)
+            data = np.concatenate(
+                [
+                    mesh.vertices_m,
+                    mesh.normals,
+                    mesh.joints,
+                    mesh.weights,
+                    mesh.part_label[:, None],
+                    mesh.nail[:, None],
+                ],
+                axis=1,
+            ).astype("f4")
+            vbo = self.ctx.buffer(data.tobytes())
+            ibo = self.ctx.buffer(mesh.faces.astype("i4").tobytes())
+            self._buffers += [vbo, ibo]
+            layout = (
+                vbo,
+                "3f 3f 4f 4f 1f 1f",
+                "in_position",
+                "in_normal",
+                "in_joints",
+                "in_weights",
+                "in_label",
+                "in_nail",
+            )
+            tris = self.ctx.vertex_array(self._program, [layout], index_buffer=ibo)
+            points = self.ctx.vertex_array(self._program, [layout])
+            self._vaos[hand] = (tris, points)
+        return self._vaos[hand]
+
+    def _release_meshes(self) -> None:
+        for tris, points in self._vaos.values():
+            tris.release()
+            points.release()
+        for buf in self._buffers:
+            buf.release()
+        self._vaos.clear()
+        self._buffers.clear()
+        self._meshes.clear()
+
+    def _set_static_uniforms(self) -> None:
+        prog = self._program
+        _uniform(prog, "u_key_dir").value = tuple(np.array(KEY_DIR) / np.linalg.norm(KEY_DIR))
+        _uniform(prog, "u_fill_dir").value = tuple(np.array(FILL_DIR) / np.linalg.norm(FILL_DIR))
+        _uniform(prog, "u_nail_color").value = _linear(NAIL_RGB)
+        _uniform(prog, "u_ambient").value = 0.22
+        _uniform(prog, "u_specular").value = 0.06
+        _uniform(prog, "u_shininess").value = 18.0
+
+    def _set_style(self, style: RenderStyle) -> None:
+        prog = self._program
+        _uniform(prog, "u_lighting").value = LIGHTINGS.index(style.lighting)
+        _uniform(prog, "u_use_part_colors").value = int(style.colors == "fingers")
+        _uniform(prog, "u_skin_color").value = _linear(style.skin_rgb)
+        _uniform(prog, "u_part_colors").write(np.array(_part_palette(style), dtype="f4").tobytes())
+        _uniform(prog, "u_point_size").value = float(style.point_size_px)
+
+    def _set_pose(
+        self, pose: HandPose, index: int
+    ) -> tuple[moderngl.VertexArray, moderngl.VertexArray]:
+        if not isinstance(pose, HandPose):
+            raise ConfigError(f"pose must be a HandPose, got {type(pose).__name__}")
+        if not 0 <= index < len(pose):
+            raise ConfigError(f"pose index {index} out of range for a batch of {len(pose)}")
+        mesh = self.mesh(pose.hand)
+        frames = kinematics_for(self._size).frames(pose[index])
+        dq = mesh.skinning_dual_quaternions(frames).astype("f4")
+        _uniform(self._program, "u_dq_real").write(np.ascontiguousarray(dq[:, :4]).tobytes())
+        _uniform(self._program, "u_dq_dual").write(np.ascontiguousarray(dq[:, 4:]).tobytes())
+        return self._vao(pose.hand)
+
+    def _draw_mesh(
+        self,
+        vaos: tuple[moderngl.VertexArray, moderngl.VertexArray],
+        camera: Camera,
+        style: RenderStyle,
+        flip_y: bool,
+    ) -> None:
+        proj = camera.projection_gl
+        if flip_y:
+            proj = _FLIP_Y @ proj
+        _uniform(self._program, "u_view").write(camera.modelview_gl.T.astype("f4").tobytes())
+        _uniform(self._program, "u_projection").write(proj.T.astype("f4").tobytes())
+        ctx = self.ctx
+        ctx.front_face = "cw" if flip_y else "ccw"
+        tris, points = vaos
+        if style.drawing == "solid":
+            ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+            ctx.wireframe = False
+            tris.render(moderngl.TRIANGLES)
+        elif style.drawing == "lines":
+            ctx.enable(moderngl.DEPTH_TEST)
+            ctx.disable(moderngl.CULL_FACE)
+            ctx.wireframe = True
+            tris.render(moderngl.TRIANGLES)
+            ctx.wireframe = False
+        else:
+            ctx.enable(moderngl.DEPTH_TEST | moderngl.PROGRAM_POINT_SIZE)
+            ctx.disable(moderngl.CULL_FACE)
+            points.render(moderngl.POINTS)
+
+    # ----- offscreen --------------------------------------------------------------------------
+    def _ensure_atlas(self, size: tuple[int, int]) -> _Atlas:
+        if self._atlas is not None and self._atlas.size == size:
+            return self._atlas
+        if self._atlas is not None:
+            self._atlas.release()
+        ctx = self.ctx
+        color = ctx.texture(size, 4, dtype="f1")
+        depth_m = ctx.texture(size, 1, dtype="f4")
+        label = ctx.texture(size, 1, dtype="f1")
+        zbuffer = ctx.depth_renderbuffer(size)
+        self._atlas = _Atlas(
+            size,
+            color,
+            depth_m,
+            label,
+            zbuffer,
+            ctx.framebuffer([color, depth_m, label], zbuffer),
+            ctx.framebuffer([color], zbuffer),
+            ctx.framebuffer([depth_m, label]),
+        )
+        return self._atlas
+
+    @staticmethod
+    def _tiles(sizes: Sequence[tuple[int, int]]) -> tuple[tuple[int, int], list[tuple[int, int]]]:
+        """Atlas size and each tile's (x, y) origin: one column, more when it gets too tall."""
+        tile_w = max(w for w, _ in sizes)
+        tile_h = max(h for _, h in sizes)
+        per_column = max(1, MAX_TEXTURE_PX // tile_h)
+        columns = math.ceil(len(sizes) / per_column)
+        rows = min(len(sizes), per_column)
+        origins = [
+            ((i // per_column) * tile_w, (i % per_column) * tile_h) for i in range(len(sizes))
+        ]
+        if columns * tile_w > MAX_TEXTURE_PX:
+            raise RenderError(
+                f"{len(sizes)} images of up to {tile_w}x{tile_h} do not fit one "
+                f"{MAX_TEXTURE_PX}px framebuffer; render fewer cameras per call"
+            )
+        return (columns * tile_w, rows * tile_h), origins
+
+    def render(
+        self,
+        pose: HandPose,
+        rig: CameraRig | Sequence[Camera],
+        cameras: Iterable[int] | None = None,
+        style: RenderStyle | None = None,
+        outputs: Sequence[str] = ("rgb",),
+        index: int = 0,
+    ) -> dict[int, RenderOutput]:
+        """Render pose ``index`` of ``pose`` from some cameras of ``rig``.
+
+        Parameters
+        ----------
+        pose : the hand pose (its ``hand`` picks the right or left mesh).
+        rig : a :class:`CameraRig` or a list of cameras.
+        cameras : camera ids to render (default: all of the rig).
+        style : drawing style, lighting and colours.
+        outputs : any of ``"rgb"``, ``"depth"``, ``"mask"``.
+
+        Returns
+        -------
+        ``{camera id: RenderOutput}``; the arrays are fresh each call (views into one block).
+        """
+        style = style or RenderStyle()
+        wanted = tuple(outputs)
+        bad = [o for o in wanted if o not in OUTPUTS]
+        if bad or not wanted:
+            raise ConfigError(
+                f"outputs must be a non-empty subset of {', '.join(OUTPUTS)}, got {list(wanted)}"
+            )
+        cams = list(rig)
+        if cameras is None:
+            chosen = cams
+        else:
+            by_id = {c.id: c for c in cams}
+            chosen = []
+            for cid in cameras:
+                if cid not in by_id:
+                    raise ConfigError(f"no camera with id {cid!r}; the rig has {sorted(by_id)}")
+                chosen.append(by_id[cid])
+        if not chosen:
+            raise ConfigError("no cameras to render")
+        vaos = self._set_pose(pose, index)
+        self._set_style(style)
+        atlas_size, origins = self._tiles([c.size for c in chosen])
+        atlas = self._ensure_atlas_at_least(atlas_size)
+        atlas.color_only.clear(*style.background_rgb, 1.0)
+        if "depth" in wanted or "mask" in wanted:
+            atlas.aux_only.clear(0.0, 0.0, 0.0, 0.0)
+        atlas.full.use()
+        for cam, (x, y) in zip(chosen, origins, strict=True):
+            w, h = cam.size
+            atlas.full.viewport = (x, y, w, h)
+            self._draw_mesh(vaos, cam, style, flip_y=True)
+        return self._read(atlas, atlas_size, chosen, origins, wanted)
+
+    def _ensure_atlas_at_least(self, size: tuple[int, int]) -> _Atlas:
+        if (
+            self._atlas is not None
+            and self._atlas.size[0] >= size[0]
+            and self._atlas.size[1] >= size[1]
+        ):
+            return self._atlas
+        current = self._atlas.size if self._atlas is not None else (0, 0)
+        return self._ensure_atlas((max(size[0], current[0]), max(size[1], current[1])))
+
+    def _read(
+        self,
+        atlas: _Atlas,
+        used: tuple[int, int],
+        cams: Sequence[Camera],
+        origins: Sequence[tuple[int, int]],
+        wanted: Sequence[str],
+    ) -> dict[int, RenderOutput]:
+        aw, ah = used
+        viewport = (0, 0, aw, ah)
+        rgb = depth = mask = None
+        if "rgb" in wanted:
+            rgb = np.empty((ah, aw, 3), dtype=np.uint8)
+            atlas.full.read_into(rgb, viewport=viewport, components=3, attachment=0, alignment=1)
+        if "depth" in wanted:
+            depth = np.empty((ah, aw), dtype=np.float32)
+            atlas.full.read_into(depth, viewport=viewport, components=1, attachment=1, dtype="f4")
+        if "mask" in wanted:
+            mask = np.empty((ah, aw), dtype=np.uint8)
+            atlas.full.read_into(mask, viewport=viewport, components=1, attachment=2, alignment=1)
+        out: dict[int, RenderOutput] = {}
+        for cam, (x, y) in zip(cams, origins, strict=True):
+            w, h = cam.size
+            rows, cols = slice(y, y + h), slice(x, x + w)
+            out[cam.id] = RenderOutput(
+                cam.id,
+                rgb[rows, cols] if rgb is not None else None,
+                depth[rows, cols] if depth is not None else None,
+                mask[rows, cols] if mask is not None else None,
+            )
+        return out
+
+    # ----- any framebuffer (windows, GUIs) ----------------------------------------------------
+    def draw(
+        self,
+        pose: HandPose,
+        camera: Camera,
+        rect: Sequence[int],
+        style: RenderStyle | None = None,
+        framebuffer: moderngl.Framebuffer | None = None,
+        index: int = 0,
+    ) -> None:
+        """Draw the hand seen by ``camera`` into ``rect`` (x, y, w, h; top-left origin) of
+        ``framebuffer`` (default: the one bound now, e.g. the window), clearing the rectangle to
+        the style's background first. The camera's field of view is kept; its image size is
+        taken from the rectangle."""
+        style = style or RenderStyle()
+        fbo = framebuffer or self.ctx.fbo
+        x, y, w, h = (int(v) for v in rect)
+        if w <= 0 or h <= 0:
+            raise ConfigError(f"rect must have a positive width and height, got {tuple(rect)}")
+        fb_h = fbo.size[1]
+        gl_rect = (x, fb_h - y - h, w, h)
+        vaos = self._set_pose(pose, index)
+        self._set_style(style)
+        fbo.use()
+        fbo.viewport = gl_rect
+        fbo.scissor = gl_rect
+        fbo.clear(*style.background_rgb, 1.0, viewport=gl_rect)
+        self._draw_mesh(vaos, camera.resized((w, h)), style, flip_y=False)
+        fbo.scissor = None  # type: ignore[assignment]
+
+    def draw_views(
+        self,
+        pose: HandPose,
+        rig: CameraRig,
+        viewports: Sequence[Viewport],
+        style: RenderStyle | None = None,
+    ) -> None:
+        """Draw up to five display areas, each bound to a camera of ``rig``."""
+        if len(viewports) > 5:
+            raise ConfigError(f"at most 5 display areas, got {len(viewports)}")
+        for vp in viewports:
+            self.draw(pose, rig.by_id(vp.camera_id), vp.rect, style)
+
+    # glfw helpers for the windowed surface
+    def framebuffer_size(self) -> tuple[int, int]:
+        """Size of the window's framebuffer (or the offscreen atlas)."""
+        if self.window is not None:
+            import glfw
+
+            w, h = glfw.get_framebuffer_size(self.window)
+            return int(w), int(h)
+        return self._atlas.size if self._atlas is not None else (0, 0)
+
+    def swap_buffers(self) -> None:
+        import glfw
+
+        glfw.swap_buffers(self.window)
+
+    def poll_events(self) -> None:
+        import glfw
+
+        glfw.poll_events()
+
+    def should_close(self) -> bool:
+        import glfw
+
+        return bool(glfw.window_should_close(self.window))
+
+    def close(self) -> None:
+        """Release every GL object, the context and the window."""
+        self._release_meshes()
+        if self._atlas is not None:
+            self._atlas.release()
+            self._atlas = None
+        self._program.release()
+        self.ctx.release()
+        if self.window is not None:
+            import glfw
+
+            glfw.destroy_window(self.window)
+            glfw.terminate()
+            self.window = None
+
+    def __enter__(self) -> Renderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def keypoint_visibility(
+    camera: Camera,
+    keypoints_world: FloatArray,
+    depth_m: NDArray[np.float32],
+    tolerance_m: float = 0.015,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Project keypoints and tell which are seen (not hidden behind the hand's surface).
+
+    A keypoint (a joint centre, inside the flesh) is visible when it is in front of the camera,
+    inside the image, and the rendered surface at its pixel is not more than ``tolerance_m``
+    nearer than it (about a finger's radius: joints lie that far under their own skin).
+
+    Returns ``(pixels (N, 2), visible (N,))``.
+    """
+    px, z = camera.project(np.asarray(keypoints_world, dtype=np.float64))
+    w, h = camera.size
+    col = np.rint(px[:, 0]).astype(np.int64)
+    row = np.rint(px[:, 1]).astype(np.int64)
+    inside = (z > camera.znear) & (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    surface = np.zeros(len(px), dtype=np.float64)
+    surface[inside] = depth_m[row[inside], col[inside]]
+    occluded = (surface > 0) & (surface < z - tolerance_m)
+    return px, inside & ~occluded

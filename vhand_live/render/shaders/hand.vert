@@ -1,0 +1,54 @@
+#version 330 core
+// Dual-quaternion skinning of the hand mesh (CPU reference: vhand_live/render/skinning.py).
+
+const int NUM_NODES = 22;
+
+uniform vec4 u_dq_real[NUM_NODES];
+uniform vec4 u_dq_dual[NUM_NODES];
+uniform mat4 u_view;        // world -> OpenGL eye (RUB)
+uniform mat4 u_projection;  // eye -> clip, with the readback flip folded in when offscreen
+uniform float u_point_size;
+
+in vec3 in_position;
+in vec3 in_normal;
+in vec4 in_joints;
+in vec4 in_weights;
+in float in_label;
+in float in_nail;
+
+out vec3 v_eye_position;
+out vec3 v_eye_normal;
+out float v_nail;
+flat out int v_label;
+
+vec3 rotate(vec4 q, vec3 v) {
+    vec3 c = cross(q.yzw, v);
+    return v + 2.0 * q.x * c + 2.0 * cross(q.yzw, c);
+}
+
+void main() {
+    ivec4 j = ivec4(in_joints + 0.5);
+    vec4 pivot = u_dq_real[j.x];
+    vec4 real = vec4(0.0);
+    vec4 dual = vec4(0.0);
+    for (int i = 0; i < 4; ++i) {
+        vec4 r = u_dq_real[j[i]];
+        float w = in_weights[i] * (dot(r, pivot) < 0.0 ? -1.0 : 1.0);
+        real += w * r;
+        dual += w * u_dq_dual[j[i]];
+    }
+    float n = length(real);
+    real /= n;
+    dual /= n;
+    vec3 t = 2.0 * (real.x * dual.yzw - dual.x * real.yzw + cross(real.yzw, dual.yzw));
+    vec3 world = rotate(real, in_position) + t;
+    vec3 normal = rotate(real, in_normal);
+
+    vec4 eye = u_view * vec4(world, 1.0);
+    v_eye_position = eye.xyz;
+    v_eye_normal = mat3(u_view) * normal;
+    v_nail = in_nail;
+    v_label = int(in_label + 0.5);
+    gl_PointSize = u_point_size;
+    gl_Position = u_projection * eye;
+}

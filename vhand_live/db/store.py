@@ -966,6 +966,53 @@ class _Writer:
     def set_meta(self, key: str, value: str) -> None:
         _set_meta(self.cur, key, value)
 
+    def meta(self, key: str) -> str | None:
+        row = self.cur.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        return None if row is None else str(row[0])
+
+    # Built-in seeding: a user's own item of the same name is never overwritten.
+    def ensure_builtin_group(self, name: str, description: str) -> None:
+        row = self.cur.execute("SELECT id FROM groups WHERE name = ?", (name,)).fetchone()
+        if row is None:
+            self.create_group(name, description, builtin=True)
+        else:
+            self.cur.execute(
+                "UPDATE groups SET builtin = 1, description = ? WHERE id = ?", (description, row[0])
+            )
+
+    def upsert_builtin_gesture(
+        self, group: str, name: str, pose_json: str, size: HandSize, notes: str
+    ) -> None:
+        gid = self.group_id(group)
+        row = self.cur.execute(
+            "SELECT * FROM gestures WHERE group_id = ? AND name = ?", (gid, name)
+        ).fetchone()
+        if row is None:
+            self.insert_gesture(gid, name, pose_json, size, notes, builtin=True)
+        elif row["builtin"] and (row["pose_json"], row["notes"]) != (pose_json, notes):
+            self.cur.execute(
+                "UPDATE gestures SET pose_json = ?, notes = ?, hand_length_mm = ?, "
+                "hand_breadth_mm = ?, updated_at = ? WHERE id = ?",
+                (pose_json, notes, size.length_mm, size.breadth_mm, utc_now(), row["id"]),
+            )
+
+    def replace_builtin_animation(
+        self, group: str, name: str, keyframes: Sequence[KeyframeSpec], notes: str, size: HandSize
+    ) -> None:
+        row = self.cur.execute(
+            "SELECT a.builtin FROM animations a JOIN groups gr ON gr.id = a.group_id "
+            "WHERE gr.name = ? AND a.name = ?",
+            (group, name),
+        ).fetchone()
+        if row is not None and not row[0]:
+            return
+        self.cur.execute(
+            "DELETE FROM animations WHERE builtin = 1 AND name = ? AND group_id = "
+            "(SELECT id FROM groups WHERE name = ?)",
+            (name, group),
+        )
+        self.insert_animation(group, name, keyframes, notes=notes, hand_size=size, builtin=True)
+
     def gesture_json(self, key: str) -> str | None:
         group, name = split_key(key)
         row = self.cur.execute(

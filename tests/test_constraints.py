@@ -1,0 +1,288 @@
+"""The constraint engine: static limits, intra/inter-finger and abduction constraints."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from tests.strategies import poses
+from vhand_live.constraints import ConstraintConfig, ConstraintEngine, influence_table
+from vhand_live.errors import ConfigError, PoseError
+from vhand_live.model import DOF_INDEX, DOF_NAMES, HandPose
+from vhand_live.model.dofs import DIP_FLEX, FINGERS, MCP_FLEX, PIP_FLEX
+
+STREAMING = ConstraintEngine()
+INTERACTIVE = ConstraintEngine(ConstraintConfig.interactive())
+ENGINES = st.sampled_from([STREAMING, INTERACTIVE])
+FEASIBLE_TOL = 1e-9
+
+
+def mcp_pose(index: float, middle: float, ring: float, pinky: float) -> HandPose:
+    return HandPose.from_angles(
+        {
+            "index_mcp_flex": index,
+            "middle_mcp_flex": middle,
+            "ring_mcp_flex": ring,
+            "pinky_mcp_flex": pinky,
+        }
+    )
+
+
+# ---------------------------------------------------------------------------- project
+@given(poses(), ENGINES)
+def test_project_result_satisfies_every_constraint(
+    pose: HandPose, engine: ConstraintEngine
+) -> None:
+    res = engine.project(pose)
+    assert np.all(engine.violation_deg(res.pose) <= FEASIBLE_TOL)
+    assert np.all(engine.is_feasible(res.pose, tol_deg=FEASIBLE_TOL))
+    np.testing.assert_array_equal(res.corrections_deg, res.pose.angles_deg - pose.angles_deg)
+    # the root passes through (HandPose re-normalises the quaternion: round-off only)
+    np.testing.assert_array_equal(res.pose.root_position_m, pose.root_position_m)
+    np.testing.assert_allclose(res.pose.root_quaternion_wxyz, pose.root_quaternion_wxyz, atol=1e-15)
+    assert res.pose.hand == pose.hand
+
+
+@given(poses(), ENGINES)
+def test_project_is_idempotent(pose: HandPose, engine: ConstraintEngine) -> None:
+    once = engine.project(pose).pose
+    twice = engine.project(once)
+    np.testing.assert_array_equal(twice.pose.angles_deg, once.angles_deg)
+    assert not np.any(twice.any_changed)
+
+
+@given(poses(), ENGINES)
+def test_project_leaves_feasible_poses_unchanged(pose: HandPose, engine: ConstraintEngine) -> None:
+    feasible = engine.is_feasible(pose, tol_deg=0.0)
+    res = engine.project(pose)
+    np.testing.assert_array_equal(res.pose.angles_deg[feasible], pose.angles_deg[feasible])
+    clearly_infeasible = ~engine.is_feasible(pose, tol_deg=1e-9)
+    assert np.all(res.any_changed[clearly_infeasible])
+
+
+@given(poses(max_n=6), ENGINES)
+def test_batch_equals_loop(pose: HandPose, engine: ConstraintEngine) -> None:
+    batch = engine.project(pose).pose.angles_deg
+    for i in range(len(pose)):
+        np.testing.assert_array_equal(batch[i], engine.project(pose[i]).pose.angles_deg[0])
+
+
+def test_large_batch_parallel_kernel_equals_loop() -> None:
+    rng = np.random.default_rng(3)
+    ang = rng.uniform(-120, 120, (600, 24))
+    batch = INTERACTIVE.project_angles(ang)
+    loop = np.stack([INTERACTIVE.project_angles(a) for a in ang])
+    np.testing.assert_array_equal(batch, loop)
+
+
+@given(poses(max_n=2), ENGINES, st.integers(0, 2**32 - 1))
+def test_project_is_the_nearest_feasible_pose(
+    pose: HandPose, engine: ConstraintEngine, seed: int
+) -> None:
+    """No feasible pose near the result (random feasible candidates, and the result pushed
+    along random directions then re-projected) is closer to the input."""
+    rng = np.random.default_rng(seed)
+    w = engine.config.weights
+    res = engine.project(pose).pose.angles_deg
+    best = np.sum(w * (res - pose.angles_deg) ** 2, axis=1)
+    for i in range(len(pose)):
+        cand = res[i] + rng.normal(scale=rng.choice([0.1, 2.0, 20.0]), size=(400, 24))
+        cand = cand[engine.is_feasible(cand, tol_deg=0.0)]
+        if len(cand):
+            cost = np.sum(w * (cand - pose.angles_deg[i]) ** 2, axis=1)
+            assert np.all(cost >= best[i] - 1e-7)
+
+
+# ---------------------------------------------------------------------------- apply
+@given(poses(), ENGINES, st.sampled_from(DOF_NAMES))
+def test_apply_keeps_the_active_dof_and_is_feasible(
+    pose: HandPose, engine: ConstraintEngine, active: str
+) -> None:
+    j = DOF_INDEX[active]
+    lo, hi = engine.limits_deg[j]
+    inside = (pose.angles_deg[:, j] >= lo) & (pose.angles_deg[:, j] <= hi)
+    res = engine.apply(pose, active=active)
+    assert np.all(engine.violation_deg(res.pose, active=active) <= FEASIBLE_TOL)
+    again = engine.apply(res.pose, active=active)
+    np.testing.assert_array_equal(again.pose.angles_deg, res.pose.angles_deg)
+    out = res.pose.angles_deg[:, j]
+    # clamped to its limits at most; within them, and when a feasible pose can hold it, kept
+    assert np.all((out >= lo) & (out <= hi))
+    held = inside & engine.can_hold(active, pose.angles_deg[:, j])
+    np.testing.assert_array_equal(out[held], pose.angles_deg[held, j])
+
+
+def test_paper_worked_example_index_active() -> None:
+    """Paper section 3: index active; influence 20 deg on the middle, 35 deg on the ring."""
+    engine = INTERACTIVE
+    res = engine.apply(mcp_pose(45.0, 0.0, 0.0, 0.0), active="index_mcp_flex")
+    a = res.pose.angles_deg[0]
+    assert a[DOF_INDEX["index_mcp_flex"]] == 45.0
+    assert a[DOF_INDEX["middle_mcp_flex"]] == pytest.approx(45.0 - 20.0)
+    assert a[DOF_INDEX["ring_mcp_flex"]] == pytest.approx(45.0 - 35.0)
+    assert res.changed() == pytest.approx({"middle_mcp_flex": 25.0, "ring_mcp_flex": 10.0})
+    # the "+" side: passive fingers above the active one come down to active + factor
+    res = engine.apply(mcp_pose(45.0, 90.0, 90.0, 45.0), active="index_mcp_flex")
+    a = res.pose.angles_deg[0]
+    assert a[DOF_INDEX["middle_mcp_flex"]] == pytest.approx(45.0 + 20.0)
+    assert a[DOF_INDEX["ring_mcp_flex"]] == pytest.approx(45.0 + 35.0)
+
+
+def test_influence_table_shape_follows_the_paper_and_the_measured_order() -> None:
+    t = influence_table()
+    index, middle, ring, pinky = range(4)
+    assert t[index, middle, 1] == 20.0 and t[index, ring, 1] == 35.0
+    for a in range(4):
+        for p in range(4):
+            if a != p:
+                assert t[a, p, 0] > t[a, p, 1] > t[a, p, 2]  # stronger as the active flexes
+    for s in range(3):
+        assert t[index, middle, s] < t[index, ring, s] < t[index, pinky, s]  # by closeness
+        # the ring is the least independent: its neighbour pairs are the tightest
+        assert t[middle, ring, s] < t[index, middle, s]
+        assert t[ring, pinky, s] < t[index, middle, s]
+    np.testing.assert_array_equal(t, np.swapaxes(t, 0, 1))
+
+
+def test_dip_follows_pip_and_vice_versa_when_hard() -> None:
+    res = INTERACTIVE.apply(HandPose.from_angles({"index_pip_flex": 60.0}), "index_pip_flex")
+    assert res.pose.angle("index_dip_flex")[0] == pytest.approx(40.0)
+    res = INTERACTIVE.apply(HandPose.from_angles({"ring_dip_flex": 30.0}), "ring_dip_flex")
+    assert res.pose.angle("ring_pip_flex")[0] == pytest.approx(45.0)
+    assert res.pose.angle("ring_dip_flex")[0] == 30.0
+    # DIP beyond 2/3 of the PIP maximum cannot be held: clamped to 2/3 * 110
+    res = INTERACTIVE.apply(HandPose.from_angles({"ring_dip_flex": 90.0}), "ring_dip_flex")
+    assert res.pose.angle("ring_dip_flex")[0] == pytest.approx(110.0 * 2 / 3)
+    assert res.pose.angle("ring_pip_flex")[0] == pytest.approx(110.0)
+
+
+def test_streaming_dip_tolerance_band() -> None:
+    pose = HandPose.from_angles({"middle_pip_flex": 90.0, "middle_dip_flex": 0.0})
+    res = STREAMING.project(pose).pose
+    pip, dip = res.angle("middle_pip_flex")[0], res.angle("middle_dip_flex")[0]
+    assert abs(dip - 2 / 3 * pip) == pytest.approx(15.0)
+    # equal weights: the nearest point of the band moves PIP down and DIP up
+    assert pip < 90.0 and dip > 0.0
+    within = HandPose.from_angles({"middle_pip_flex": 90.0, "middle_dip_flex": 50.0})
+    assert not STREAMING.project(within).any_changed[0]
+
+
+def test_abduction_middle_nearly_fixed_and_ring_follows_pinky() -> None:
+    res = INTERACTIVE.apply(HandPose.from_angles({"pinky_mcp_abd": 25.0}), "pinky_mcp_abd")
+    a = res.pose.angles_deg[0]
+    assert a[DOF_INDEX["pinky_mcp_abd"]] == 25.0
+    assert a[DOF_INDEX["ring_mcp_abd"]] == pytest.approx(25.0 - 15.0)
+    res = INTERACTIVE.apply(HandPose.from_angles({"pinky_mcp_abd": 10.0}), "pinky_mcp_abd")
+    assert not res.any_changed[0]  # a small spread does not drag the ring
+    res = INTERACTIVE.project(HandPose.from_angles({"middle_mcp_abd": 9.0}))
+    assert res.changed() == pytest.approx({"middle_mcp_abd": -4.0})
+
+
+# ---------------------------------------------------------------------------- switching off
+VIOLATING = {
+    "limits": {"wrist_rot": 120.0},
+    "dip_pip": {"index_pip_flex": 90.0, "index_dip_flex": 0.0},
+    "inter_finger": {"index_mcp_flex": 0.0, "middle_mcp_flex": 90.0, "ring_mcp_flex": 90.0},
+    "middle_abd": {"middle_mcp_abd": 8.0},
+    "ring_pinky": {"pinky_mcp_abd": 25.0, "ring_mcp_abd": -10.0},
+}
+
+
+def disabled(config: ConstraintConfig, family: str) -> ConstraintConfig:
+    changes: dict[str, object] = {
+        "limits": {"limits_enabled": False},
+        "dip_pip": {"dip_pip_tolerance_deg": np.full(4, math.inf)},
+        "inter_finger": {"inter_finger_enabled": False},
+        "middle_abd": {"middle_abd_max_deg": math.inf},
+        "ring_pinky": {"ring_pinky_max_spread_deg": math.inf},
+    }[family]
+    return config.replace(**changes)
+
+
+@pytest.mark.parametrize("family", sorted(VIOLATING))
+def test_disabling_a_constraint_disables_exactly_it(family: str) -> None:
+    base = ConstraintConfig.interactive()
+    on, off = ConstraintEngine(base), ConstraintEngine(disabled(base, family))
+    for name, pose_angles in VIOLATING.items():
+        pose = HandPose.from_angles(pose_angles)
+        changed_on = on.project(pose).changed()
+        changed_off = off.project(pose).changed()
+        assert changed_on, f"{name} pose should violate the interactive constraints"
+        if name == family:
+            assert changed_off == {}
+        else:
+            assert changed_off == pytest.approx(changed_on)
+
+
+@given(poses(max_n=3), st.sampled_from(sorted(VIOLATING)))
+def test_disabled_family_only_relaxes(pose: HandPose, family: str) -> None:
+    base = ConstraintConfig.interactive()
+    off = ConstraintEngine(disabled(base, family))
+    # everything feasible under all constraints stays feasible with one off, and the
+    # result with one off still satisfies the others
+    res = off.project(pose).pose
+    assert np.all(off.violation_deg(res) <= FEASIBLE_TOL)
+    assert np.all(off.is_feasible(INTERACTIVE.project(pose).pose, tol_deg=FEASIBLE_TOL))
+
+
+# ---------------------------------------------------------------------------- config
+def test_from_mapping_builds_and_names_bad_keys() -> None:
+    cfg = ConstraintConfig.from_mapping(
+        {
+            "preset": "interactive",
+            "limits_deg": {"index_mcp_flex": [-20, 85]},
+            "dip_pip": {"strength": 10.0, "pinky": "hard", "ring": "off"},
+            "inter_finger": {"factors_deg": {"index": {"middle": [25, 18, 12]}}},
+            "abduction": {"middle_max_deg": "off"},
+            "weights": {"wrist_rot": 0.5},
+        }
+    )
+    assert cfg.limits_deg[DOF_INDEX["index_mcp_flex"]].tolist() == [-20.0, 85.0]
+    assert cfg.dip_pip_tolerance_deg.tolist() == [10.0, 10.0, math.inf, 0.0]
+    assert cfg.influence_deg[0, 1].tolist() == [25.0, 18.0, 12.0]
+    assert cfg.influence_deg[1, 0].tolist() == [30.0, 20.0, 15.0]
+    assert cfg.middle_abd_max_deg == math.inf
+    assert cfg.weights[DOF_INDEX["wrist_rot"]] == 0.5
+    for bad, key in [
+        ({"preset": "gui"}, "constraints.preset"),
+        ({"limits_deg": {"index_mcp_flx": [0, 90]}}, "limits_deg.index_mcp_flx"),
+        ({"limits_deg": {"index_mcp_flex": [90, 0]}}, "limits_deg.index_mcp_flex"),
+        ({"limits_deg": {"index_mcp_flex": [0]}}, "limits_deg.index_mcp_flex"),
+        ({"dip_pip": {"index": "soft"}}, "dip_pip.index"),
+        ({"dip_pip": {"index": -1}}, "dip_pip.index"),
+        ({"dip_pip": {"thumb": 1}}, "dip_pip.thumb"),
+        ({"inter_finger": {"factors_deg": {"index": {"index": [1, 1, 1]}}}}, "index.index"),
+        ({"inter_finger": {"enabled": "yes"}}, "inter_finger.enabled"),
+        ({"abduction": {"middle_max_deg": -2}}, "middle_max_deg"),
+        ({"weights": {"wrist_rot": 0}}, "weights.wrist_rot"),
+        ({"bogus": 1}, "constraints.bogus"),
+    ]:
+        with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+            ConstraintConfig.from_mapping(bad)
+
+
+def test_config_rejects_unsatisfiable_limits() -> None:
+    with pytest.raises(ConfigError, match=r"dip_pip\.index"):
+        ConstraintConfig.from_mapping(
+            {"preset": "interactive", "limits_deg": {"index_dip_flex": [80, 90]}}
+        )
+
+
+def test_limits_and_changed_api() -> None:
+    assert STREAMING.limits_deg.shape == (24, 2)
+    assert STREAMING.limits_deg[DOF_INDEX["index_mcp_flex"]].tolist() == [-30.0, 90.0]
+    res = STREAMING.project(HandPose.from_angles({"wrist_rot": 100.0}))
+    assert res.changed(0) == {"wrist_rot": -20.0}
+    assert res.corrections_deg.shape == (1, 24)
+    with pytest.raises(PoseError, match="unknown DOF"):
+        STREAMING.apply(HandPose.rest(), active="index_mcp")
+
+
+def test_every_finger_constraint_columns_are_the_dofs_module_ones() -> None:
+    assert [DOF_NAMES[i] for i in MCP_FLEX] == [f"{f}_mcp_flex" for f in FINGERS]
+    assert [DOF_NAMES[i] for i in PIP_FLEX] == [f"{f}_pip_flex" for f in FINGERS]
+    assert [DOF_NAMES[i] for i in DIP_FLEX] == [f"{f}_dip_flex" for f in FINGERS]

@@ -7,6 +7,7 @@ input events, and check the pixels it draws.
 
 from __future__ import annotations
 
+import itertools
 import os
 import shutil
 import subprocess
@@ -190,7 +191,7 @@ def test_orbit_moves_the_movable_camera_around_the_hand() -> None:
 # ---------------------------------------------------------------------- the window
 @pytest.fixture(scope="module")
 def db(tmp_path_factory: pytest.TempPathFactory) -> Iterator[GestureDB]:
-    database = GestureDB.open(tmp_path_factory.mktemp("db") / "gestures.db")
+    database = GestureDB.open(tmp_path_factory.mktemp("db") / "gestures.db", seed=False)
     for name, angles in BASE_GESTURES.items():
         database.save_gesture("base", name, HandPose.from_angles(angles))
     try:
@@ -471,3 +472,96 @@ def test_vhand_gui_rejects_bad_options_with_one_line(tmp_path: Path) -> None:
     )
     assert result.returncode == 2
     assert "--size must be WIDTHxHEIGHT" in result.stderr.strip().splitlines()[-1]
+
+
+# ---------------------------------------------------------------------- the scripted session
+def test_scripted_session_builds_saves_plays_and_records(
+    app: object, db: GestureDB, tmp_path: Path
+) -> None:
+    """The acceptance session: a gesture, an animation of two keyframes, playback, 3 frames."""
+    from vhand_live.recorder import validate_recording
+
+    gui = app
+    actions: GuiActions = gui.actions  # type: ignore[attr-defined]
+    state = actions.state
+    state.hand.constraints_on = True
+    actions.reset_pose()
+
+    # 1. build a gesture with the Finger/Thumb/Wrist controls and save it (Gestures panel)
+    actions.select_panel("Finger control")
+    for finger in ("middle", "ring", "pinky"):
+        actions.select_finger(finger)
+        actions.set_joint(f"{finger}_mcp_flex", 80.0)
+        actions.set_joint(f"{finger}_pip_flex", 95.0)
+        _frames(gui, 1)
+    actions.select_panel("Thumb control")
+    actions.set_joint("thumb_mcp_flex", 40.0)
+    actions.select_panel("Wrist control")
+    actions.set_joint("wrist_flex", 20.0)
+    _frames(gui, 2)
+    built = state.pose
+    actions.select_panel("Gestures")
+    actions.save_gesture("session", "point-up")
+    _frames(gui, 2)
+    stored = db.get_gesture("session/point-up")
+    assert stored.pose.allclose(built)
+    assert stored.pose.angle("ring_pip_flex")[0] == pytest.approx(95.0)
+    assert stored.pose.angle("ring_dip_flex")[0] > 20.0  # the constraints moved the DIP along
+    assert state.gestures.tree["session"] == ["point-up"]
+
+    # 2. a two-keyframe animation: open hand at 0 s, the new gesture at 1 s; save it
+    actions.select_panel("Animation")
+    actions.new_animation("open-to-point", group="session")
+    actions.copy_gesture("base", "open", 0.0)
+    actions.copy_gesture("session", "point-up", 1.0)
+    _frames(gui, 2)
+    actions.save_animation()
+    saved = db.get_animation("session/open-to-point")
+    assert [k.start_s for k in saved.keyframes] == [0.0, 1.0]
+    assert [k.gesture for k in saved.keyframes] == ["base/open", "session/point-up"]
+
+    # 3. play it ("Display") at Speed X 4 through real frames until it ends
+    actions.play(speed=4.0)
+    seen = []
+    for _ in range(400):
+        gui.frame()  # type: ignore[attr-defined]
+        seen.append(state.pose.angle("middle_mcp_flex")[0])
+        if not state.animation.playing:
+            break
+    assert not state.animation.playing
+    assert seen[-1] == pytest.approx(80.0, abs=1e-6)
+    assert any(1.0 < v < 79.0 for v in seen)  # in-between poses were shown
+    assert all(b >= a - 1e-9 for a, b in itertools.pairwise(seen))
+
+    # 4. record three frames of the animation from two cameras (Recording panel)
+    actions.select_panel("Recording")
+    rec = state.recording
+    rec.source = "animation"
+    rec.frames, rec.fps = 3, 8.0  # t = 0, 0.125, 0.25 s at speed 4 -> 0, 0.5, 1.0 s
+    rec.width, rec.height = 160, 120
+    rec.out_dir = str(tmp_path / "take")
+    rec.prefix = "session"
+    actions.set_record_camera(3, True)
+    actions.request_record()
+    _frames(gui, 2)
+    assert rec.last_manifest == str(tmp_path / "take" / "manifest.json"), state.status.message
+    recording = validate_recording(tmp_path / "take")
+    assert recording.camera_ids == [0, 3]
+    assert len(recording.frames) == 3
+    poses = recording.poses()
+    assert poses[0].allclose(db.get_gesture("base/open").pose, atol=1e-6)
+    assert poses[2].allclose(saved.poses_at([1.0]), atol=1e-6)
+    assert 1.0 < poses.angle("middle_mcp_flex")[1] < 79.0
+    assert rec.progress == 1.0
+    images = [recording.path(recording.frames[i]["images"]["3"]) for i in range(3)]
+    from PIL import Image
+
+    first, last = (np.asarray(Image.open(p).convert("RGB")) for p in (images[0], images[2]))
+    assert first.shape == (120, 160, 3) and _non_blank(first)
+    assert np.mean(np.any(first != last, axis=2)) > 0.01  # the hand moved between frames
+    _save("session-recording", gui.screenshot())  # type: ignore[attr-defined]
+
+    # a second Record into the same folder is refused, with the reason on the status bar
+    actions.request_record()
+    _frames(gui, 1)
+    assert "exists" in state.status.message or "not empty" in state.status.message

@@ -21,7 +21,13 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import numpy as np
 
 from vhand_live.db.names import check_name, join_key
-from vhand_live.errors import ConfigError, DatabaseError, PoseError, VHandError
+from vhand_live.errors import (
+    ConfigError,
+    DatabaseError,
+    PoseError,
+    RecordingError,
+    VHandError,
+)
 from vhand_live.gui.controls import DISPLACEMENT_AXES, DISPLACEMENT_RANGE_MM, control_for
 from vhand_live.gui.state import (
     AXES,
@@ -77,6 +83,7 @@ class GuiActions:
         self.rig = rig
         self.db = db
         self.link = link
+        self.renderer: Any = None  # the window's Renderer, set by GuiApp (recording uses it)
         self._constraints = constraints
         self._player: Any = None
         if db is not None:
@@ -547,14 +554,83 @@ class GuiActions:
         """Tick or untick a camera in the Recording panel."""
         self.state.recording.cameras[self._camera_index(camera)] = bool(on)
 
+    def request_record(self) -> None:
+        """The Record button: the window records before its next frame (outside the widgets)."""
+        self.state.recording.requested = True
+
     def record(self, progress: Callable[[int, int], None] | None = None) -> Path:
-        """The Record button: write a recording folder; returns its manifest path.
+        """Write a recording folder from the Recording panel's settings; returns the manifest.
 
         Records the current pose (one frame) or, when the source is ``animation``, the edited
-        animation at the panel's fps for its total frames.
+        animation on the paper's stopped clock: ``frames`` frames at ``fps`` (frame ``i`` shows
+        playback time ``i / fps`` at the animation's speed), none skipped however slow.
         """
+        from vhand_live.recorder import MANIFEST_NAME, frame_times, record_offline
+        from vhand_live.render import RenderStyle
+
+        if self.renderer is None:
+            raise RecordingError("recording needs the window's renderer (open the GUI first)")
         rec = self.state.recording
-        raise NotImplementedError(rec)
+        cameras = [i for i, on in enumerate(rec.cameras) if on]
+        if not cameras:
+            raise RecordingError("tick at least one camera to record")
+        if not (16 <= rec.width <= 8192 and 16 <= rec.height <= 8192):
+            raise RecordingError(
+                f"image size must be 16..8192 pixels each way, got {rec.width}x{rec.height}"
+            )
+        if rec.source == "animation":
+            times = frame_times(int(rec.frames), float(rec.fps))
+            animation = self.edited_animation()
+            poses = animation.poses_at(
+                times * self.state.animation.speed, project=self.state.hand.constraints_on
+            )
+            source: dict[str, Any] = {
+                "animation": animation.key,
+                "speed": self.state.animation.speed,
+            }
+        else:
+            times = frame_times(1, float(rec.fps))
+            poses = self.state.pose
+            source = {"gui": "current pose"}
+        viewing = self.state.viewing
+        style = RenderStyle(
+            lighting=viewing.lighting,
+            colors=viewing.colouring,
+            background_rgb=viewing.background_rgb,
+        )
+
+        def report(done: int, total: int) -> None:
+            rec.progress = done / total
+            self.state.status.recording = f"recording frame {done}/{total}"
+            if progress is not None:
+                progress(done, total)
+
+        rec.progress = 0.0
+        try:
+            stats = record_offline(
+                poses,
+                times,
+                self.renderer,
+                self.rig.with_size((rec.width, rec.height)),
+                cameras,
+                rec.out_dir,
+                prefix=rec.prefix,
+                fps=float(rec.fps),
+                style=style,
+                depth=rec.depth,
+                masks=rec.masks,
+                hand_size=self.hand_size(),
+                source=source,
+                force=rec.overwrite,
+                progress=report,
+            )
+        finally:
+            self.state.status.recording = "idle"
+        manifest = Path(rec.out_dir) / MANIFEST_NAME
+        rec.last_manifest = str(manifest)
+        rec.message = f"wrote {stats.written} frame(s) x {len(cameras)} camera(s) to {rec.out_dir}"
+        self._say(rec.message)
+        return manifest
 
 
 __all__ = ["FOCUS_RANGE_DEG", "HAND_SIZE_PRESETS", "GuiActions"]

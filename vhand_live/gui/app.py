@@ -79,6 +79,10 @@ class GuiApp:
     size : window size in pixels.
     visible : show the window (tests and benchmarks run hidden windows under Xvfb too).
     vsync : wait for the display's refresh when swapping.
+
+    The display areas are drawn by the project's :class:`~vhand_live.render.Renderer` on the
+    window's own context (the hand mesh is built on first use, a few seconds per hand size),
+    with an optional stick-figure overlay of the 21 keypoints.
     """
 
     def __init__(
@@ -111,6 +115,10 @@ class GuiApp:
         imgui.style_colors_dark()
         self.imgui_renderer = ModernglImguiRenderer(self.ctx)
         self.platform = GlfwImguiPlatform(self.window)
+        from vhand_live.render import Renderer
+
+        self.renderer = Renderer(self.ctx, hand_size=actions.hand_size())
+        actions.renderer = self.renderer
         self.skeleton = SkeletonView(self.ctx)
         self._last_frame_s = time.perf_counter()
         self.frame_ms = 0.0
@@ -136,6 +144,9 @@ class GuiApp:
         if self.actions.link is not None:
             self.actions.link.poll(self.actions)
         self.actions.tick(dt)
+        if self.state.recording.requested:
+            self.state.recording.requested = False
+            self.actions.attempt(self.actions.record, self._progress_frame)
         layout = self.layout()
         self.platform.new_frame(start)
         imgui.new_frame()
@@ -150,39 +161,55 @@ class GuiApp:
         glfw.swap_buffers(self.window)
         return self.frame_ms
 
+    def _progress_frame(self, done: int, total: int) -> None:
+        """While recording (the clock is stopped), show the progress over the last frame."""
+        glfw.poll_events()
+        self.platform.new_frame(time.perf_counter())
+        imgui.new_frame()
+        width, height = self.size()
+        imgui.set_next_window_pos(imgui.ImVec2(width / 2, height / 2), 0, imgui.ImVec2(0.5, 0.5))
+        imgui.begin("Recording", None, imgui.WindowFlags_.always_auto_resize)
+        imgui.text(f"Recording frame {done} of {total}")
+        imgui.progress_bar(done / max(total, 1), imgui.ImVec2(300, 0))
+        imgui.end()
+        imgui.render()
+        self.ctx.screen.use()
+        self.imgui_renderer.render(imgui.get_draw_data())
+        glfw.swap_buffers(self.window)
+
     def _draw_displays(self, layout: Layout) -> None:
+        from vhand_live.render import RenderStyle
+
         state = self.state
+        viewing = state.viewing
+        size = self.actions.hand_size()
+        self.renderer.set_hand_size(size)
         fb_w, fb_h = glfw.get_framebuffer_size(self.window)
         win_w, win_h = self.size()
         sx, sy = fb_w / max(win_w, 1), fb_h / max(win_h, 1)
-        nodes = kinematics_for(self.actions.hand_size()).frames(state.pose).position_m[0]
-        colours = node_colours(state.viewing.colouring == "fingers")
-        bg = state.viewing.background_rgb
-        ctx = self.ctx
-        for display, rect in zip(state.viewing.displays, layout.displays, strict=True):
-            viewport = (
-                int(rect.x * sx),
-                int(fb_h - (rect.y + rect.h) * sy),
-                int(rect.w * sx),
-                int(rect.h * sy),
+        overlay = None
+        if viewing.skeleton_overlay:
+            overlay = kinematics_for(size).frames(state.pose).position_m[0]
+        colours = node_colours(viewing.colouring == "fingers")
+        for display, rect in zip(viewing.displays, layout.displays, strict=True):
+            fb_rect = (int(rect.x * sx), int(rect.y * sy), int(rect.w * sx), int(rect.h * sy))
+            if fb_rect[2] <= 0 or fb_rect[3] <= 0:
+                continue
+            camera = self.actions.rig[display.camera]
+            style = RenderStyle(
+                drawing=display.style,
+                lighting=viewing.lighting,
+                colors=viewing.colouring,
+                background_rgb=viewing.background_rgb,
+                point_size_px=3.0,
             )
-            ctx.viewport = viewport
-            ctx.scissor = viewport
-            ctx.clear(bg[0], bg[1], bg[2], 1.0, depth=1.0)
-            ctx.scissor = None
-            camera = self.actions.rig[display.camera].copy()
-            camera.size = (max(viewport[2], 1), max(viewport[3], 1))
-            clip_from_world = camera.projection_gl @ camera.modelview_gl
-            ctx.enable(moderngl.DEPTH_TEST)
-            self.skeleton.draw(
-                nodes,
-                clip_from_world,
-                colours,
-                lines=display.style != "points",
-                points=display.style != "lines",
-                point_size=7.0 if display.style == "points" else 5.0,
-            )
-            ctx.disable(moderngl.DEPTH_TEST)
+            self.renderer.draw(state.pose, camera, fb_rect, style, framebuffer=self.ctx.screen)
+            if overlay is not None:
+                x, y, w, h = fb_rect
+                self.ctx.viewport = (x, fb_h - y - h, w, h)
+                view = camera.resized((w, h))
+                self.ctx.disable(moderngl.DEPTH_TEST)  # the overlay shows through the skin
+                self.skeleton.draw(overlay, view.projection_gl @ view.modelview_gl, colours)
 
     def _draw_widgets(self, layout: Layout) -> None:
         actions = self.actions
@@ -280,7 +307,7 @@ class GuiApp:
         self.skeleton.release()
         self.imgui_renderer.release()
         imgui.destroy_context(self._imgui)
-        self.ctx.release()
+        self.renderer.close()  # releases the context too
         glfw.destroy_window(self.window)
         glfw.terminate()
 

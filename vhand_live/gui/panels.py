@@ -175,6 +175,7 @@ def draw_viewing_panel(actions: GuiActions) -> None:
     )
     if changed:
         actions.attempt(actions.set_colouring, COLOURINGS[colouring])
+    _, viewing.skeleton_overlay = imgui.checkbox("Skeleton overlay", viewing.skeleton_overlay)
     imgui.end_group()
     imgui.same_line(spacing=30)
 
@@ -357,8 +358,10 @@ def draw_recording_panel(actions: GuiActions) -> None:
     _, rec.depth = imgui.checkbox("Depth", rec.depth)
     imgui.same_line()
     _, rec.masks = imgui.checkbox("Masks", rec.masks)
+    imgui.same_line()
+    _, rec.overwrite = imgui.checkbox("Overwrite", rec.overwrite)
     if imgui.button("Record"):
-        actions.attempt(actions.record)
+        actions.request_record()
     imgui.same_line()
     imgui.progress_bar(rec.progress, imgui.ImVec2(200, 0))
     if rec.message:

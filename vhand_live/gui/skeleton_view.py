@@ -1,7 +1,7 @@
-"""A light 3D view of the hand: bones as lines and joints as points, from any rig camera.
+"""The skeleton overlay: the 21 keypoints and their bones drawn over the rendered hand.
 
-The display areas draw with this when the mesh renderer is not available (and it is the cheap
-overlay the GUI uses for the forearm axis): one draw call of 22 nodes per display area.
+It shows where the ground-truth keypoints sit inside the skin (the Viewing panel's "Skeleton
+overlay"): one small draw call of 22 nodes per display area.
 """
 
 from __future__ import annotations

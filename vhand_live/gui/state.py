@@ -54,6 +54,7 @@ class ViewingState:
     colouring: Colouring = "skin"
     background_rgb: tuple[float, float, float] = (0.18, 0.22, 0.28)
     rotation_axis: Axis = "y"
+    skeleton_overlay: bool = False  # draw the 21 keypoints and bones over the mesh
     rotation_dial_deg: float = 0.0  # the "Camera rot" dial; turning it turns the camera
 
 
@@ -109,6 +110,8 @@ class RecordingSettings:
     fps: float = 20.0
     depth: bool = False
     masks: bool = False
+    overwrite: bool = False  # replace an existing recording in the folder
+    requested: bool = False  # Record was pressed; the window records before its next frame
     progress: float = 0.0  # 0..1 of the running or last recording
     message: str = ""
     last_manifest: str | None = None

@@ -299,10 +299,12 @@ class VisionBridge:
         base = Camera((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, -1.0, 0.0), size=intr.size)
         cam = aligned_camera(intr.camera_model(wfc), base)
         if self._renderer is None:
-            self._renderer = Renderer.offscreen(intr.size)
+            self._renderer = Renderer.offscreen(intr.size, hand_size=self.config.hand_size)
         world_pose = placed_pose(pose, camera_from_hand, cam.world_from_camera)
-        out = self._renderer.render(world_pose, CameraRig([cam]), cameras=[cam.id])[cam.id]
-        return np.asarray(out.rgb, dtype=np.uint8), np.asarray(out.mask, dtype=bool)
+        out = self._renderer.render(
+            world_pose, CameraRig([cam]), cameras=[cam.id], outputs=("rgb", "mask")
+        )[cam.id]
+        return np.asarray(out.rgb, dtype=np.uint8), np.asarray(out.mask) > 0
 
     def _write(self, overlay: UInt8Array, name: str) -> None:
         cfg = self.config

@@ -1,0 +1,117 @@
+"""The closed loop: known poses rendered from the rig -> MediaPipe Hands -> compare.
+
+Real parts only: the moderngl renderer on EGL/llvmpipe, MediaPipe's bundled models on the CPU,
+the gesture database on a real SQLite file.
+
+Thresholds come from measurements on this renderer (the full table is in the issue report): the
+four built-in gestures basic/open, basic/fist, basic/point and asl-letters/V seen from cameras 0
+(movable), 3 (front-bottom-left) and 6 (back-top-right) gave 11/12 detections (basic/point from
+camera 0 is missed), 2D landmark errors of 3.8-16.3 % of the hand's bounding box (median 9.3 %),
+and the subject's handedness on 9 of the 11 (two views from the back read as a left hand).
+MediaPipe was trained on photographs, so its landmarks on a synthetic, textureless hand carry a
+bias; the bounds leave room for that, not for a broken pipeline: a mirrored image, a wrong pixel
+convention or a wrong camera push the error past them (``test_a_mirrored_view_is_caught``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vhand_live.db import GestureDB
+from vhand_live.vision.detector import MediaPipeHands
+from vhand_live.vision.evaluation import (
+    DEFAULT_GESTURES,
+    View,
+    ViewResult,
+    evaluate_views,
+    gesture_poses,
+    render_views,
+    summarise,
+)
+
+CAMERAS = (0, 3, 6)
+SIZE = (640, 480)
+
+
+class NoFit:
+    """Stops the loop after detection (the 2D part does not need a fit)."""
+
+    def exchange(self, frames: list[bytes], stamp: float) -> None:
+        return None
+
+
+@pytest.fixture(scope="module")
+def views(tmp_path_factory: pytest.TempPathFactory) -> list[View]:
+    with GestureDB.open(tmp_path_factory.mktemp("db") / "gestures.sqlite") as db:
+        poses = gesture_poses(DEFAULT_GESTURES, db)
+    return render_views(poses, CAMERAS, size=SIZE)
+
+
+@pytest.fixture(scope="module")
+def detector() -> MediaPipeHands:
+    # The bridge's default (full) landmark model, every view on its own as a photograph.
+    with MediaPipeHands(static_images=True, model_complexity=1) as det:
+        yield det
+
+
+@pytest.fixture(scope="module")
+def detections(views: list[View], detector: MediaPipeHands) -> list[ViewResult]:
+    return evaluate_views(views, NoFit(), detector=detector)
+
+
+def test_views_have_ground_truth_inside_the_image(views: list[View]) -> None:
+    assert len(views) == len(DEFAULT_GESTURES) * len(CAMERAS)
+    for v in views:
+        assert v.image_bgr.shape == (SIZE[1], SIZE[0], 3)
+        assert np.all((v.keypoints_px >= 0) & (v.keypoints_px < SIZE)), v.gesture
+        # The hand is drawn: the keypoints' neighbourhood is not background.
+        u, w = np.round(v.keypoints_px[9]).astype(int)
+        assert not np.all(v.image_bgr[w, u] == v.image_bgr[0, 0])
+
+
+def test_mediapipe_finds_the_rendered_hands(detections: list[ViewResult]) -> None:
+    summary = summarise(detections)
+    assert summary["detection_rate"] >= 0.75, summary
+
+
+def test_handedness_is_the_subjects_hand(detections: list[ViewResult]) -> None:
+    found = [r for r in detections if r.detected]
+    right = sum(1 for r in found if r.hand_correct)
+    assert 3 * right >= 2 * len(found), [(r.gesture, r.camera_id, r.hand) for r in found]
+
+
+def test_landmarks_land_on_the_projected_keypoints(detections: list[ViewResult]) -> None:
+    errors = np.array([r.landmark_error_pct for r in detections if r.detected])
+    assert np.median(errors) < 12.0, errors
+    assert errors.max() < 22.0, errors
+
+
+def test_a_mirrored_view_is_caught(views: list[View], detector: MediaPipeHands) -> None:
+    # A mirrored image judged against the true projection is far off: the 2D check has teeth.
+    # (Handedness alone would not catch it: a mirrored palm view looks like the back of the
+    # other hand, and on a textureless render MediaPipe cannot tell the two apart.)
+    # (A flat open hand is nearly symmetric, so the fist, which is not, is the fair probe.)
+    view = next(v for v in views if v.gesture == "basic/fist" and v.camera_id == 0)
+    flipped = View(
+        view.gesture,
+        view.camera_id,
+        view.camera_name,
+        np.ascontiguousarray(view.image_bgr[:, ::-1]),
+        view.intrinsics,
+        view.world_from_camera,
+        view.pose,
+        view.keypoints_px,
+        view.keypoints_world_m,
+    )
+    (res,) = evaluate_views([flipped], NoFit(), detector=detector)
+    assert res.detected
+    assert res.landmark_error_pct > 40.0
+
+
+def test_closed_loop_table_has_a_row_per_view(detections: list[ViewResult]) -> None:
+    from vhand_live.vision.evaluation import markdown_table
+
+    table = markdown_table(detections)
+    assert table.count("\n") == len(detections) + 1
+    assert "basic/fist" in table

@@ -1,0 +1,366 @@
+"""The closed loop: render known poses, let MediaPipe look at them, fit, and compare.
+
+For each gesture with a known pose and each camera of the rig:
+
+1. the renderer draws the twin from that camera (our ground truth: pose, ``K``, pose of the
+   camera, and the keypoints projected into the image);
+2. MediaPipe Hands runs on the image (static mode: every view is its own photo);
+3. the detection travels as a ``vhand.observation/1`` through a :class:`PoseLink` (the real daemon
+   over ZeroMQ, or an in-process fit) and the corrected pose comes back;
+4. we compare: detected or not, handedness, MediaPipe's 2D landmarks against our projected
+   keypoints (mean distance as % of the keypoints' bounding box, its larger side), the fitted
+   joint angles against the known ones (RMS per digit), the corrections the constraints applied,
+   and the PnP placement of the fitted hand against the true keypoints in the world (mm).
+
+Wrist angles are left out of the angle error: MediaPipe does not see the forearm, so wrist
+flexion, deviation and rotation are indistinguishable from the root's orientation; the placement
+error covers the hand's global pose instead.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vhand_live.errors import FitError, VHandError
+from vhand_live.model.dofs import DIGITS, DOF_INDEX
+from vhand_live.model.kinematics import kinematics_for
+from vhand_live.model.pose import HandPose
+from vhand_live.vision.detector import MediaPipeHands, select_hand
+from vhand_live.vision.intrinsics import CameraIntrinsics
+from vhand_live.vision.observation import observation_frames
+from vhand_live.vision.placement import place_hand, placed_pose, root_keypoints
+
+FloatArray = NDArray[np.float64]
+UInt8Array = NDArray[np.uint8]
+
+DIGIT_DOFS: dict[str, tuple[int, ...]] = {
+    digit: tuple(i for name, i in DOF_INDEX.items() if name.startswith(f"{digit}_"))
+    for digit in DIGITS
+}
+DEFAULT_GESTURES = ("basic/open", "basic/fist", "basic/point", "asl-letters/V")
+
+
+def _curl(
+    *fingers: str, mcp: float = 85.0, pip: float = 100.0, dip: float = 65.0
+) -> dict[str, float]:
+    return {
+        f"{f}_{joint}_flex": value
+        for f in fingers
+        for joint, value in (("mcp", mcp), ("pip", pip), ("dip", dip))
+    }
+
+
+# Used when the gesture database is not available: hand-made versions of four built-ins.
+FALLBACK_GESTURES: dict[str, dict[str, float]] = {
+    "basic/open": {
+        "index_mcp_abd": 8.0,
+        "ring_mcp_abd": 6.0,
+        "pinky_mcp_abd": 12.0,
+        "thumb_cmc_abd": 20.0,
+    },
+    "basic/fist": _curl("index", "middle", "ring", "pinky")
+    | {"thumb_cmc_flex": 30.0, "thumb_mcp_flex": 40.0, "thumb_ip_flex": 35.0},
+    "basic/point": _curl("middle", "ring", "pinky")
+    | {"thumb_cmc_flex": 25.0, "thumb_mcp_flex": 35.0, "thumb_ip_flex": 30.0},
+    "asl-letters/V": _curl("ring", "pinky")
+    | {
+        "index_mcp_abd": 12.0,
+        "middle_mcp_abd": -8.0,
+        "thumb_cmc_flex": 35.0,
+        "thumb_mcp_flex": 40.0,
+        "thumb_ip_flex": 30.0,
+    },
+}
+
+
+def gesture_poses(names: Iterable[str] = DEFAULT_GESTURES, db: Any = None) -> dict[str, HandPose]:
+    """Known poses by ``GROUP/NAME``: from the gesture database when given, else the fallbacks."""
+    out = {}
+    for name in names:
+        if db is not None and db.has_gesture(name):
+            out[name] = db.get_gesture(name).pose[0]
+        elif name in FALLBACK_GESTURES:
+            out[name] = HandPose.from_angles(FALLBACK_GESTURES[name])
+        else:
+            raise VHandError(f"no known pose for gesture {name!r}")
+    return out
+
+
+class PoseLink(Protocol):
+    """Sends one observation and returns the corrected pose message (or None)."""
+
+    def exchange(self, frames: list[bytes], stamp: float) -> Any: ...
+
+
+@dataclass(frozen=True)
+class View:
+    """One rendered image with its ground truth."""
+
+    gesture: str
+    camera_id: int
+    camera_name: str
+    image_bgr: UInt8Array
+    intrinsics: CameraIntrinsics
+    world_from_camera: FloatArray
+    pose: HandPose  # the known pose, in the world
+    keypoints_px: FloatArray  # (21, 2) projected true keypoints
+    keypoints_world_m: FloatArray  # (21, 3)
+
+
+@dataclass
+class ViewResult:
+    """The comparison for one view (NaN where a stage did not happen)."""
+
+    gesture: str
+    camera_id: int
+    camera_name: str
+    detected: bool = False
+    hand: str | None = None
+    hand_correct: bool | None = None
+    landmark_error_pct: float = math.nan
+    landmark_error_px: float = math.nan
+    fitted: bool = False
+    angle_rms_deg: dict[str, float] = field(default_factory=dict)
+    angle_rms_all_deg: float = math.nan
+    corrections_deg: dict[str, float] = field(default_factory=dict)
+    placement_error_mm: float = math.nan
+    reprojection_px: float = math.nan
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        def r(v: float) -> float | None:
+            return None if math.isnan(v) else round(v, 2)
+
+        return {
+            "gesture": self.gesture,
+            "camera": self.camera_id,
+            "camera_name": self.camera_name,
+            "detected": self.detected,
+            "hand": self.hand,
+            "hand_correct": self.hand_correct,
+            "landmark_error_pct": r(self.landmark_error_pct),
+            "landmark_error_px": r(self.landmark_error_px),
+            "fitted": self.fitted,
+            "angle_rms_deg": {k: round(v, 1) for k, v in self.angle_rms_deg.items()},
+            "angle_rms_all_deg": r(self.angle_rms_all_deg),
+            "corrections_deg": {k: round(v, 1) for k, v in self.corrections_deg.items()},
+            "placement_error_mm": r(self.placement_error_mm),
+            "reprojection_px": r(self.reprojection_px),
+        }
+
+
+def render_views(
+    poses: Mapping[str, HandPose],
+    camera_ids: Sequence[int],
+    *,
+    size: tuple[int, int] = (640, 480),
+    renderer: Any = None,
+    rig: Any = None,
+) -> list[View]:
+    """Render every pose from every camera of the default rig (or ``rig``)."""
+    from vhand_live.render import CameraRig, Renderer
+
+    rig = rig or CameraRig.default(size=size)
+    own = renderer is None
+    renderer = renderer or Renderer.offscreen(size)
+    views = []
+    try:
+        for name, pose in poses.items():
+            outputs = renderer.render(pose, rig, cameras=list(camera_ids))
+            world_kp = kinematics_for().keypoints(pose)[0]
+            for cid in camera_ids:
+                cam = rig.by_id(cid)
+                px, _ = cam.project(world_kp)
+                rgb = np.asarray(outputs[cid].rgb, dtype=np.uint8)
+                views.append(
+                    View(
+                        gesture=name,
+                        camera_id=cid,
+                        camera_name=cam.name,
+                        image_bgr=np.ascontiguousarray(rgb[..., ::-1]),
+                        intrinsics=CameraIntrinsics(cam.K, cam.size),
+                        world_from_camera=cam.world_from_camera,
+                        pose=pose,
+                        keypoints_px=px,
+                        keypoints_world_m=world_kp,
+                    )
+                )
+    finally:
+        if own and hasattr(renderer, "close"):
+            renderer.close()
+    return views
+
+
+def angle_errors(fitted: HandPose, truth: HandPose) -> tuple[dict[str, float], float]:
+    """RMS joint-angle error per digit and over all digit DOFs (wrist excluded), degrees."""
+    diff = fitted.angles_deg[0] - truth.angles_deg[0]
+    per = {d: float(np.sqrt(np.mean(diff[list(idx)] ** 2))) for d, idx in DIGIT_DOFS.items()}
+    every = [i for idx in DIGIT_DOFS.values() for i in idx]
+    return per, float(np.sqrt(np.mean(diff[every] ** 2)))
+
+
+def evaluate_views(
+    views: Sequence[View],
+    link: PoseLink,
+    *,
+    detector: MediaPipeHands | None = None,
+    seq0: int = 0,
+) -> list[ViewResult]:
+    """Run MediaPipe on every view, send the observations through ``link``, compare."""
+    own = detector is None
+    detector = detector or MediaPipeHands(static_images=True, max_hands=1)
+    results = []
+    try:
+        for k, view in enumerate(views):
+            res = ViewResult(view.gesture, view.camera_id, view.camera_name)
+            results.append(res)
+            t = time.perf_counter()
+            det = select_hand(detector.detect(view.image_bgr), "any")
+            res.seconds["detect"] = time.perf_counter() - t
+            if det is None:
+                continue
+            res.detected = True
+            res.hand = det.hand
+            res.hand_correct = det.hand == view.pose.hand
+            lo, hi = view.keypoints_px.min(axis=0), view.keypoints_px.max(axis=0)
+            dist = np.linalg.norm(det.keypoints_px - view.keypoints_px, axis=1)
+            res.landmark_error_px = float(dist.mean())
+            res.landmark_error_pct = 100.0 * res.landmark_error_px / float(np.max(hi - lo))
+            stamp = time.time()
+            frames = observation_frames(
+                det,
+                view.intrinsics,
+                seq=seq0 + k,
+                stamp=stamp,
+                world_from_camera=view.world_from_camera,
+            )
+            t = time.perf_counter()
+            msg = link.exchange(frames, stamp)
+            res.seconds["fit"] = time.perf_counter() - t
+            if msg is None:
+                continue
+            res.fitted = True
+            fitted: HandPose = msg.pose
+            res.angle_rms_deg, res.angle_rms_all_deg = angle_errors(fitted, view.pose)
+            res.corrections_deg = dict(msg.corrections_deg)
+            try:
+                camera_from_hand, res.reprojection_px = place_hand(
+                    root_keypoints(fitted),
+                    det.keypoints_px,
+                    view.intrinsics.K,
+                    confidence=det.confidence,
+                )
+            except FitError:
+                continue
+            world = placed_pose(fitted, camera_from_hand, view.world_from_camera)
+            placed_kp = kinematics_for().keypoints(world)[0]
+            res.placement_error_mm = 1000.0 * float(
+                np.linalg.norm(placed_kp - view.keypoints_world_m, axis=1).mean()
+            )
+    finally:
+        if own:
+            detector.close()
+    return results
+
+
+class DaemonLink:
+    """A :class:`PoseLink` through a running daemon: observation endpoint in, pose stream out."""
+
+    def __init__(self, observe: str, poses: str, *, timeout_s: float = 5.0) -> None:
+        from vhand_live.vision.publisher import ObservationPublisher, PoseSubscriber
+
+        self.timeout_s = timeout_s
+        self.subscriber = PoseSubscriber(poses)
+        self.publisher = ObservationPublisher(observe)
+
+    def wait_ready(self, timeout_s: float) -> bool:
+        return self.publisher.wait_for_subscriber(timeout_s)
+
+    def exchange(self, frames: list[bytes], stamp: float) -> Any:
+        self.publisher.send(frames)
+        deadline = time.monotonic() + self.timeout_s
+        while True:
+            msg = self.subscriber.wait_for_stamp(stamp, max(0.0, deadline - time.monotonic()))
+            if msg is None or msg.stamp == stamp:
+                return msg
+
+    def close(self) -> None:
+        self.publisher.close()
+        self.subscriber.close()
+
+
+@dataclass(frozen=True)
+class _LocalMessage:
+    pose: HandPose
+    corrections_deg: dict[str, float]
+
+
+class LocalFitLink:
+    """A :class:`PoseLink` that fits in this process (no daemon): for benches and comparisons."""
+
+    def __init__(self, fitter: Any = None) -> None:
+        if fitter is None:
+            import importlib
+
+            fitter = importlib.import_module("vhand_live.constraints.fit").KeypointFitter()
+        self.fitter = fitter
+
+    def exchange(self, frames: list[bytes], stamp: float) -> Any:
+        from vhand_live.wire import decode_observation
+
+        obs = decode_observation(frames)
+        fr = self.fitter.fit(obs.keypoints_m, confidence=obs.confidence, hand=obs.hand)
+        return _LocalMessage(fr.pose, dict(getattr(fr, "corrections_deg", {}) or {}))
+
+
+def summarise(results: Sequence[ViewResult]) -> dict[str, Any]:
+    """Detection rate and medians/maxima over the detected views."""
+    det = [r for r in results if r.detected]
+    fit = [r for r in det if r.fitted]
+
+    def stats(values: list[float]) -> dict[str, float | None]:
+        vals = [v for v in values if not math.isnan(v)]
+        if not vals:
+            return {"median": None, "max": None}
+        return {"median": round(float(np.median(vals)), 2), "max": round(float(np.max(vals)), 2)}
+
+    return {
+        "views": len(results),
+        "detected": len(det),
+        "detection_rate": round(len(det) / len(results), 3) if results else None,
+        "hand_correct": sum(1 for r in det if r.hand_correct),
+        "fitted": len(fit),
+        "landmark_error_pct": stats([r.landmark_error_pct for r in det]),
+        "angle_rms_all_deg": stats([r.angle_rms_all_deg for r in fit]),
+        "placement_error_mm": stats([r.placement_error_mm for r in fit]),
+    }
+
+
+def markdown_table(results: Sequence[ViewResult]) -> str:
+    """The per-view table, as Markdown."""
+    head = (
+        "| gesture | camera | detected | hand | 2D err % bbox | angle RMS thumb/index/middle/"
+        "ring/pinky (deg) | all | placement mm | corrections (deg) |\n"
+        "|---|---|---|---|---|---|---|---|---|\n"
+    )
+    rows = []
+    for r in results:
+        per = "/".join(f"{r.angle_rms_deg[d]:.0f}" for d in DIGITS) if r.angle_rms_deg else "-"
+        corr = ", ".join(f"{k} {v:+.0f}" for k, v in sorted(r.corrections_deg.items())) or "-"
+        rows.append(
+            f"| {r.gesture} | {r.camera_id} {r.camera_name} | {'yes' if r.detected else 'no'} | "
+            f"{r.hand or '-'} | {_fmt(r.landmark_error_pct)} | {per} | "
+            f"{_fmt(r.angle_rms_all_deg)} | {_fmt(r.placement_error_mm)} | {corr} |"
+        )
+    return head + "\n".join(rows)
+
+
+def _fmt(value: float) -> str:
+    return "-" if math.isnan(value) else f"{value:.1f}"

@@ -564,4 +564,8 @@ def test_scripted_session_builds_saves_plays_and_records(
     # a second Record into the same folder is refused, with the reason on the status bar
     actions.request_record()
     _frames(gui, 1)
-    assert "exists" in state.status.message or "not empty" in state.status.message
+    assert "already holds a recording; tick Overwrite" in state.status.message
+    rec.overwrite, rec.frames = True, 1
+    actions.request_record()
+    _frames(gui, 1)
+    assert len(validate_recording(tmp_path / "take").frames) == 1

@@ -592,6 +592,11 @@ class GuiActions:
             times = frame_times(1, float(rec.fps))
             poses = self.state.pose
             source = {"gui": "current pose"}
+        manifest = Path(rec.out_dir) / MANIFEST_NAME
+        if manifest.exists() and not rec.overwrite:
+            raise RecordingError(
+                f"{rec.out_dir} already holds a recording; tick Overwrite to replace it"
+            )
         viewing = self.state.viewing
         style = RenderStyle(
             lighting=viewing.lighting,
@@ -626,7 +631,6 @@ class GuiActions:
             )
         finally:
             self.state.status.recording = "idle"
-        manifest = Path(rec.out_dir) / MANIFEST_NAME
         rec.last_manifest = str(manifest)
         rec.message = f"wrote {stats.written} frame(s) x {len(cameras)} camera(s) to {rec.out_dir}"
         self._say(rec.message)

@@ -433,7 +433,7 @@ class SerialDevice(Device):
                 self.url, baudrate=self.baudrate, timeout=self.read_timeout_s, write_timeout=1.0
             )
         except serial.SerialException as exc:
-            raise DeviceError(f"cannot open {self.url!r}: {exc}") from None
+            raise DeviceError(str(exc)) from None
 
     def _read_link(self, timeout_s: float) -> bytes:
         import serial

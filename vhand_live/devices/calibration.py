@@ -243,7 +243,12 @@ class Calibration:
             for ch, g in m.terms.items():
                 self._gain[row, index[ch]] = g
         self._uses = self._gain != 0.0  # (24, C): which channels each DOF reads
-        self._channel_maps = [(index[n], cm) for n, cm in self.channels.items()]
+        self._column = index
+
+    @property
+    def _channel_maps(self) -> list[tuple[int, ChannelMap]]:
+        # Read from the dict each time: calibrate edits channel maps in place.
+        return [(self._column[n], cm) for n, cm in self.channels.items()]
 
     @property
     def mapped_dofs(self) -> tuple[str, ...]:

@@ -188,7 +188,7 @@ def format_alpha(
     *,
     joints: Sequence[Sequence[int]] | None = None,
     splay: Sequence[int] | None = None,
-    joystick: tuple[int, int] | None = (2047, 2047),
+    joystick: tuple[int, int] | None = None,
     trigger: int | None = None,
     flags: Mapping[str, bool] | None = None,
 ) -> bytes:
@@ -283,6 +283,12 @@ class LucidGloves(SerialDevice):
 
     def _decode(self, frame: Frame) -> tuple[FloatArray, dict[str, bool]]:
         return parse_line(frame.data, self.analog_max)
+
+    def _on_connected(self) -> None:
+        # A glove that sent its line while the port was closed is waiting for our answer and
+        # would stall up to its 1 s serial timeout; an empty line releases it at once.
+        if self.reply:
+            self._write(b"\n")
 
     def _after_frame(self, frame: Frame, sample: object) -> None:
         if not self.reply:

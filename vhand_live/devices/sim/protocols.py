@@ -223,6 +223,13 @@ class FiveDTSim(SimProtocol):
 
 def make_protocol(driver: str, **options: object) -> SimProtocol:
     """The simulated firmware for a driver name (options are the protocol's keywords)."""
+    try:
+        return _make_protocol(driver, **options)
+    except TypeError as exc:
+        raise ConfigError(f"bad options for the simulated {driver!r} glove: {exc}") from None
+
+
+def _make_protocol(driver: str, **options: object) -> SimProtocol:
     if driver in ("lucidgloves", "opengloves"):
         return LucidGlovesSim(**options)  # type: ignore[arg-type]
     if driver == "cyberglove":

@@ -1,0 +1,215 @@
+"""Calibration models, profiles, and the default calibrations inverting the sensor models."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from vhand_live.devices import cyberglove as cg
+from vhand_live.devices import defaults
+from vhand_live.devices import lucidgloves as lg
+from vhand_live.devices.calibration import (
+    ABD_RANGES_DEG,
+    FLEX_RANGES_DEG,
+    Calibration,
+    ChannelMap,
+    DofMap,
+    load_profile,
+    save_profile,
+    two_point,
+)
+from vhand_live.devices.sim import sensors
+from vhand_live.errors import ConfigError
+from vhand_live.model import DOF_INDEX, DOF_NAMES, NUM_DOFS
+
+
+def test_minmax_linear_table() -> None:
+    raw = np.array([0.0, 50.0, 100.0])
+    assert ChannelMap("minmax", 0, 100).apply(raw).tolist() == [0, 0.5, 1]
+    assert ChannelMap("linear", gain=2, offset=1).apply(raw).tolist() == [1, 101, 201]
+    table = ChannelMap("table", x=(0, 50, 100), y=(0, 0.8, 1.0))
+    assert table.apply(np.array([25.0, 75.0])).tolist() == pytest.approx([0.4, 0.9])
+    falling = ChannelMap("table", x=(100, 0), y=(0, 1))  # a sensor that reads less when bent
+    assert falling.apply(np.array([25.0])).tolist() == pytest.approx([0.75])
+    with pytest.raises(ConfigError, match="monotonic"):
+        ChannelMap("table", x=(0, 50, 20), y=(0, 1, 2))
+
+
+def test_two_point_rejects_small_spans() -> None:
+    cm = two_point(30, 230)
+    assert cm.apply(np.array([30.0, 130.0, 230.0])).tolist() == pytest.approx([0, 0.5, 1])
+    with pytest.raises(ConfigError, match="10 counts"):
+        two_point(100, 105)
+
+
+def test_auto_ranging_follows_the_running_min_max() -> None:
+    cal = Calibration(
+        "test",
+        ("a",),
+        {"a": ChannelMap("minmax", min=float("nan"), max=float("nan"), auto=True)},
+        {"index_mcp_flex": DofMap(0.0, {"a": 90.0})},
+    )
+    for v in (500.0, 1500.0, 1000.0):
+        angles, _ = cal.to_angles([v])
+    assert angles[DOF_INDEX["index_mcp_flex"]] == pytest.approx(45.0)
+    angles, _ = cal.to_angles([2500.0])  # widens the range: now at the new maximum
+    assert angles[DOF_INDEX["index_mcp_flex"]] == pytest.approx(90.0)
+
+
+def test_cross_coupling_and_mask() -> None:
+    cal = Calibration(
+        "test",
+        ("s0", "s1", "s2"),
+        {},
+        {
+            "thumb_cmc_flex": DofMap(1.0, {"s0": 2.0, "s1": -1.0}),
+            "wrist_flex": DofMap(0.0, {"s2": 10.0}),
+        },
+    )
+    angles, mask = cal.to_angles([[1.0, 3.0, np.nan], [0.0, 0.0, 2.0]])
+    assert angles.shape == (2, NUM_DOFS)
+    assert angles[0, DOF_INDEX["thumb_cmc_flex"]] == pytest.approx(0.0)
+    assert mask[0, DOF_INDEX["thumb_cmc_flex"]] and not mask[0, DOF_INDEX["wrist_flex"]]
+    assert angles[1, DOF_INDEX["wrist_flex"]] == 20.0 and mask[1].sum() == 2
+    with pytest.raises(ConfigError, match=r"\(3,\)"):
+        cal.to_angles([1.0, 2.0])
+
+
+def test_unknown_names_are_rejected() -> None:
+    with pytest.raises(ConfigError, match="unknown DOF"):
+        Calibration("t", ("a",), {}, {"index_knuckle": DofMap(0, {"a": 1})})
+    with pytest.raises(ConfigError, match="unknown channel"):
+        Calibration("t", ("a",), {}, {"index_mcp_flex": DofMap(0, {"b": 1})})
+
+
+@pytest.mark.parametrize(
+    ("driver", "options"),
+    [
+        ("lucidgloves", {}),
+        ("lucidgloves", {"analog_max": 1023}),
+        ("cyberglove", {"sensors": 18}),
+        ("5dt", {"variant": "glove16"}),
+        ("5dt-usb", {}),
+    ],
+)
+def test_profile_round_trip(tmp_path: Path, driver: str, options: dict[str, object]) -> None:
+    cal = Calibration.default_for(driver, **options)
+    cal.channels[cal.channel_names[0]] = ChannelMap("table", x=(1, 2, 5), y=(0, 0.25, 1))
+    cal.meta["user"] = 'ann "left" hand'
+    path = save_profile(cal, tmp_path / "me.toml")
+    back = load_profile(path)
+    assert back.driver == cal.driver and back.channel_names == cal.channel_names
+    assert back.meta["user"] == 'ann "left" hand'
+    raw = np.random.default_rng(1).uniform(0, 300, (20, len(cal.channel_names)))
+    a1, m1 = cal.to_angles(raw)
+    a2, m2 = back.to_angles(raw)
+    np.testing.assert_allclose(a1, a2)
+    assert (m1 == m2).all()
+
+
+def test_bad_profiles(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text('schema = "vhand.calibration/1"\ndriver = "lucidgloves"\n[dofs.index_mcp_flex]\n'
+                   'terms = { nope = 1.0 }\n')  # fmt: skip
+    with pytest.raises(ConfigError, match="unknown channel 'nope'"):
+        load_profile(bad)
+    bad.write_text("schema = [")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_profile(bad)
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_profile(tmp_path / "missing.toml")
+
+
+# ------------------------------------------------------- defaults invert the sensor models
+
+
+def _uniform(lo_hi: tuple[float, float]) -> st.SearchStrategy[float]:
+    return st.floats(*lo_hi, allow_nan=False)
+
+
+@st.composite
+def carried_poses(draw: st.DrawFn, spreads: bool = True) -> np.ndarray:
+    """In-range poses with the DOFs no glove carries at 0 and the middle finger neutral."""
+    angles = np.zeros(NUM_DOFS)
+    for dof, lo_hi in FLEX_RANGES_DEG.items():
+        angles[DOF_INDEX[dof]] = draw(_uniform(lo_hi))
+    angles[DOF_INDEX["thumb_cmc_abd"]] = draw(_uniform(ABD_RANGES_DEG["thumb_cmc_abd"]))
+    if spreads:
+        ring = draw(st.floats(-15, 15))
+        angles[DOF_INDEX["index_mcp_abd"]] = draw(st.floats(-20, 20))
+        angles[DOF_INDEX["ring_mcp_abd"]] = ring
+        # The spread sensors measure pinky - ring within -20..30 degrees.
+        angles[DOF_INDEX["pinky_mcp_abd"]] = draw(
+            st.floats(max(-25, ring - 20), min(25, ring + 30))
+        )
+    return angles
+
+
+def _tolerance(cal: Calibration, quantum: float) -> np.ndarray:
+    """Per-DOF error bound from rounding each channel to ``quantum`` (in normalised units)."""
+    gains = np.zeros((NUM_DOFS,))
+    for dof, m in cal.dofs.items():
+        gains[DOF_INDEX[dof]] = sum(abs(g) for g in m.terms.values())
+    return gains * quantum / 2 + 1e-9
+
+
+def _check(cal: Calibration, raw: np.ndarray, angles: np.ndarray, quantum: float) -> None:
+    out, mask = cal.to_angles(raw)
+    tol = _tolerance(cal, quantum)
+    for name in cal.mapped_dofs:
+        i = DOF_INDEX[name]
+        assert mask[i], name
+        assert abs(out[i] - angles[i]) <= tol[i], (name, out[i], angles[i], tol[i])
+
+
+@pytest.mark.parametrize("analog_max", [4095, 1023])
+@given(angles=carried_poses())
+def test_lucidgloves_default_inverts_the_glove(analog_max: int, angles: np.ndarray) -> None:
+    v = sensors.lucidgloves_values(angles)
+    q = lambda x: np.rint(np.asarray(x) * analog_max)  # noqa: E731
+    line = lg.format_alpha(q(v["curls"]), joints=[q(j) for j in v["joints"]], splay=q(v["splay"]))
+    raw, _ = lg.parse_alpha(line.strip(), analog_max)
+    cal = Calibration.default_for("lucidgloves", analog_max=analog_max)
+    _check(cal, raw, angles, 1.0 / analog_max)
+    assert set(cal.mapped_dofs) == set(FLEX_RANGES_DEG) | set(ABD_RANGES_DEG)
+
+
+@pytest.mark.parametrize("sensor_count", [18, 22])
+@given(angles=carried_poses())
+def test_cyberglove_default_inverts_the_glove(sensor_count: int, angles: np.ndarray) -> None:
+    u = sensors.cyberglove_values(angles, sensor_count)
+    raw = np.frombuffer(cg.format_sensor_bytes(u), np.uint8).astype(float)
+    cal = Calibration.default_for("cyberglove", sensors=sensor_count)
+    _check(cal, raw, angles, 1.0 / 254)
+    has_dip = "index_dip_flex" in cal.mapped_dofs
+    assert has_dip == (sensor_count == 22)
+
+
+@given(curls=st.lists(st.floats(0, 1), min_size=5, max_size=5))
+def test_glove5_default_inverts_whole_finger_curls(curls: list[float]) -> None:
+    angles = np.zeros(NUM_DOFS)
+    for digit, c in zip(("thumb", *defaults.FINGERS), curls, strict=True):
+        for dof in defaults.fivedt_whole_finger_dofs(digit):
+            lo, hi = FLEX_RANGES_DEG[dof]
+            angles[DOF_INDEX[dof]] = lo + c * (hi - lo)
+    raw = np.rint(sensors.fivedt5_values(angles) * 255)
+    _check(Calibration.default_for("5dt", variant="glove5"), raw, angles, 1.0 / 255)
+
+
+@given(angles=carried_poses())
+def test_glove16_default_inverts_the_glove(angles: np.ndarray) -> None:
+    angles[[DOF_INDEX[f"{f}_dip_flex"] for f in defaults.FINGERS]] = 0.0  # not sensed
+    raw = np.rint(sensors.fivedt16_values(angles) * 4095)
+    cal = Calibration.default_for("5dt", variant="glove16")
+    _check(cal, raw, angles, 1.0 / 4095)
+    assert "index_dip_flex" not in cal.mapped_dofs
+
+
+def test_default_for_unknown_driver() -> None:
+    with pytest.raises(ConfigError, match="vhand calibrate"):
+        Calibration.default_for("hid")
+    assert set(Calibration.default_for("cyberglove").mapped_dofs) <= set(DOF_NAMES)

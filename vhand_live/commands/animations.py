@@ -1,0 +1,228 @@
+"""``vhand animations``: list, show, add, insert, delkey, retime, rm, mv, play, export.
+
+An animation is addressed as ``GROUP/NAME`` and holds keyframes ordered by start time; each
+keyframe is a gesture (by reference) or an inline pose. ``play`` prints the interpolated,
+constraint-projected poses as ``vhand.pose/1`` JSON lines (a pose stream to pipe anywhere);
+``export`` writes BVH, glTF 2.0 or the ``vhand.gestures/1`` JSON document.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+
+def register(sub: Any) -> None:
+    from vhand_live.db.cli import add_db_argument
+
+    p = sub.add_parser(
+        "animations",
+        help="the animation database: list, show, add, insert, delkey, retime, rm, mv, play, "
+        "export",
+        description="Manage animations (GROUP/NAME): keyframes of gestures at start times. "
+        "Built-ins (asl-letters/J, /Z, asl-words/good-bye, /green) need --force to change.",
+    )
+    cmds = p.add_subparsers(dest="action", metavar="ACTION", required=True)
+
+    c = cmds.add_parser("list", help="list animations and takes (of one group)")
+    c.add_argument("group", nargs="?")
+    c.add_argument("--json", action="store_true", help="machine-readable output")
+
+    c = cmds.add_parser("show", help="an animation's keyframes")
+    c.add_argument("key", metavar="GROUP/NAME")
+    c.add_argument("--json", action="store_true", help="machine-readable output")
+
+    c = cmds.add_parser("add", help="a new animation from keyframes T=GROUP/NAME")
+    c.add_argument("key", metavar="GROUP/NAME")
+    c.add_argument("keyframes", nargs="+", metavar="T=GESTURE", help="start time (s) = gesture key")
+    c.add_argument("--notes", default="")
+    c.add_argument("--force", action="store_true", help="replace an existing animation")
+
+    c = cmds.add_parser("insert", help="insert a gesture after keyframe INDEX")
+    c.add_argument("key", metavar="GROUP/NAME")
+    c.add_argument("gesture", metavar="GESTURE")
+    c.add_argument("--after", type=int, default=None, help="keyframe index (default: first)")
+    c.add_argument("--at", type=float, required=True, metavar="SECONDS", help="start time")
+
+    c = cmds.add_parser("delkey", help="delete keyframe INDEX")
+    c.add_argument("key", metavar="GROUP/NAME")
+    c.add_argument("index", type=int)
+
+    c = cmds.add_parser("retime", help="change keyframe INDEX's start time")
+    c.add_argument("key", metavar="GROUP/NAME")
+    c.add_argument("index", type=int)
+    c.add_argument("start_s", type=float, metavar="SECONDS")
+
+    c = cmds.add_parser("rm", help="delete an animation")
+    c.add_argument("key", metavar="GROUP/NAME")
+    c.add_argument("--force", action="store_true", help="also built-ins")
+
+    c = cmds.add_parser("mv", help="rename or move an animation")
+    c.add_argument("old", metavar="GROUP/NAME")
+    c.add_argument("new", metavar="GROUP/NAME")
+    c.add_argument("--force", action="store_true", help="also built-ins")
+
+    c = cmds.add_parser("play", help="print the sampled poses as vhand.pose/1 JSON lines")
+    c.add_argument("key", metavar="GROUP/NAME")
+    c.add_argument("--fps", type=float, default=20.0, help="frames per second (default 20)")
+    c.add_argument("--speed", type=float, default=1.0, help="speed multiplier")
+    c.add_argument("--no-constraints", action="store_true", help="skip the projection")
+
+    c = cmds.add_parser("export", help="write BVH (.bvh), glTF (.gltf/.glb) or JSON (.json)")
+    c.add_argument("key", metavar="GROUP/NAME")
+    c.add_argument("--out", required=True, metavar="FILE")
+    c.add_argument("--fps", type=float, default=20.0, help="frame rate of BVH/glTF samples")
+    c.add_argument("--speed", type=float, default=1.0, help="speed multiplier")
+
+    for c in cmds.choices.values():
+        add_db_argument(c)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from vhand_live.db.cli import open_db
+
+    with open_db(args) as db:
+        {
+            "list": _list,
+            "show": _show,
+            "add": _add,
+            "insert": _insert,
+            "delkey": _delkey,
+            "retime": _retime,
+            "rm": _rm,
+            "mv": _mv,
+            "play": _play,
+            "export": _export,
+        }[args.action](db, args)
+    return 0
+
+
+def _list(db: Any, args: argparse.Namespace) -> None:
+    from vhand_live.db.cli import first_line, print_json, table
+
+    anims = db.list_animations(args.group)
+    if args.json:
+        print_json(
+            [
+                {
+                    "key": a.key,
+                    "kind": a.kind,
+                    "keyframes": len(a.keyframes),
+                    "duration_s": a.duration_s,
+                    "builtin": a.builtin,
+                    "source": a.source,
+                    "notes": a.notes,
+                    "updated_at": a.updated_at,
+                }
+                for a in anims
+            ]
+        )
+        return
+    rows = [
+        (
+            a.key,
+            a.kind,
+            len(a.keyframes),
+            f"{a.duration_s:.2f}",
+            "yes" if a.builtin else "",
+            first_line(a.notes, 50),
+        )
+        for a in anims
+    ]
+    print(table(rows, ("ANIMATION", "KIND", "KEYFRAMES", "SECONDS", "BUILT-IN", "NOTES")))
+
+
+def _show(db: Any, args: argparse.Namespace) -> None:
+    from vhand_live.db.cli import print_json, table
+    from vhand_live.db.interchange import animation_to_dict, keyframe_summary
+
+    a = db.get_animation(args.key)
+    if args.json:
+        print_json(animation_to_dict(a))
+        return
+    extra = f", from {a.source}, tolerance {a.tolerance_deg} deg" if a.kind == "take" else ""
+    print(f"{a.key}  ({a.kind}{extra}{', built-in' if a.builtin else ''})")
+    print(f"{len(a.keyframes)} keyframes over {a.duration_s:.3f} s; updated {a.updated_at}")
+    rows = [(i, f"{k.start_s:.3f}", keyframe_summary(k)) for i, k in enumerate(a.keyframes)]
+    print(table(rows, ("#", "START (S)", "GESTURE")))
+    if a.notes:
+        print("notes: " + a.notes)
+
+
+def _add(db: Any, args: argparse.Namespace) -> None:
+    from vhand_live.db.names import split_key
+    from vhand_live.errors import ConfigError
+
+    group, name = split_key(args.key)
+    frames: list[tuple[float, str]] = []
+    for item in args.keyframes:
+        t, sep, gesture = item.partition("=")
+        try:
+            if not sep:
+                raise ValueError
+            frames.append((float(t), gesture))
+        except ValueError:
+            raise ConfigError(
+                f"a keyframe is SECONDS=GROUP/NAME (e.g. 0.5=asl-letters/A), got {item!r}"
+            ) from None
+    a = db.save_animation(group, name, frames, notes=args.notes, overwrite=args.force)
+    print(f"stored {a.key}: {len(a.keyframes)} keyframes over {a.duration_s:.3f} s")
+
+
+def _insert(db: Any, args: argparse.Namespace) -> None:
+    a = db.insert_keyframe(args.key, args.after, args.at, args.gesture)
+    print(f"{a.key}: {len(a.keyframes)} keyframes")
+
+
+def _delkey(db: Any, args: argparse.Namespace) -> None:
+    a = db.delete_keyframe(args.key, args.index)
+    print(f"{a.key}: {len(a.keyframes)} keyframes")
+
+
+def _retime(db: Any, args: argparse.Namespace) -> None:
+    a = db.set_keyframe_time(args.key, args.index, args.start_s)
+    print(f"{a.key}: keyframe {args.index} starts at {a.keyframes[args.index].start_s} s")
+
+
+def _rm(db: Any, args: argparse.Namespace) -> None:
+    db.delete_animation(args.key, force=args.force)
+    print(f"deleted {args.key}")
+
+
+def _mv(db: Any, args: argparse.Namespace) -> None:
+    a = db.move_animation(args.old, args.new, force=args.force)
+    print(f"moved {args.old} -> {a.key}")
+
+
+def _play(db: Any, args: argparse.Namespace) -> None:
+    import json
+
+    a = db.get_animation(args.key)
+    times, poses = a.sample(args.fps, args.speed, project=not args.no_constraints)
+    for i, t in enumerate(times):
+        print(json.dumps({**poses.to_dict(i), "time_s": float(t), "source": f"playback:{a.key}"}))
+
+
+def _export(db: Any, args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from vhand_live.errors import ConfigError
+
+    suffix = Path(args.out).suffix.lower()
+    a = db.get_animation(args.key)
+    if suffix == ".bvh":
+        from vhand_live.db.bvh import write_bvh
+
+        write_bvh(a, args.out, fps=args.fps, speed=args.speed)
+    elif suffix in (".gltf", ".glb"):
+        from vhand_live.db.gltf import write_gltf
+
+        write_gltf(a, args.out, fps=args.fps, speed=args.speed)
+    elif suffix == ".json":
+        from vhand_live.db.cli import do_export
+
+        do_export(db, [args.key], args.out, builtins=True)
+    else:
+        raise ConfigError(f"export writes .bvh, .gltf, .glb or .json; got {args.out!r}")
+    print(f"wrote {args.out}")

@@ -1,0 +1,277 @@
+"""``vhand gestures``: list, show, add, edit, delete, move, export, import, contact sheet.
+
+Gestures are addressed as ``GROUP/NAME``; a bare ``GROUP`` names a group (``mv`` renames it,
+``rm`` deletes it). ``--json`` on ``list`` and ``show`` prints machine-readable output.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+
+def register(sub: Any) -> None:
+    from vhand_live.db.cli import add_db_argument
+
+    p = sub.add_parser(
+        "gestures",
+        help="the gesture database: list, show, add, edit, rm, mv, export, import, sheet",
+        description="Manage stored hand gestures (GROUP/NAME). Built-ins (asl-letters, "
+        "asl-numbers, basic) are protected: changing them needs --force.",
+    )
+    cmds = p.add_subparsers(dest="action", metavar="ACTION", required=True)
+
+    c = cmds.add_parser("list", help="list gestures (of one group) or --groups")
+    c.add_argument("group", nargs="?", help="only this group")
+    c.add_argument("--groups", action="store_true", help="list the groups instead")
+    c.add_argument("--json", action="store_true", help="machine-readable output")
+
+    c = cmds.add_parser("show", help="a gesture's angles, root and notes")
+    c.add_argument("key", metavar="GROUP/NAME")
+    c.add_argument("--json", action="store_true", help="machine-readable output")
+
+    for name, helptext in (("add", "store a new gesture"), ("edit", "change a stored gesture")):
+        c = cmds.add_parser(name, help=helptext)
+        c.add_argument("key", metavar="GROUP/NAME")
+        c.add_argument("--pose", metavar="FILE", help="vhand.pose/1 JSON file ('-' = stdin)")
+        if name == "add":
+            c.add_argument("--from", dest="base", metavar="GROUP/NAME", help="start from this")
+        c.add_argument(
+            "--set", action="append", default=[], metavar="DOF=DEG", help="set one angle"
+        )
+        c.add_argument("--notes", default=None, help="free text")
+        c.add_argument("--size", default=None, help="hand size preset, e.g. female-p50")
+        c.add_argument("--force", action="store_true", help="overwrite / change a built-in")
+
+    c = cmds.add_parser("rm", help="delete a gesture (or an empty group)")
+    c.add_argument("key", metavar="GROUP/NAME|GROUP")
+    c.add_argument("--force", action="store_true", help="also built-ins / non-empty groups")
+    c.add_argument(
+        "--detach", action="store_true", help="copy the pose into animations that use it"
+    )
+
+    c = cmds.add_parser("mv", help="rename or move a gesture (or rename a group)")
+    c.add_argument("old", metavar="GROUP/NAME|GROUP")
+    c.add_argument("new", metavar="GROUP/NAME|GROUP")
+    c.add_argument("--force", action="store_true", help="also built-ins")
+
+    c = cmds.add_parser("export", help="write groups/gestures/animations as JSON")
+    c.add_argument("items", nargs="*", metavar="GROUP|GROUP/NAME", help="default: all yours")
+    c.add_argument("--out", required=True, metavar="FILE", help="output file ('-' = stdout)")
+    c.add_argument("--builtins", action="store_true", help="include the built-ins")
+
+    c = cmds.add_parser("import", help="read a vhand.gestures/1 JSON document")
+    c.add_argument("file", metavar="FILE")
+    c.add_argument("--on-conflict", choices=("error", "skip", "replace"), default="error")
+
+    c = cmds.add_parser("sheet", help="render a contact sheet of gestures to a PNG")
+    c.add_argument("--out", required=True, metavar="FILE.png")
+    c.add_argument("groups", nargs="*", metavar="GROUP", help="default: the built-in groups")
+    c.add_argument("--columns", type=int, default=9)
+    c.add_argument("--tile", type=int, default=160, metavar="PX", help="tile size in pixels")
+
+    for c in cmds.choices.values():
+        add_db_argument(c)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from vhand_live.db.cli import open_db
+
+    with open_db(args) as db:
+        handler = {
+            "list": _list,
+            "show": _show,
+            "add": _add,
+            "edit": _edit,
+            "rm": _rm,
+            "mv": _mv,
+            "export": _export,
+            "import": _import,
+            "sheet": _sheet,
+        }[args.action]
+        handler(db, args)
+    return 0
+
+
+def _list(db: Any, args: argparse.Namespace) -> None:
+    from vhand_live.db.cli import first_line, print_json, table
+
+    if args.groups:
+        groups = db.list_groups()
+        if args.json:
+            print_json(
+                [
+                    {
+                        "name": g.name,
+                        "description": g.description,
+                        "builtin": g.builtin,
+                        "gestures": g.gesture_count,
+                        "animations": g.animation_count,
+                    }
+                    for g in groups
+                ]
+            )
+            return
+        rows = [
+            (g.name, g.gesture_count, g.animation_count, "yes" if g.builtin else "", g.description)
+            for g in groups
+        ]
+        print(table(rows, ("GROUP", "GESTURES", "ANIMATIONS", "BUILT-IN", "DESCRIPTION")))
+        return
+    gestures = db.list_gestures(args.group)
+    if args.json:
+        print_json(
+            [
+                {
+                    "key": g.key,
+                    "group": g.group,
+                    "name": g.name,
+                    "hand": g.pose.hand,
+                    "builtin": g.builtin,
+                    "notes": g.notes,
+                    "updated_at": g.updated_at,
+                }
+                for g in gestures
+            ]
+        )
+        return
+    rows = [
+        (g.key, g.pose.hand, "yes" if g.builtin else "", g.updated_at[:19], first_line(g.notes))
+        for g in gestures
+    ]
+    print(table(rows, ("GESTURE", "HAND", "BUILT-IN", "UPDATED (UTC)", "NOTES")))
+
+
+def _show(db: Any, args: argparse.Namespace) -> None:
+    from vhand_live.db.cli import print_json, table
+    from vhand_live.db.interchange import gesture_to_dict
+    from vhand_live.model.dofs import DOF_NAMES
+
+    g = db.get_gesture(args.key)
+    if args.json:
+        print_json(gesture_to_dict(g))
+        return
+    print(f"{g.key}  ({g.pose.hand} hand{', built-in' if g.builtin else ''})")
+    print(f"hand size: {g.hand_size.length_mm:.0f} x {g.hand_size.breadth_mm:.0f} mm")
+    print(f"created {g.created_at}, updated {g.updated_at}")
+    pos = ", ".join(f"{v:.4f}" for v in g.pose.root_position_m[0])
+    quat = ", ".join(f"{v:.4f}" for v in g.pose.root_quaternion_wxyz[0])
+    print(f"root: position_m [{pos}]  quaternion_wxyz [{quat}]")
+    print(
+        table(
+            [(n, f"{a:7.1f}") for n, a in zip(DOF_NAMES, g.pose.angles_deg[0], strict=True)],
+            ("DOF", "DEG"),
+        )
+    )
+    if g.notes:
+        print("notes:\n  " + g.notes.replace("\n", "\n  "))
+
+
+def _pose_from_args(args: argparse.Namespace, base: Any) -> Any:
+    from vhand_live.db.cli import parse_settings, read_json_file
+    from vhand_live.model.dofs import dof_index
+    from vhand_live.model.pose import HandPose
+
+    pose = base
+    if args.pose:
+        pose = HandPose.from_dict(read_json_file(args.pose), partial=True)
+    if args.set:
+        angles = pose.angles_deg.copy()
+        for name, value in parse_settings(args.set).items():
+            angles[0, dof_index(name)] = value
+        pose = pose.replace(angles_deg=angles)
+    return pose
+
+
+def _size(args: argparse.Namespace) -> Any:
+    from vhand_live.model.skeleton import hand_size
+
+    return None if args.size is None else hand_size(args.size)
+
+
+def _add(db: Any, args: argparse.Namespace) -> None:
+    from vhand_live.db.names import split_key
+    from vhand_live.model.pose import HandPose
+
+    group, name = split_key(args.key)
+    base = db.get_gesture(args.base).pose if args.base else HandPose.rest()
+    pose = _pose_from_args(args, base)
+    g = db.save_gesture(
+        group, name, pose, notes=args.notes or "", hand_size=_size(args), overwrite=args.force
+    )
+    print(f"stored {g.key}")
+
+
+def _edit(db: Any, args: argparse.Namespace) -> None:
+    current = db.get_gesture(args.key)
+    changed_pose = args.pose or args.set
+    pose = _pose_from_args(args, current.pose) if changed_pose else None
+    g = db.update_gesture(
+        args.key, pose=pose, notes=args.notes, hand_size=_size(args), force=args.force
+    )
+    print(f"updated {g.key}")
+
+
+def _rm(db: Any, args: argparse.Namespace) -> None:
+    if "/" not in args.key:
+        db.delete_group(args.key, force=args.force)
+        print(f"deleted group {args.key}")
+        return
+    db.delete_gesture(args.key, force=args.force, detach=args.detach)
+    print(f"deleted {args.key}")
+
+
+def _mv(db: Any, args: argparse.Namespace) -> None:
+    from vhand_live.errors import DatabaseError
+
+    if ("/" in args.old) != ("/" in args.new):
+        raise DatabaseError("mv takes GROUP/NAME GROUP/NAME (a gesture) or GROUP GROUP (a group)")
+    if "/" not in args.old:
+        db.rename_group(args.old, args.new, force=args.force)
+        print(f"renamed group {args.old} -> {args.new}")
+        return
+    g = db.move_gesture(args.old, args.new, force=args.force)
+    print(f"moved {args.old} -> {g.key}")
+
+
+def _export(db: Any, args: argparse.Namespace) -> None:
+    import sys
+
+    from vhand_live.db.cli import do_export
+
+    counts = do_export(db, args.items, args.out, args.builtins)
+    if args.out != "-":
+        print(
+            f"wrote {counts['gestures']} gesture(s), {counts['animations']} animation(s) in "
+            f"{counts['groups']} group(s) to {args.out}",
+            file=sys.stderr,
+        )
+
+
+def _import(db: Any, args: argparse.Namespace) -> None:
+    from vhand_live.db.cli import read_json_file
+
+    counts = db.import_data(read_json_file(args.file), on_conflict=args.on_conflict)
+    print(", ".join(f"{k} {v}" for k, v in counts.items()))
+
+
+def _sheet(db: Any, args: argparse.Namespace) -> None:
+    from vhand_live.db.builtins import GROUPS
+    from vhand_live.db.sheet import SheetItem, contact_sheet
+
+    groups = args.groups or list(GROUPS)
+    items = []
+    for group in groups:
+        for g in db.list_gestures(group):
+            items.append(SheetItem(g.key, g.pose))
+        for a in db.list_animations(group):
+            frames = a.keyframes
+            for label, k in (("start", frames[0]), ("end", frames[-1])):
+                items.append(SheetItem(f"{a.key} ({label})", k.pose))
+    if not items:
+        from vhand_live.errors import NotFoundError
+
+        raise NotFoundError(f"no gestures in {', '.join(groups)}")
+    path = contact_sheet(items, args.out, columns=args.columns, tile_px=args.tile)
+    print(f"wrote {len(items)} tiles to {path}")

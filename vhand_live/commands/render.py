@@ -177,7 +177,7 @@ class _ProgressBar:
 def _style(args: argparse.Namespace, colors: str | None = None) -> Any:
     from vhand_live.render import RenderStyle
 
-    return RenderStyle(mode=args.style, lighting=args.lighting, colors=colors or args.colors)
+    return RenderStyle(drawing=args.style, lighting=args.lighting, colors=colors or args.colors)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -206,7 +206,7 @@ def run(args: argparse.Namespace) -> int:
                 "--out FILE.png writes one image: give one camera and one frame, "
                 f"got {len(cameras)} camera(s) and {len(poses)} frame(s); use --out DIR"
             )
-        return _quick_image(args, out, poses, rig, cameras[0], size)
+        return _quick_image(args, out, poses, rig, cameras[0], size, hand_size)
 
     from vhand_live.recorder import record_offline
     from vhand_live.render import Renderer
@@ -214,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
     show = args.progress == "always" or (args.progress == "auto" and sys.stderr.isatty())
     progress = _ProgressBar(show)
     t0 = time.perf_counter()
-    with Renderer.offscreen(size=size) as renderer:
+    with Renderer.offscreen(size=size, hand_size=hand_size) as renderer:
         stats = record_offline(
             poses,
             times,
@@ -263,7 +263,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _quick_image(
-    args: argparse.Namespace, out: Path, poses: Any, rig: Any, camera: int, size: tuple[int, int]
+    args: argparse.Namespace,
+    out: Path,
+    poses: Any,
+    rig: Any,
+    camera: int,
+    size: tuple[int, int],
+    hand_size: Any,
 ) -> int:
     from vhand_live.errors import RecordingError
     from vhand_live.recorder.png import encode_rgb
@@ -274,7 +280,7 @@ def _quick_image(
         raise RecordingError(f"{str(out)!r} exists; pass --force to overwrite it")
     if not out.parent.is_dir():
         raise RecordingError(f"folder {str(out.parent)!r} does not exist")
-    with Renderer.offscreen(size=size) as renderer:
+    with Renderer.offscreen(size=size, hand_size=hand_size) as renderer:
         result = renderer.render(
             poses[0], rig, cameras=[camera], style=_style(args), outputs=("rgb",)
         )

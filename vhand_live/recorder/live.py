@@ -32,6 +32,9 @@ class LiveRecorder:
     depth, masks : also write depth and part-label masks (the outputs must carry them).
     queue_size : frames that may wait for the writers before new ones are dropped.
     workers : writer threads.
+    encoder_processes : PNG-encoding worker processes (0: encode in the writer threads). The
+        render loop holds the GIL, so processes keep the writers from starving; starting them
+        takes about a second, in the constructor.
     """
 
     def __init__(
@@ -46,6 +49,7 @@ class LiveRecorder:
         masks: bool = False,
         queue_size: int = 16,
         workers: int = 2,
+        encoder_processes: int = 1,
         hand_size: Any = None,
         source: Mapping[str, Any] | None = None,
         force: bool = False,
@@ -73,6 +77,7 @@ class LiveRecorder:
             source=source,
             mask_labels=_mask_labels() if masks else None,
             workers=workers,
+            encoder_processes=encoder_processes if sink is None else 0,
             queue_size=queue_size,
             force=force,
             sink=sink,

@@ -53,6 +53,7 @@ def record_offline(
     force: bool = False,
     progress: ProgressCallback | None = None,
     workers: int = 2,
+    encoder_processes: int = 2,
     queue_size: int = 4,
     sink: Any = None,
 ) -> RecorderStats:
@@ -70,6 +71,8 @@ def record_offline(
     depth, masks : also write 16-bit depth (mm) and part-label masks per camera.
     fingers : also write a finger-colour image per camera, rendered with ``finger_style``.
     progress : ``progress(done, total)`` after each frame.
+    workers, encoder_processes, queue_size : writer threads, PNG-encoding processes (0: encode
+        in the threads) and frames waiting for a writer (see :class:`RecordingWriter`).
 
     Returns
     -------
@@ -96,6 +99,7 @@ def record_offline(
         source=source,
         mask_labels=mask_labels,
         workers=workers,
+        encoder_processes=encoder_processes if sink is None else 0,
         queue_size=queue_size,
         force=force,
         sink=sink,

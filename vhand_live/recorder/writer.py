@@ -44,6 +44,7 @@ from vhand_live.model.kinematics import kinematics_for
 from vhand_live.model.pose import HandPose
 from vhand_live.model.skeleton import HandSize, HandSkeleton
 from vhand_live.recorder import png
+from vhand_live.recorder.encoder import Image, InlineEncoder, ProcessEncoder
 from vhand_live.recorder.groundtruth import keypoint_tolerance_m, project_opencv, visibility
 from vhand_live.recorder.storage import (
     FRAME_SCHEMA,
@@ -118,6 +119,8 @@ class _Job:
 
 
 _STOP = object()
+# Manifest field -> key of the same file in the per-frame text file's camera view.
+_VIEW_FIELD = {"depth": "depth", "masks": "mask", "fingers": "fingers"}
 
 
 def _round(arr: NDArray[np.floating], decimals: int) -> list[Any]:
@@ -151,6 +154,8 @@ class RecordingWriter:
     source : free map describing where the poses came from (gesture, animation, stream).
     mask_labels : label value -> part name, stored in the manifest when masks are written.
     workers : writer threads.
+    encoder_processes : PNG encoding and image writes in this many worker processes (see
+        :mod:`vhand_live.recorder.encoder`); 0 encodes in the writer threads.
     queue_size : frames waiting for a writer before ``add_frame`` blocks or drops.
     flush_interval_s : longest time between manifest rewrites while recording.
     force : replace an earlier recording in ``out_dir``.
@@ -172,6 +177,7 @@ class RecordingWriter:
         source: Mapping[str, Any] | None = None,
         mask_labels: Mapping[int, str] | None = None,
         workers: int = 2,
+        encoder_processes: int = 0,
         queue_size: int = 8,
         flush_interval_s: float = 0.5,
         force: bool = False,
@@ -192,6 +198,8 @@ class RecordingWriter:
             )
         self.names = FrameNames(prefix, ids)
         self.folder = prepare_folder(out_dir, force=force)
+        if encoder_processes > 0 and sink is not None:
+            raise RecordingError("a custom file sink needs encoder_processes=0")
         self.sink = sink if sink is not None else FileSink(self.folder)
         self.camera_ids = ids
         self.depth, self.masks, self.fingers = depth, masks, fingers
@@ -237,6 +245,14 @@ class RecordingWriter:
         self._queue: queue.Queue[_Job | object] = queue.Queue(maxsize=queue_size)
         self._flush_interval_s = flush_interval_s
         self._write_manifest(self._header_with_frames([]))
+        self._image_bytes = 0
+        self._encoder: InlineEncoder | ProcessEncoder
+        if encoder_processes > 0:
+            per_pixel = 3 + 2 * depth + masks + 3 * fingers
+            slot = sum(c.size[0] * c.size[1] * per_pixel + 64 * 4 for c in cameras)
+            self._encoder = ProcessEncoder(self.folder, slot, processes=encoder_processes)
+        else:
+            self._encoder = InlineEncoder(self.sink)
         self._threads = [
             threading.Thread(target=self._work, name=f"vhand-recorder-{i}", daemon=True)
             for i in range(workers)
@@ -356,7 +372,7 @@ class RecordingWriter:
             with self._lock:
                 self._entries[job.index] = entry
                 self.stats.written += 1
-                self.stats.bytes_written = self.sink.bytes_written
+                self.stats.bytes_written = self.sink.bytes_written + self._image_bytes
             if time.monotonic() - self._last_flush >= self._flush_interval_s:
                 self._flush(final=False)
 
@@ -371,14 +387,15 @@ class RecordingWriter:
             raise
 
     def _write_frame(self, job: _Job, written: list[str]) -> str:
-        """Write every file of one frame; return its manifest entry as JSON text."""
+        """Write every file of one frame; return its manifest entry as JSON text.
+
+        ``written`` collects the names of the files (possibly) on disk, for cleaning up.
+        """
         pose = job.pose[0]
         keypoints_m = self._kin.keypoints(pose)[0]
         names = self.names
-        images: dict[str, str] = {}
-        depth_files: dict[str, str] = {}
-        mask_files: dict[str, str] = {}
-        finger_files: dict[str, str] = {}
+        files: dict[str, dict[str, str]] = {"images": {}, "depth": {}, "masks": {}, "fingers": {}}
+        to_encode: list[Image] = []
         keypoints_px: dict[str, Any] = {}
         views: list[dict[str, Any]] = []
         by_id = {int(c["id"]): c for c in job.cameras}
@@ -387,26 +404,34 @@ class RecordingWriter:
             cam = by_id[cam_id]
             size = (int(cam["size"][0]), int(cam["size"][1]))
             key = str(cam_id)
-            if out.rgb is None:
-                raise RecordingError(f"frame {job.index}: camera {cam_id} rendered no colour image")
-            images[key] = names.image(job.index, cam_id)
-            self._put(written, images[key], png.encode_rgb(out.rgb))
+            view_files: dict[str, str] = {}
+
             depth_buffer = out.depth_m
+            wanted: list[tuple[str, str, str, NDArray[Any] | None]] = [
+                ("images", "rgb", "", out.rgb)
+            ]
             if self.depth:
-                if depth_buffer is None:
-                    raise RecordingError(f"frame {job.index}: camera {cam_id} rendered no depth")
-                depth_files[key] = names.image(job.index, cam_id, "depth")
-                self._put(written, depth_files[key], png.encode_grey(png.depth_to_mm(depth_buffer)))
+                mm = None if depth_buffer is None else png.depth_to_mm(depth_buffer)
+                wanted.append(("depth", "grey", "depth", mm))
             if self.masks:
-                if out.mask is None:
-                    raise RecordingError(f"frame {job.index}: camera {cam_id} rendered no mask")
-                mask_files[key] = names.image(job.index, cam_id, "mask")
-                self._put(written, mask_files[key], png.encode_grey(np.asarray(out.mask, np.uint8)))
+                labels = None if out.mask is None else np.asarray(out.mask, np.uint8)
+                wanted.append(("masks", "grey", "mask", labels))
             if self.fingers:
-                if job.fingers is None or cam_id not in job.fingers:
-                    raise RecordingError(f"frame {job.index}: camera {cam_id} has no finger image")
-                finger_files[key] = names.image(job.index, cam_id, "fingers")
-                self._put(written, finger_files[key], png.encode_rgb(job.fingers[cam_id]))
+                wanted.append(("fingers", "rgb", "fingers", (job.fingers or {}).get(cam_id)))
+            for field_name, kind, suffix, array in wanted:
+                if array is None:
+                    raise RecordingError(
+                        f"frame {job.index}: camera {cam_id} has no {field_name} image"
+                    )
+                if tuple(array.shape[:2]) != (size[1], size[0]):
+                    raise RecordingError(
+                        f"frame {job.index}: camera {cam_id} {field_name} image is "
+                        f"{array.shape[1]}x{array.shape[0]}, the camera is {size[0]}x{size[1]}"
+                    )
+                name = names.image(job.index, cam_id, suffix)
+                files[field_name][key] = name
+                view_files[field_name] = name
+                to_encode.append((name, kind, array))
             K = np.asarray(cam["K"], np.float64)
             world_from_camera = np.asarray(cam["world_from_camera"], np.float64)
             px, kp_cam = project_opencv(keypoints_m, K, world_from_camera)
@@ -414,20 +439,19 @@ class RecordingWriter:
             uv = _round(np.nan_to_num(px, nan=-1.0, posinf=-1.0, neginf=-1.0), _PX_DECIMALS)
             vis = [bool(v) for v in visible]
             keypoints_px[key] = {"uv": uv, "visible": vis}
-            view = {
-                **cam,
-                "image": images[key],
-                "keypoints_camera_m": _round(kp_cam, _M_DECIMALS),
-                "keypoints_px": uv,
-                "visible": vis,
-                "visibility_rule": "depth" if depth_buffer is not None else "bounds",
-            }
-            for name, files in (("depth", depth_files), ("mask", mask_files)):
-                if key in files:
-                    view[name] = files[key]
-            if key in finger_files:
-                view["fingers"] = finger_files[key]
-            views.append(view)
+            views.append(
+                {
+                    **cam,
+                    "image": view_files["images"],
+                    **{_VIEW_FIELD[f]: n for f, n in view_files.items() if f != "images"},
+                    "keypoints_camera_m": _round(kp_cam, _M_DECIMALS),
+                    "keypoints_px": uv,
+                    "visible": vis,
+                    "visibility_rule": "depth" if depth_buffer is not None else "bounds",
+                }
+            )
+        written.extend(name for name, _, _ in to_encode)
+        image_bytes = self._encoder.write(to_encode)
         pose_map = pose.to_dict(0)
         text_name = names.text(job.index)
         frame_text = {
@@ -440,27 +464,25 @@ class RecordingWriter:
             **job.extra,
             "cameras": views,
         }
-        self._put(written, text_name, json.dumps(frame_text, separators=(",", ":")).encode())
+        text = json.dumps(frame_text, separators=(",", ":")).encode()
+        written.append(text_name)
+        self.sink.write(text_name, text)
+        if isinstance(self._encoder, ProcessEncoder):
+            with self._lock:
+                self._image_bytes += image_bytes
         entry: dict[str, Any] = {
             "index": job.index,
             "time_s": job.time_s,
             "pose": pose_map,
             "text": text_name,
-            "images": images,
+            "images": files["images"],
             "keypoints_px": keypoints_px,
         }
-        if depth_files:
-            entry["depth"] = depth_files
-        if mask_files:
-            entry["masks"] = mask_files
-        if finger_files:
-            entry["fingers"] = finger_files
+        entry.update(
+            {field: names_ for field, names_ in files.items() if names_ and field != "images"}
+        )
         entry.update(job.extra)
         return json.dumps(entry, separators=(",", ":"))
-
-    def _put(self, written: list[str], name: str, data: bytes) -> None:
-        self.sink.write(name, data)
-        written.append(name)
 
     # ------------------------------------------------------------------ manifest
     def _header_with_frames(self, entries: list[str]) -> str:
@@ -507,6 +529,7 @@ class RecordingWriter:
             self._queue.put(_STOP)
         for t in self._threads:
             t.join()
+        self._encoder.close()
         self._header["status"] = "failed" if self._error is not None else "complete"
         self._header["finished"] = _utc_now()
         try:
@@ -514,7 +537,7 @@ class RecordingWriter:
         except RecordingError:
             log.error("recording %s: the final manifest could not be written", self.folder)
         with self._lock:
-            self.stats.bytes_written = self.sink.bytes_written
+            self.stats.bytes_written = self.sink.bytes_written + self._image_bytes
         if self._error is not None:
             written = self.stats.written
             raise RecordingError(

@@ -25,8 +25,12 @@ from vhand_live.gui.state import AXES, COLOURINGS, DRAW_STYLES, LIGHTINGS, NUM_D
 from vhand_live.model.dofs import DOF_INDEX, FINGERS
 from vhand_live.model.skeleton import HAND_SIZE_PRESETS
 
-DIAL_SIZE_PX: Final = 64.0
+DIAL_SIZE_PX: Final = 80.0
 _KNOB_VARIANT: Final = imgui_knobs.ImGuiKnobVariant_.wiper_dot
+# The dial's own number box is off: the typed value goes through the field below it instead.
+_KNOB_FLAGS: Final = (
+    imgui_knobs.ImGuiKnobFlags_.no_input | imgui_knobs.ImGuiKnobFlags_.value_tooltip
+)
 
 
 # ---------------------------------------------------------------------- joint widgets
@@ -44,6 +48,7 @@ def _joint_control(actions: GuiActions, control: JointControl) -> None:
             "%.0f",
             _KNOB_VARIANT,
             DIAL_SIZE_PX,
+            _KNOB_FLAGS,
         )
         width = DIAL_SIZE_PX + 16
     else:
@@ -180,6 +185,7 @@ def draw_viewing_panel(actions: GuiActions) -> None:
     imgui.same_line(spacing=30)
 
     imgui.begin_group()
+    imgui.set_next_item_width(260)
     changed, rgb = imgui.color_edit3("Background", list(viewing.background_rgb))
     if changed:
         actions.attempt(actions.set_background, (rgb[0], rgb[1], rgb[2]))
@@ -196,7 +202,9 @@ def draw_viewing_panel(actions: GuiActions) -> None:
         "%.0f deg",
         _KNOB_VARIANT,
         DIAL_SIZE_PX,
+        _KNOB_FLAGS,
     )
+    imgui.text(f"{viewing.rotation_dial_deg:.0f} deg about {viewing.rotation_axis}")
     if changed:
         actions.attempt(
             actions.rotate_camera, viewing.rotation_axis, dial - viewing.rotation_dial_deg
@@ -292,8 +300,7 @@ def draw_animation_panel(actions: GuiActions) -> None:
     imgui.end_group()
     imgui.same_line()
     imgui.begin_group()
-    source = actions.state.gestures.selected
-    imgui.text(f"Gesture: {'/'.join(source) if source else '(select one in Gestures)'}")
+    source = _gesture_picker(actions)
     imgui.set_next_item_width(120)
     _, anim.start_time_s = imgui.input_float("Start time (s)", anim.start_time_s, 0.1, 1.0, "%.2f")
     if imgui.button("Copy") and source:
@@ -323,6 +330,19 @@ def draw_animation_panel(actions: GuiActions) -> None:
     if anim.playing:
         imgui.text(f"t = {anim.play_time_s:.2f} s")
     imgui.end_group()
+
+
+def _gesture_picker(actions: GuiActions) -> tuple[str, str] | None:
+    """The gesture "Copy" puts in: a combo over the database (shared with the Gestures list)."""
+    browser = actions.state.gestures
+    keys = [(g, n) for g, names in browser.tree.items() for n in names]
+    labels = [f"{g}/{n}" for g, n in keys]
+    current = keys.index(browser.selected) if browser.selected in keys else -1
+    imgui.set_next_item_width(220)
+    changed, index = imgui.combo("Gesture", current, labels)
+    if changed and 0 <= index < len(keys):
+        actions.select_gesture(*keys[index])
+    return browser.selected
 
 
 # ---------------------------------------------------------------------- recording

@@ -98,7 +98,7 @@ def test_unknown_names_are_rejected() -> None:
 )
 def test_profile_round_trip(tmp_path: Path, driver: str, options: dict[str, object]) -> None:
     cal = Calibration.default_for(driver, **options)
-    cal.channels[cal.channel_names[0]] = ChannelMap("table", x=(1, 2, 5), y=(0, 0.25, 1))
+    cal.set_channel(cal.channel_names[0], ChannelMap("table", x=(1, 2, 5), y=(0, 0.25, 1)))
     cal.meta["user"] = 'ann "left" hand'
     path = save_profile(cal, tmp_path / "me.toml")
     back = load_profile(path)

@@ -242,13 +242,38 @@ class Calibration:
             self._mapped[row] = True
             for ch, g in m.terms.items():
                 self._gain[row, index[ch]] = g
-        self._uses = self._gain != 0.0  # (24, C): which channels each DOF reads
+        self._uses = (self._gain != 0.0).T.astype(np.float64)  # (C, 24): DOFs per channel
         self._column = index
+        self._gain_t = np.ascontiguousarray(self._gain.T)
+        self._compile_channels()
 
-    @property
-    def _channel_maps(self) -> list[tuple[int, ChannelMap]]:
-        # Read from the dict each time: calibrate edits channel maps in place.
-        return [(self._column[n], cm) for n, cm in self.channels.items()]
+    def _compile_channels(self) -> None:
+        """Stage 1 as arrays: ``u = a * raw + c`` for affine kinds; tables and auto apart."""
+        count = len(self.channel_names)
+        self._a = np.ones(count)
+        self._c = np.zeros(count)
+        self._tables: list[tuple[int, ChannelMap]] = []
+        self._auto: list[tuple[int, ChannelMap]] = []
+        for name, cm in self.channels.items():
+            col = self._column[name]
+            if cm.kind == "linear":
+                self._a[col], self._c[col] = cm.gain, cm.offset
+            elif cm.kind == "table":
+                self._tables.append((col, cm))
+            elif cm.auto:
+                self._auto.append((col, cm))
+            else:
+                span = cm.max - cm.min
+                self._a[col], self._c[col] = 1.0 / span, -cm.min / span
+
+    def set_channel(self, name: str, channel_map: ChannelMap) -> None:
+        """Replace one channel's normalisation (use this rather than editing ``channels``)."""
+        if name not in self._column:
+            raise ConfigError(
+                f"unknown channel {name!r}; channels: {', '.join(self.channel_names)}"
+            )
+        self.channels[name] = channel_map
+        self._compile_channels()
 
     @property
     def mapped_dofs(self) -> tuple[str, ...]:
@@ -258,17 +283,18 @@ class Calibration:
     def normalise(self, channels: ArrayLike) -> FloatArray:
         """Stage 1 only: ``u`` per channel, same shape as ``channels``."""
         raw = np.asarray(channels, dtype=np.float64)
-        u = raw.copy()
-        for col, cm in self._channel_maps:
+        u = raw * self._a + self._c
+        for col, cm in self._tables:
+            u[..., col] = cm.apply(raw[..., col])
+        for col, cm in self._auto:
             u[..., col] = cm.apply(raw[..., col])
         return u
 
     def observe(self, channels: ArrayLike) -> None:
         """Feed raw samples ``(C,)`` or ``(N, C)`` to the auto-ranging channels."""
         raw = np.asarray(channels, dtype=np.float64)
-        for col, cm in self._channel_maps:
-            if cm.auto:
-                cm.observe(raw[..., col])
+        for col, cm in self._auto:
+            cm.observe(raw[..., col])
 
     def to_angles(self, channels: ArrayLike) -> tuple[FloatArray, BoolArray]:
         """Joint angles from raw channels.
@@ -291,14 +317,19 @@ class Calibration:
                 f"calibration for {self.driver!r} expects ({len(self.channel_names)},) or "
                 f"(N, {len(self.channel_names)}) channels, got shape {raw.shape}"
             )
-        self.observe(raw)
+        if self._auto:
+            self.observe(raw)
         u = self.normalise(raw)
         finite = np.isfinite(u)
-        angles = np.where(finite, u, 0.0) @ self._gain.T + self._offset
-        # A DOF is valid when every channel it reads is finite.
-        missing = (~finite).astype(np.float64) @ self._uses.T.astype(np.float64)
-        mask = self._mapped & (missing == 0)
-        return np.where(mask, angles, 0.0), mask
+        if finite.all():
+            angles = u @ self._gain_t + self._offset
+            mask = np.broadcast_to(self._mapped, angles.shape).copy()
+        else:
+            angles = np.where(finite, u, 0.0) @ self._gain_t + self._offset
+            # A DOF is valid when every channel it reads is finite.
+            mask = self._mapped & ((~finite).astype(np.float64) @ self._uses == 0)
+        angles[~mask] = 0.0
+        return angles, mask
 
     # ------------------------------------------------------------------ profiles
     def to_dict(self) -> dict[str, Any]:

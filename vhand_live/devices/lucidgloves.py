@@ -19,6 +19,7 @@ Channels are raw counts; :mod:`vhand_live.devices.calibration` turns them into a
 
 from __future__ import annotations
 
+import math
 import re
 import threading
 from collections.abc import Mapping, Sequence
@@ -70,23 +71,35 @@ FLAG_KEYS: Final[dict[str, str]] = {
 FLAG_NAMES: Final = tuple(FLAG_KEYS.values())
 # Legacy field order after the 7 analog values: joyBtn, trigger, A, B, grab, pinch.
 LEGACY_FLAGS: Final = ("joystick_click", "trigger_button", "a_button", "b_button", "grab", "pinch")
-MAX_LINE_BYTES: Final = 256  # real lines are <= ~90 characters; anything longer is noise
+# A line with every per-joint and splay key is ~250 characters; longer is noise.
+MAX_LINE_BYTES: Final = 512
 
-_TOKEN = re.compile(rb"\(([A-E])(A[A-D]|B)\)(\d*)|([A-P])(\d*)")
+# Key -> channel column (-1: a key the format defines that maps to no channel, the thumb's
+# unused fourth joint). Flags map to FLAG_KEYS instead.
+_KEY_COLUMN: Final[dict[bytes, int]] = {
+    **{k.encode(): i for i, k in enumerate(DIGIT_KEYS)},
+    b"F": _JOY_X,
+    b"G": _JOY_Y,
+    b"P": _TRIGGER,
+    **{f"({k}B)".encode(): _SPLAY_START + d for d, k in enumerate(DIGIT_KEYS)},
+    **{
+        f"({k}A{'ABCD'[j]})".encode(): (_JOINT_OFFSET[d] + j if j < JOINTS_PER_DIGIT[d] else -1)
+        for d, k in enumerate(DIGIT_KEYS)
+        for j in range(4)
+    },
+}
+_FLAG_KEY: Final[dict[bytes, str]] = {k.encode(): v for k, v in FLAG_KEYS.items()}
+_KEY = rb"(?:\([A-E](?:A[A-D]|B)\)|[A-P])"
+_TOKEN = re.compile(rb"(" + _KEY + rb")(\d*)")
+_LINE = re.compile(rb"(?:" + _KEY + rb"\d*)*")
+_REQUIRED: Final = frozenset(k.encode() for k in DIGIT_KEYS)
 
 
-def _check_value(key: str, text: bytes, limit: int) -> int:
-    if not text:
-        raise ProtocolError(f"key {key!r} needs a value, got none")
-    if len(text) > 6:
-        raise ProtocolError(f"key {key!r} value {text[:8]!r}... is too long")
-    value = int(text)
-    if value > limit:
-        raise ProtocolError(
-            f"key {key!r} value {value} above {limit}; for a 12-bit (ESP32) glove set "
-            "analog_max=4095, for a 10-bit (AVR) glove analog_max=1023"
-        )
-    return value
+def _first_bad_byte(line: bytes) -> int:
+    pos = 0
+    while (m := _TOKEN.match(line, pos)) is not None and m.end() > pos:
+        pos = m.end()
+    return pos
 
 
 def parse_alpha(line: bytes, analog_max: int = 4095) -> tuple[FloatArray, dict[str, bool]]:
@@ -95,58 +108,53 @@ def parse_alpha(line: bytes, analog_max: int = 4095) -> tuple[FloatArray, dict[s
     Raises :class:`ProtocolError` for unknown characters, a repeated key, a missing value, a
     value above ``analog_max + 1`` or a line without all five curls ``A``..``E``.
     """
-    channels = np.full(len(CHANNEL_NAMES), np.nan)
+    if _LINE.fullmatch(line) is None:
+        pos = _first_bad_byte(line)
+        raise ProtocolError(f"unexpected byte {line[pos : pos + 1]!r} at {pos} in {line[:80]!r}")
+    pairs = _TOKEN.findall(line)
+    keys = [k for k, _ in pairs]
+    if len(set(keys)) != len(keys):
+        repeated = next(k for k in keys if keys.count(k) > 1)
+        raise ProtocolError(f"key {repeated.decode()!r} repeated in {line[:80]!r}")
+    if not _REQUIRED.issubset(keys):
+        missing = sorted(k.decode() for k in _REQUIRED.difference(keys))
+        raise ProtocolError(f"line lacks curl key(s) {', '.join(missing)}: {line[:80]!r}")
+    values = [math.nan] * len(CHANNEL_NAMES)
     flags = dict.fromkeys(FLAG_NAMES, False)
-    seen: set[bytes] = set()
     limit = analog_max + 1  # the analog trigger P = (index - max/2) * 2 reaches max + 1
-    pos = 0
-    n = len(line)
-    while pos < n:
-        m = _TOKEN.match(line, pos)
-        if m is None:
-            raise ProtocolError(f"unexpected byte {line[pos : pos + 1]!r} at {pos} in {line!r}")
-        key = m.group(4) or b"(" + m.group(1) + m.group(2) + b")"
-        if key in seen:
-            raise ProtocolError(f"key {key.decode()!r} repeated in {line!r}")
-        seen.add(key)
-        pos = m.end()
-        if m.group(1) is not None:
-            digit = DIGIT_KEYS.index(m.group(1).decode())
-            value = _check_value(key.decode(), m.group(3), limit)
-            sub = m.group(2)
-            if sub == b"B":
-                channels[_SPLAY_START + digit] = value
-            else:
-                joint = sub[1] - ord("A")
-                if joint < JOINTS_PER_DIGIT[digit]:
-                    channels[_JOINT_OFFSET[digit] + joint] = value
+    for key, digits in pairs:
+        column = _KEY_COLUMN.get(key)
+        if column is None:
+            flags[_FLAG_KEY[key]] = True
             continue
-        letter = m.group(4).decode()
-        if letter in FLAG_KEYS:
-            flags[FLAG_KEYS[letter]] = True
-            continue
-        value = _check_value(letter, m.group(5), limit)
-        if letter in DIGIT_KEYS:
-            channels[DIGIT_KEYS.index(letter)] = value
-        elif letter == "F":
-            channels[_JOY_X] = value
-        elif letter == "G":
-            channels[_JOY_Y] = value
-        else:  # "P"
-            channels[_TRIGGER] = value
-    missing = [k for k in DIGIT_KEYS if k.encode() not in seen]
-    if missing:
-        raise ProtocolError(f"line lacks curl key(s) {', '.join(missing)}: {line!r}")
+        if not digits or len(digits) > 6:
+            got = "none" if not digits else f"{digits[:8]!r}..."
+            raise ProtocolError(
+                f"key {key.decode()!r} needs a value of at most 6 digits, got {got}"
+            )
+        value = int(digits)
+        if value > limit:
+            raise ProtocolError(
+                f"key {key.decode()!r} value {value} above {limit}; for a 12-bit (ESP32) glove "
+                "set analog_max=4095, for a 10-bit (AVR) glove analog_max=1023"
+            )
+        if column >= 0:
+            values[column] = value
+    channels = np.array(values)
     _fill_joints(channels)
     return channels, flags
 
 
+_JOINT_COLUMNS: Final = np.arange(_JOINT_START, _SPLAY_START)
+_CURL_OF_JOINT: Final = np.repeat(np.arange(len(DIGIT_NAMES)), JOINTS_PER_DIGIT)
+
+
 def _fill_joints(channels: FloatArray) -> None:
     """Per-joint curls the glove did not send fall back to the finger's whole curl."""
-    for digit, count in enumerate(JOINTS_PER_DIGIT):
-        start = _JOINT_OFFSET[digit]
-        block = channels[start : start + count]
-        block[np.isnan(block)] = channels[digit]
+    joints = channels[_JOINT_COLUMNS]
+    missing = np.isnan(joints)
+    if missing.any():
+        channels[_JOINT_COLUMNS[missing]] = channels[_CURL_OF_JOINT[missing]]
 
 
 def parse_legacy(line: bytes, analog_max: int = 4095) -> tuple[FloatArray, dict[str, bool]]:

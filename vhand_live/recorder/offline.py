@@ -134,4 +134,6 @@ def _mask_labels() -> dict[int, str] | None:
         from vhand_live.render import PART_NAMES
     except (ImportError, AttributeError):
         return None
+    if isinstance(PART_NAMES, Mapping):
+        return {int(k): str(v) for k, v in PART_NAMES.items()}
     return {i: str(name) for i, name in enumerate(PART_NAMES)}

@@ -1,0 +1,216 @@
+"""``vhand vision`` end to end on rendered frames, against a daemon stand-in on real sockets.
+
+The stand-in binds the daemon's two endpoints (SUB for observations, PUB for poses) on random
+loopback ports and answers every observation with the *known* pose of that frame, so what is
+tested here is the bridge: detection, the observation it sends, matching the answer by stamp,
+the PnP placement and the overlay files. The real daemon and fitter are in test_vision_loop.py.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import zmq
+
+from vhand_live.cli import main
+from vhand_live.db import GestureDB
+from vhand_live.model.pose import HandPose
+from vhand_live.render import CameraRig, Renderer
+from vhand_live.vision.bridge import BridgeConfig, VisionBridge
+from vhand_live.vision.evaluation import gesture_poses
+from vhand_live.vision.placement import camera_from_root, project, root_keypoints
+from vhand_live.wire import decode_observation, encode_pose
+
+GESTURES = ("basic/open", "basic/fist")
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, list[HandPose], np.ndarray]:
+    """Two rendered frames from camera 0, its calibration file, the poses, world_from_camera."""
+    root = tmp_path_factory.mktemp("clip")
+    folder = root / "frames"
+    folder.mkdir()
+    with GestureDB.open(root / "g.sqlite") as db:
+        poses = list(gesture_poses(GESTURES, db).values())
+    rig = CameraRig.default(size=(640, 480))
+    with Renderer.offscreen((640, 480)) as renderer:
+        for i, pose in enumerate(poses):
+            rgb = renderer.render(pose, rig, cameras=[0])[0].rgb
+            cv2.imwrite(str(folder / f"f{i}.png"), np.ascontiguousarray(rgb[..., ::-1]))
+    calibration = root / "camera0.json"
+    calibration.write_text(json.dumps({"K": rig[0].K.tolist(), "size": [640, 480]}))
+    return folder, calibration, poses, rig[0].world_from_camera
+
+
+class DaemonStandIn:
+    """Answers observation ``seq`` with ``poses[seq]`` on its pose stream (same stamp)."""
+
+    def __init__(self, poses: list[HandPose]) -> None:
+        self.ctx: zmq.Context = zmq.Context()
+        self.sub = self.ctx.socket(zmq.SUB)
+        self.pub = self.ctx.socket(zmq.PUB)
+        for s in (self.sub, self.pub):
+            s.setsockopt(zmq.LINGER, 0)
+        self.observe = f"tcp://127.0.0.1:{self.sub.bind_to_random_port('tcp://127.0.0.1')}"
+        self.poses_endpoint = f"tcp://127.0.0.1:{self.pub.bind_to_random_port('tcp://127.0.0.1')}"
+        self.sub.setsockopt(zmq.SUBSCRIBE, b"observation")
+        self.poses = poses
+        self.observations: list = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop)
+        self._thread.start()
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            if not self.sub.poll(20):
+                continue
+            obs = decode_observation(self.sub.recv_multipart())
+            self.observations.append(obs)
+            pose = self.poses[obs.seq % len(self.poses)]
+            self.pub.send_multipart(encode_pose(pose, seq=obs.seq, stamp=obs.stamp, source="t"))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.sub.close(0)
+        self.pub.close(0)
+        self.ctx.term()
+
+
+@pytest.fixture
+def daemon(clip: tuple[Path, Path, list[HandPose], np.ndarray]) -> Iterator[DaemonStandIn]:
+    d = DaemonStandIn(clip[2])
+    yield d
+    d.close()
+
+
+def test_bridge_publishes_places_and_draws(
+    clip: tuple[Path, Path, list[HandPose], np.ndarray], daemon: DaemonStandIn, tmp_path: Path
+) -> None:
+    folder, calibration, poses, world_from_camera = clip
+    bridge = VisionBridge(
+        BridgeConfig(
+            source=str(folder),
+            observe=daemon.observe,
+            poses=daemon.poses_endpoint,
+            calibration=calibration,
+            world_from_camera=world_from_camera,
+            overlay="wireframe",
+            out_dir=tmp_path / "overlay",
+            wait_s=5.0,
+        )
+    )
+    results = list(bridge.frames())
+    assert [r.detection is not None for r in results] == [True, True]
+    assert [o.seq for o in daemon.observations] == [0, 1]
+    obs = daemon.observations[0]
+    assert obs.camera is not None and obs.camera.world_from_camera is not None
+    np.testing.assert_allclose(obs.camera.world_from_camera, world_from_camera)
+    # The PnP placement of the known pose on MediaPipe's landmarks draws the twin onto the true
+    # hand in the image; its distance is a single view's weak axis: a nearly flat hand trades
+    # depth against tilt within MediaPipe's ~10 px landmark noise. Measured at 40 cm: the drawn
+    # keypoints 8 px from the true ones, depth 17 % long (open hand) and 8 % (fist).
+    K = np.array(json.loads(calibration.read_text())["K"])
+    for result, pose in zip(results, poses, strict=True):
+        assert result.pose is not None and result.pose.allclose(pose, atol=1e-9)
+        assert result.camera_from_hand is not None
+        truth = camera_from_root(pose, world_from_camera)
+        model = root_keypoints(pose)
+        drawn = project(K, result.camera_from_hand, model)
+        true_px = project(K, truth, model)
+        assert np.linalg.norm(drawn - true_px, axis=1).mean() < 15.0
+        assert 0.8 < result.camera_from_hand[2, 3] / truth[2, 3] < 1.3
+        assert result.reprojection_error_px < 15.0
+    files = sorted((tmp_path / "overlay").iterdir())
+    assert [f.name for f in files] == ["f0_overlay.png", "f1_overlay.png"]
+    image = cv2.imread(str(files[0]))
+    assert image.shape == (480, 640, 3)
+    # The overlay drew something (the twin's colour appears).
+    assert np.any(np.all(image == (60, 200, 255), axis=2))
+
+
+def test_translucent_side_by_side_video(
+    clip: tuple[Path, Path, list[HandPose], np.ndarray], daemon: DaemonStandIn, tmp_path: Path
+) -> None:
+    folder, calibration, _, world_from_camera = clip
+    bridge = VisionBridge(
+        BridgeConfig(
+            source=str(folder),
+            observe=daemon.observe,
+            poses=daemon.poses_endpoint,
+            calibration=calibration,
+            world_from_camera=world_from_camera,
+            overlay="translucent",
+            output="video",
+            side_by_side=True,
+            out_dir=tmp_path,
+            wait_s=5.0,
+        )
+    )
+    results = list(bridge.frames())
+    assert all(r.overlay_bgr is not None and r.overlay_bgr.shape == (480, 1280, 3) for r in results)
+    (video,) = bridge.overlay_files
+    assert video.name == "frames_overlay.avi"
+    cap = cv2.VideoCapture(str(video))
+    count = 0
+    while cap.read()[0]:
+        count += 1
+    cap.release()
+    assert count == 2
+
+
+def test_mirrored_input_is_flipped_back(
+    clip: tuple[Path, Path, list[HandPose], np.ndarray], daemon: DaemonStandIn, tmp_path: Path
+) -> None:
+    folder = clip[0]
+    mirrored = tmp_path / "selfie"
+    mirrored.mkdir()
+    for f in sorted(folder.glob("*.png")):
+        cv2.imwrite(str(mirrored / f.name), cv2.imread(str(f))[:, ::-1])
+    plain = VisionBridge(BridgeConfig(source=str(folder), observe=daemon.observe, limit=1))
+    (direct,) = list(plain.frames())
+    selfie = VisionBridge(
+        BridgeConfig(source=str(mirrored), observe=daemon.observe, mirrored=True, limit=1)
+    )
+    (flipped,) = list(selfie.frames())
+    assert direct.detection is not None and flipped.detection is not None
+    assert flipped.detection.hand == direct.detection.hand
+    np.testing.assert_allclose(
+        flipped.detection.keypoints_px, direct.detection.keypoints_px, atol=1.0
+    )
+
+
+def test_cli_prints_a_line_per_frame_and_a_summary(
+    clip: tuple[Path, Path, list[HandPose], np.ndarray],
+    daemon: DaemonStandIn,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    folder, calibration, _, _ = clip
+    code = main(
+        [
+            "vision",
+            str(folder),
+            "--observe",
+            daemon.observe,
+            "--calibration",
+            str(calibration),
+            "--json",
+            "--frames",
+            "1",
+        ]
+    )
+    assert code == 0
+    lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert lines[0]["detected"] is True and lines[0]["hand"] == "right"
+    assert lines[-1]["summary"]["published"] == 1
+
+
+def test_cli_rejects_a_bad_input(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["vision", "/no/such/input"]) == 2
+    assert "neither a camera index, a folder" in capsys.readouterr().err

@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
+from vhand_live.constraints import ConstraintEngine
 from vhand_live.errors import DatabaseError
 from vhand_live.model.pose import HandPose
 from vhand_live.model.rotations import quat_slerp
@@ -60,10 +61,11 @@ def interpolate_keyframes(
     u = np.clip((times_s - t0) / (t1 - t0), 0.0, 1.0)
     a, p, q = key_poses.angles_deg, key_poses.root_position_m, key_poses.root_quaternion_wxyz
     uc = u[:, None]
-    angles = a[seg] + uc * (a[seg + 1] - a[seg])
-    position = p[seg] + uc * (p[seg + 1] - p[seg])
+    # (1 - u) a + u b, not a + u (b - a): both ends then come back bit for bit.
+    angles = (1.0 - uc) * a[seg] + uc * a[seg + 1]
+    position = (1.0 - uc) * p[seg] + uc * p[seg + 1]
     quat = quat_slerp(q[seg], q[seg + 1], u)
-    # Exactly at a keyframe the stored pose comes back bit for bit (slerp rounds otherwise).
+    # Exactly at a keyframe the stored orientation comes back too (slerp rounds otherwise).
     at_start, at_end = u == 0.0, u == 1.0
     quat[at_start] = q[seg[at_start]]
     quat[at_end] = q[seg[at_end] + 1]
@@ -95,22 +97,14 @@ def playback_times(duration_s: float, fps: float, speed: float) -> FloatArray:
 
 
 @lru_cache(maxsize=1)
-def _engine() -> Any:
-    import importlib
-
-    # Looked up by name while the constraint engine (issue 3) lands beside this module.
-    return importlib.import_module("vhand_live.constraints").ConstraintEngine()
+def _engine() -> ConstraintEngine:
+    # The streaming preset: it keeps every natural handshape and only removes what no hand does.
+    return ConstraintEngine()
 
 
 def project_poses(poses: HandPose) -> HandPose:
-    """``poses`` projected onto the hand's constraints (issue 3's :class:`ConstraintEngine`)."""
-    try:
-        engine = _engine()
-    except (ImportError, AttributeError):
-        # The constraint engine is optional while it is being built; playback stays usable.
-        return poses
-    projected: HandPose = engine.project(poses).pose
-    return projected
+    """``poses`` projected onto the hand's constraints (:class:`ConstraintEngine`)."""
+    return _engine().project(poses).pose
 
 
 class AnimationPlayer:

@@ -86,8 +86,8 @@ def reduce_keyframes(
             continue
         inner = np.arange(lo + 1, hi)
         u = ((times_s[inner] - times_s[lo]) / (times_s[hi] - times_s[lo]))[:, None]
-        angle = np.max(np.abs(a[lo] + u * (a[hi] - a[lo]) - a[inner]), axis=1)
-        pos = np.linalg.norm(p[lo] + u * (p[hi] - p[lo]) - p[inner], axis=1)
+        angle = np.max(np.abs((1 - u) * a[lo] + u * a[hi] - a[inner]), axis=1)
+        pos = np.linalg.norm((1 - u) * p[lo] + u * p[hi] - p[inner], axis=1)
         slerped = quat_slerp(np.repeat(q[lo : lo + 1], inner.size, 0), q[hi], u[:, 0])
         rot = _rotation_error_deg(slerped, q[inner])
         # Normalise each error by its tolerance so one number says "reproduced or not".

@@ -3,7 +3,8 @@
 Each frame does what a user's does: poll input, draw the five display areas with the mesh
 renderer (solid, Phong), lay out and draw the menu bar, the tab dialog and the status bar, and
 swap. Frames are timed from their start until the GPU (llvmpipe) has finished them. The hand is
-moving (an animation plays) so no frame is cheaper than a real one. Uses $DISPLAY if set,
+moving (an animation plays), so every frame re-renders all five views; ``idle_frame_ms`` is the
+same window with nothing moving (the views are reused). Uses $DISPLAY if set,
 otherwise starts a private Xvfb. Prints one JSON object; target <= 33 ms per frame (30 frames/s).
 """
 
@@ -79,6 +80,13 @@ def main() -> None:
                         app.frame()
                         app.ctx.finish()
                         times.append((time.perf_counter() - start) * 1000.0)
+                actions.stop()
+                idle = []
+                for _ in range(FRAMES_PER_PANEL):
+                    start = time.perf_counter()
+                    app.frame()
+                    app.ctx.finish()
+                    idle.append((time.perf_counter() - start) * 1000.0)
     finally:
         if xvfb is not None:
             xvfb.terminate()
@@ -95,6 +103,11 @@ def main() -> None:
                     "p99": round(float(np.percentile(every, 99)), 2),
                     "target_max": TARGET_MS,
                     "frames": int(every.size),
+                },
+                "idle_frame_ms": {
+                    "median": round(float(np.median(idle)), 2),
+                    "p99": round(float(np.percentile(idle, 99)), 2),
+                    "note": "nothing moving: the display areas are reused, not re-rendered",
                 },
                 "per_panel_median_ms": {
                     k: round(float(np.median(v)), 2) for k, v in per_panel.items()

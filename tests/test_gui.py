@@ -248,6 +248,15 @@ def test_display_areas_show_the_hand_from_their_cameras(app: object) -> None:
         inner = image[24:-4, 4:-4]  # below the caption, inside the selection border
         hand = np.linalg.norm(inner - bg, axis=2) > 40
         assert 30 < hand.sum() < 0.5 * hand.size
+    # idle frames reuse the rendered views; a change renders them again
+    rendered = gui.displays_rendered  # type: ignore[attr-defined]
+    _frames(gui, 3)
+    assert gui.displays_rendered == rendered  # type: ignore[attr-defined]
+    before = gui.screenshot(layout.displays[0])  # type: ignore[attr-defined]
+    actions.set_joint("index_mcp_flex", 60.0)
+    _frames(gui, 1)
+    assert gui.displays_rendered == rendered + 1  # type: ignore[attr-defined]
+    assert np.mean(np.any(gui.screenshot(layout.displays[0]) != before, axis=2)) > 0.002  # type: ignore[attr-defined]
     # a new background colour reaches every display area
     actions.set_background((0.9, 0.1, 0.1))
     _frames(gui, 2)

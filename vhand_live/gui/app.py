@@ -30,6 +30,7 @@ MENU_HEIGHT_PX = 22
 STATUS_HEIGHT_PX = 26
 DISPLAY_FRACTION = 0.52  # of the window height below the menu, as in figure 1
 LARGE_DISPLAY_FRACTION = 0.42  # of the window width
+MAX_FPS = 60.0
 
 
 @dataclass(frozen=True)
@@ -123,6 +124,9 @@ class GuiApp:
         self._last_frame_s = time.perf_counter()
         self.frame_ms = 0.0
         self._drag_from: tuple[float, float] | None = None
+        self._displays: moderngl.Framebuffer | None = None
+        self._displays_key: tuple[object, ...] | None = None
+        self.displays_rendered = 0  # how many frames re-rendered the display areas
 
     # ------------------------------------------------------------------ geometry
     def size(self) -> tuple[int, int]:
@@ -153,9 +157,8 @@ class GuiApp:
         self._mouse_on_displays(layout)
         self._draw_widgets(layout)
         imgui.render()
-        self.ctx.screen.use()
-        self.ctx.clear(0.1, 0.1, 0.1)
         self._draw_displays(layout)
+        self.ctx.screen.use()
         self.imgui_renderer.render(imgui.get_draw_data())
         self.frame_ms = (time.perf_counter() - start) * 1000.0
         glfw.swap_buffers(self.window)
@@ -177,14 +180,74 @@ class GuiApp:
         self.imgui_renderer.render(imgui.get_draw_data())
         glfw.swap_buffers(self.window)
 
+    def _view_key(self, layout: Layout, fb_size: tuple[int, int]) -> tuple[object, ...]:
+        """Everything the display areas' pixels depend on."""
+        viewing, pose = self.state.viewing, self.state.pose
+        cameras = tuple(
+            (
+                d.camera,
+                d.style,
+                self.actions.rig[d.camera].world_from_camera.tobytes(),
+                self.actions.rig[d.camera].fov_y_deg,
+            )
+            for d in viewing.displays
+        )
+        return (
+            fb_size,
+            layout.displays,
+            pose.angles_deg.tobytes(),
+            pose.root_position_m.tobytes(),
+            pose.root_quaternion_wxyz.tobytes(),
+            pose.hand,
+            cameras,
+            viewing.lighting,
+            viewing.colouring,
+            viewing.background_rgb,
+            viewing.skeleton_overlay,
+            self.actions.hand_size(),
+        )
+
     def _draw_displays(self, layout: Layout) -> None:
+        """Bring the display areas to the window: re-rendered only when what they show changed.
+
+        The five views are drawn into an offscreen framebuffer the size of the window and
+        copied to it every frame; an idle GUI (nothing moving) costs a copy, not five renders.
+        """
+        fb_size = glfw.get_framebuffer_size(self.window)
+        fb_size = (max(int(fb_size[0]), 1), max(int(fb_size[1]), 1))
+        if self._displays is None or self._displays.size != fb_size:
+            if self._displays is not None:
+                self._release_displays()
+            self._displays = self.ctx.framebuffer(
+                color_attachments=[self.ctx.texture(fb_size, 4)],
+                depth_attachment=self.ctx.depth_renderbuffer(fb_size),
+            )
+            self._displays_key = None
+        key = self._view_key(layout, fb_size)
+        if key != self._displays_key:
+            self._render_displays(layout, self._displays)
+            self._displays_key = key
+            self.displays_rendered += 1
+        self.ctx.copy_framebuffer(self.ctx.screen, self._displays)
+
+    def _release_displays(self) -> None:
+        if self._displays is not None:
+            for attachment in (*self._displays.color_attachments, self._displays.depth_attachment):
+                if attachment is not None:
+                    attachment.release()
+            self._displays.release()
+            self._displays = None
+
+    def _render_displays(self, layout: Layout, target: moderngl.Framebuffer) -> None:
         from vhand_live.render import RenderStyle
 
         state = self.state
         viewing = state.viewing
         size = self.actions.hand_size()
         self.renderer.set_hand_size(size)
-        fb_w, fb_h = glfw.get_framebuffer_size(self.window)
+        target.use()
+        target.clear(0.1, 0.1, 0.1, 1.0)
+        fb_w, fb_h = target.size
         win_w, win_h = self.size()
         sx, sy = fb_w / max(win_w, 1), fb_h / max(win_h, 1)
         overlay = None
@@ -203,10 +266,10 @@ class GuiApp:
                 background_rgb=viewing.background_rgb,
                 point_size_px=3.0,
             )
-            self.renderer.draw(state.pose, camera, fb_rect, style, framebuffer=self.ctx.screen)
+            self.renderer.draw(state.pose, camera, fb_rect, style, framebuffer=target)
             if overlay is not None:
                 x, y, w, h = fb_rect
-                self.ctx.viewport = (x, fb_h - y - h, w, h)
+                target.viewport = (x, fb_h - y - h, w, h)
                 view = camera.resized((w, h))
                 self.ctx.disable(moderngl.DEPTH_TEST)  # the overlay shows through the skin
                 self.skeleton.draw(overlay, view.projection_gl @ view.modelview_gl, colours)
@@ -294,16 +357,26 @@ class GuiApp:
         """True once the user closed the window."""
         return bool(glfw.window_should_close(self.window))
 
-    def run(self, seconds: float | None = None) -> None:
-        """Frame loop until the window closes (or ``seconds`` pass)."""
+    def run(self, seconds: float | None = None, max_fps: float = MAX_FPS) -> None:
+        """Frame loop until the window closes (or ``seconds`` pass), at most ``max_fps``.
+
+        The cap matters where swaps do not wait for a display (Xvfb, vsync off): the loop would
+        otherwise spin a core the daemon and the renderer need.
+        """
         end = None if seconds is None else time.perf_counter() + seconds
+        period = 1.0 / max_fps
         while not self.should_close():
-            if end is not None and time.perf_counter() >= end:
+            start = time.perf_counter()
+            if end is not None and start >= end:
                 break
             self.frame()
+            rest = period - (time.perf_counter() - start)
+            if rest > 0:
+                time.sleep(rest)
 
     def close(self) -> None:
         """Release GL objects, ImGui and the window."""
+        self._release_displays()
         self.skeleton.release()
         self.imgui_renderer.release()
         imgui.destroy_context(self._imgui)

@@ -32,6 +32,23 @@ DISPLAY_FRACTION = 0.52  # of the window height below the menu, as in figure 1
 LARGE_DISPLAY_FRACTION = 0.42  # of the window width
 MAX_FPS = 60.0
 
+# A full-window triangle that copies texel (x, y) of the display areas' texture to pixel (x, y).
+_BLIT_VERTEX_SHADER = """
+#version 330
+void main() {
+    vec2 corner = vec2((gl_VertexID << 1) & 2, gl_VertexID & 2);
+    gl_Position = vec4(corner * 2.0 - 1.0, 0.0, 1.0);
+}
+"""
+_BLIT_FRAGMENT_SHADER = """
+#version 330
+uniform sampler2D displays;
+out vec4 colour;
+void main() {
+    colour = texelFetch(displays, ivec2(gl_FragCoord.xy), 0);
+}
+"""
+
 
 @dataclass(frozen=True)
 class Rect:
@@ -127,6 +144,10 @@ class GuiApp:
         self._displays: moderngl.Framebuffer | None = None
         self._displays_key: tuple[object, ...] | None = None
         self.displays_rendered = 0  # how many frames re-rendered the display areas
+        self._blit_program = self.ctx.program(
+            vertex_shader=_BLIT_VERTEX_SHADER, fragment_shader=_BLIT_FRAGMENT_SHADER
+        )
+        self._blit = self.ctx.vertex_array(self._blit_program, [])
 
     # ------------------------------------------------------------------ geometry
     def size(self) -> tuple[int, int]:
@@ -228,7 +249,27 @@ class GuiApp:
             self._render_displays(layout, self._displays)
             self._displays_key = key
             self.displays_rendered += 1
-        self.ctx.copy_framebuffer(self.ctx.screen, self._displays)
+        self._present_displays(layout, fb_size)
+
+    def _present_displays(self, layout: Layout, fb_size: tuple[int, int]) -> None:
+        """Copy the display areas' pixels to the window (a texel-exact quad over their band).
+
+        A quad is used rather than ``copy_framebuffer``: on llvmpipe the blit of the whole
+        window costs several times more than drawing the band the displays occupy.
+        """
+        assert self._displays is not None
+        fb_w, fb_h = fb_size
+        sy = fb_h / max(self.size()[1], 1)
+        top = min(r.y for r in layout.displays)
+        bottom = max(r.y + r.h for r in layout.displays)
+        screen = self.ctx.screen
+        screen.use()
+        screen.viewport = (0, 0, fb_w, fb_h)
+        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
+        self._displays.color_attachments[0].use(0)
+        self.ctx.scissor = (0, int(fb_h - bottom * sy), fb_w, int((bottom - top) * sy))
+        self._blit.render(moderngl.TRIANGLES, vertices=3)
+        self.ctx.scissor = None
 
     def _release_displays(self) -> None:
         if self._displays is not None:
@@ -377,6 +418,8 @@ class GuiApp:
     def close(self) -> None:
         """Release GL objects, ImGui and the window."""
         self._release_displays()
+        self._blit.release()
+        self._blit_program.release()
         self.skeleton.release()
         self.imgui_renderer.release()
         imgui.destroy_context(self._imgui)

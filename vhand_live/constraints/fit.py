@@ -1,0 +1,464 @@
+"""Keypoints to constrained joint angles: fit the hand model to 21 keypoints.
+
+A vision system sends 21 keypoints in MediaPipe order (e.g. MediaPipe world landmarks), in
+metres, in any orientation. :class:`KeypointFitter` finds the root placement and the 21 digit
+angles whose forward kinematics matches them, in two stages per frame:
+
+1. **unconstrained fit** -- Levenberg-Marquardt on the confidence-weighted squared keypoint
+   error over (21 angles, root rotation, root position), with an analytic Jacobian (numba).
+   A cold start begins from a closed-form estimate (hand_reference.yaml
+   ``angle_estimation_from_21_keypoints``): the palm's rigid points (wrist, thumb CMC, finger
+   MCPs) give the root by weighted Kabsch alignment, then each bone's direction in its parent
+   joint's frame gives that joint's angles. A warm start begins from the previous frame.
+2. **constrained fit** -- from the projection of stage 1, a few LM steps each projected onto
+   the engine's constraint set (static limits and dynamic constraints), with the DIP ~ 2/3 PIP
+   coupling as a soft prior where the finger's distal keypoints are missing or uncertain.
+
+``FitResult.corrections_deg`` is stage 2 minus stage 1: what the constraints changed relative
+to what the keypoints alone say. The wrist angles are folded into the root (keypoints without a
+forearm cannot separate them), so the fitted pose has zero wrist angles and its root is
+``world_from_wrist``.
+
+The hand size is estimated from the bone lengths (segments scale with hand length, the
+wrist-to-knuckle distances with length and breadth; ``HandSkeleton``) over the first
+``size_frames`` frames of a stream, as a running median, then frozen until :meth:`reset`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from vhand_live.constraints import _fit_kernels as fk
+from vhand_live.constraints.engine import CHANGE_EPS_DEG, ConstraintEngine
+from vhand_live.errors import FitError
+from vhand_live.model.dofs import DOF_NAMES, KEYPOINT_NAMES, KEYPOINT_PARENTS, NUM_DOFS
+from vhand_live.model.kinematics import _ABD_SIGN
+from vhand_live.model.pose import HandPose
+from vhand_live.model.skeleton import (
+    CMC_DISTAL_HL,
+    CMC_LATERAL_HB,
+    DEFAULT_HAND_SIZE,
+    HAND_SIZE_PRESETS,
+    METACARPAL_LATERAL_HB,
+    SEGMENT_RATIOS,
+    THUMB_PALMAR_OFFSET_HB,
+    HandSize,
+    HandSkeleton,
+    hand_size,
+)
+
+FloatArray = NDArray[np.float64]
+FitHand = Literal["right", "left", "auto"]
+
+# Rigid in the wrist frame: wrist, thumb CMC, the four finger MCPs.
+PALM_KEYPOINTS = (0, 1, 5, 9, 13, 17)
+_SEGMENT_BONES = np.array([b for b in range(20) if b % 4 != 0])  # child keypoint = b + 1
+_BASE_BONES = np.array([0, 4, 8, 12, 16])
+_PARENTS = np.array(KEYPOINT_PARENTS[1:])
+# The keypoints that observe each finger's DIP angle: PIP, DIP and tip (index .. pinky).
+_DIP_OBSERVERS = np.array([[6, 7, 8], [10, 11, 12], [14, 15, 16], [18, 19, 20]])
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """One fitted frame.
+
+    Attributes
+    ----------
+    pose : (N = 1) the constrained pose; wrist angles 0, root = ``world_from_wrist``.
+    residual_m : mean distance between the fitted and the given keypoints over the keypoints
+        used (confidence >= ``min_confidence``), metres.
+    corrections_deg : (24,) constrained minus unconstrained angles (stage 2 - stage 1).
+    hand_size : the hand size the fit used.
+    unconstrained_pose : (N = 1) the stage-1 fit (what the keypoints alone say).
+    keypoints_m : (21, 3) forward kinematics of ``pose``.
+    iterations : LM iterations of both stages.
+    warm : the fit started from the previous frame.
+    """
+
+    pose: HandPose
+    residual_m: float
+    corrections_deg: FloatArray
+    hand_size: HandSize
+    unconstrained_pose: HandPose
+    keypoints_m: FloatArray = field(repr=False)
+    iterations: int = 0
+    warm: bool = False
+
+    @property
+    def hand(self) -> str:
+        """The chirality fitted (``"right"``/``"left"``; useful with ``hand="auto"``)."""
+        return self.pose.hand
+
+    def changed(self, eps_deg: float = CHANGE_EPS_DEG) -> dict[str, float]:
+        """DOF name -> change (deg) the constraints made, for ``corrections_deg`` on the wire."""
+        row = self.corrections_deg
+        return {DOF_NAMES[j]: float(row[j]) for j in np.flatnonzero(np.abs(row) > eps_deg)}
+
+
+@dataclass
+class _State:
+    angles: FloatArray
+    quat: FloatArray
+    pos: FloatArray
+    left: bool
+
+
+class _Model:
+    """The numba kernels' view of one skeleton."""
+
+    def __init__(self, size: HandSize) -> None:
+        self.size = size
+        sk = HandSkeleton.from_size(size)
+        self.args = (
+            np.ascontiguousarray(sk.base_offset_m),
+            np.ascontiguousarray(sk.base_pre),
+            np.ascontiguousarray(sk.base_post),
+            np.ascontiguousarray(sk.segment_length_m),
+            np.ascontiguousarray(_ABD_SIGN, dtype=np.float64),
+        )
+        self.palm_local = np.zeros((6, 3))
+        self.palm_local[1:] = sk.base_offset_m
+
+
+class KeypointFitter:
+    """Fits constrained hand poses to 21 keypoints, frame after frame (warm-started).
+
+    Parameters
+    ----------
+    engine : the constraints to enforce (default: streaming :class:`ConstraintEngine`).
+    size : a hand size preset name, a :class:`HandSize`, or None to estimate it from the bones.
+    min_confidence : keypoints below this confidence are ignored (missing).
+    size_frames : frames over which the size estimate is refined before it is frozen.
+    coupling_prior_m_per_deg : soft DIP ~ ratio * PIP prior: a departure of 1 deg costs as
+        much as this keypoint error, scaled by how uncertain the finger's DIP and tip are.
+    """
+
+    def __init__(
+        self,
+        engine: ConstraintEngine | None = None,
+        size: str | HandSize | None = None,
+        *,
+        min_confidence: float = 0.2,
+        size_frames: int = 15,
+        coupling_prior_m_per_deg: float = 2e-4,
+        max_iter_cold: int = 30,
+        max_iter_warm: int = 8,
+        max_iter_constrained: int = 6,
+    ) -> None:
+        self.engine = engine if engine is not None else ConstraintEngine()
+        self._fixed_size = None if size is None else hand_size(size)
+        self.min_confidence = float(min_confidence)
+        self.size_frames = int(size_frames)
+        self.coupling_prior = float(coupling_prior_m_per_deg) ** 2
+        self.max_iter_cold = int(max_iter_cold)
+        self.max_iter_warm = int(max_iter_warm)
+        self.max_iter_constrained = int(max_iter_constrained)
+        c = self.engine.config
+        self._project_args = (
+            np.ascontiguousarray(c.effective_limits_deg()),
+            np.ascontiguousarray(c.dip_pip_tolerance_deg),
+            bool(c.inter_finger_enabled),
+            np.ascontiguousarray(c.subrange_bounds_deg),
+            np.ascontiguousarray(c.influence_deg),
+            float(c.middle_abd_max_deg),
+            float(c.ring_pinky_max_spread_deg),
+            np.ascontiguousarray(c.weights),
+        )
+        self._ratio = float(c.dip_pip_ratio)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget the warm start (and the size estimate, when it is estimated)."""
+        self._state: _State | None = None
+        self._size_samples: list[tuple[float, float]] = []
+        size = self._fixed_size or HAND_SIZE_PRESETS[DEFAULT_HAND_SIZE]
+        self._model = _Model(size)
+
+    @property
+    def hand_size(self) -> HandSize:
+        """The hand size in use."""
+        return self._model.size
+
+    # ------------------------------------------------------------------ fitting
+    def fit(
+        self,
+        keypoints_m: ArrayLike,
+        confidence: ArrayLike | None = None,
+        hand: FitHand = "right",
+    ) -> FitResult:
+        """Fit one frame of 21 keypoints (metres, MediaPipe order, any orientation).
+
+        ``confidence`` (21,) in [0, 1] weights the keypoints; a missing keypoint may be NaN if
+        its confidence is 0. ``hand="auto"`` fits both chiralities on a cold start and keeps
+        the better one (a mirrored image swaps handedness). Raises :class:`FitError` for
+        malformed input, NaNs with nonzero confidence, too few palm keypoints, or bone lengths
+        that are not a human hand in metres.
+        """
+        y, w = self._check_input(keypoints_m, confidence)
+        if hand not in ("right", "left", "auto"):
+            raise FitError(f"hand must be 'right', 'left' or 'auto', got {hand!r}")
+        y = np.where(np.isfinite(y), y, 0.0)
+        self._update_size(y, w)
+        state = self._state
+        warm = state is not None and (hand == "auto" or state.left == (hand == "left"))
+        if warm:
+            assert state is not None
+            result = self._fit_from(y, w, state, self.max_iter_warm)
+            if result[0] > 4 * self._cold_threshold(w):
+                # lost track (a jump, a new hand): a cold start may do better
+                cold = self._fit_cold(y, w, "left" if state.left else "right")
+                if cold[0] < result[0]:
+                    result = cold
+        else:
+            if hand == "auto":
+                as_right = self._fit_cold(y, w, "right")
+                as_left = self._fit_cold(y, w, "left")
+                result = as_right if as_right[0] <= as_left[0] else as_left
+            else:
+                result = self._fit_cold(y, w, hand)
+        _, stage1, stage2, iters, left = result
+        self._state = _State(stage2.angles.copy(), stage2.quat.copy(), stage2.pos.copy(), left)
+        return self._result(y, w, stage1, stage2, iters, left, warm)
+
+    def _cold_threshold(self, w: FloatArray) -> float:
+        # mean weighted squared error of a 10 mm miss per used keypoint
+        return float(np.sum(w)) * 1e-4
+
+    def _fit_cold(
+        self, y: FloatArray, w: FloatArray, hand: str
+    ) -> tuple[float, _State, _State, int, bool]:
+        left = hand == "left"
+        quat, pos = self._palm_alignment(y, w, left)
+        R = _quat_matrix(quat)
+        local = (y - pos) @ R
+        if left:
+            local[:, 0] = -local[:, 0]
+        angles = np.zeros(fk.NUM_FIT_ANGLES)
+        _, base_pre, base_post, _, abd_sign = self._model.args
+        fk.analytic_angles(
+            local, w, base_pre, base_post, abd_sign, np.zeros(fk.NUM_FIT_ANGLES), angles
+        )
+        start = _State(angles, quat, pos, left)
+        return self._fit_from(y, w, start, self.max_iter_cold)
+
+    def _fit_from(
+        self, y: FloatArray, w: FloatArray, start: _State, max_iter: int
+    ) -> tuple[float, _State, _State, int, bool]:
+        margs = self._model.args
+        lim, tol, inter, bounds, infl, mid_max, gap, weights = self._project_args
+        ratio = self._ratio
+        s1 = _State(start.angles.copy(), start.quat.copy(), start.pos.copy(), start.left)
+        no_prior = np.zeros(4)
+        it1 = fk.levenberg_marquardt(
+            s1.angles, s1.quat, s1.pos, y, w, s1.left, *margs, no_prior, ratio,
+            False, lim, tol, inter, bounds, infl, mid_max, gap, weights, max_iter, 1e-5,
+        )  # fmt: skip
+        full = np.zeros(NUM_DOFS)
+        full[: fk.NUM_FIT_ANGLES] = s1.angles
+        projected = self.engine.project_angles(full)
+        s2 = _State(projected[: fk.NUM_FIT_ANGLES].copy(), s1.quat.copy(), s1.pos.copy(), s1.left)
+        # the coupling prior speaks where the DIP and tip keypoints do not
+        certainty = np.min(w[_DIP_OBSERVERS], axis=1)
+        prior = self.coupling_prior * (1.0 - np.clip(certainty, 0.0, 1.0))
+        prior = np.where(np.isinf(tol), 0.0, prior)
+        it2 = fk.levenberg_marquardt(
+            s2.angles, s2.quat, s2.pos, y, w, s2.left, *margs, prior, ratio,
+            True, lim, tol, inter, bounds, infl, mid_max, gap, weights,
+            self.max_iter_constrained, 1e-5,
+        )  # fmt: skip
+        kp = fk.world_keypoints(s2.angles, s2.quat, s2.pos, s2.left, *margs)
+        cost = float(np.sum(w * np.sum((kp - y) ** 2, axis=1)))
+        return cost, s1, s2, it1 + it2, s1.left
+
+    def _result(
+        self,
+        y: FloatArray,
+        w: FloatArray,
+        stage1: _State,
+        stage2: _State,
+        iters: int,
+        left: bool,
+        warm: bool,
+    ) -> FitResult:
+        hand_name = "left" if left else "right"
+        margs = self._model.args
+        kp = fk.world_keypoints(stage2.angles, stage2.quat, stage2.pos, left, *margs)
+        used = w > 0
+        residual = float(np.mean(np.linalg.norm(kp[used] - y[used], axis=1)))
+        a1 = np.zeros(NUM_DOFS)
+        a1[: fk.NUM_FIT_ANGLES] = stage1.angles
+        a2 = np.zeros(NUM_DOFS)
+        a2[: fk.NUM_FIT_ANGLES] = stage2.angles
+        return FitResult(
+            pose=HandPose(a2, stage2.pos, stage2.quat, hand_name),  # type: ignore[arg-type]
+            residual_m=residual,
+            corrections_deg=a2 - a1,
+            hand_size=self._model.size,
+            unconstrained_pose=HandPose(a1, stage1.pos, stage1.quat, hand_name),  # type: ignore[arg-type]
+            keypoints_m=kp,
+            iterations=iters,
+            warm=warm,
+        )
+
+    # ------------------------------------------------------------------ pieces
+    def _check_input(
+        self, keypoints_m: ArrayLike, confidence: ArrayLike | None
+    ) -> tuple[FloatArray, FloatArray]:
+        try:
+            y = np.array(keypoints_m, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise FitError(
+                f"keypoints_m must be 21 x 3 numbers, got {type(keypoints_m).__name__}"
+            ) from None
+        if y.shape != (21, 3):
+            raise FitError(f"keypoints_m must have shape (21, 3), got {y.shape}")
+        if confidence is None:
+            conf = np.ones(21)
+        else:
+            try:
+                conf = np.array(confidence, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise FitError("confidence must be 21 numbers in [0, 1]") from None
+            if conf.shape != (21,):
+                raise FitError(f"confidence must have shape (21,), got {conf.shape}")
+            if not np.all(np.isfinite(conf)) or np.any((conf < 0) | (conf > 1)):
+                raise FitError("confidence must be 21 numbers in [0, 1]")
+        bad = ~np.all(np.isfinite(y), axis=1) & (conf > 0)
+        if np.any(bad):
+            names = ", ".join(f"{i} ({KEYPOINT_NAMES[i]})" for i in np.flatnonzero(bad))
+            raise FitError(
+                f"keypoints_m has NaN/inf at keypoint(s) {names}; mark a missing keypoint with "
+                "confidence 0"
+            )
+        w = np.where(conf >= self.min_confidence, conf, 0.0)
+        w = np.where(np.all(np.isfinite(y), axis=1), w, 0.0)
+        palm = int(np.count_nonzero(w[list(PALM_KEYPOINTS)] > 0))
+        if palm < 3:
+            raise FitError(
+                f"need at least 3 confident palm keypoints (wrist, thumb CMC, finger MCPs), "
+                f"got {palm}"
+            )
+        return y, np.ascontiguousarray(w)
+
+    def _palm_alignment(
+        self, y: FloatArray, w: FloatArray, left: bool
+    ) -> tuple[FloatArray, FloatArray]:
+        """Root (quaternion wxyz, position) by weighted Kabsch on the palm's rigid points."""
+        idx = list(PALM_KEYPOINTS)
+        model = self._model.palm_local.copy()
+        if left:
+            model[:, 0] = -model[:, 0]
+        obs = y[idx]
+        wp = w[idx]
+        total = float(np.sum(wp))
+        mc = wp @ model / total
+        oc = wp @ obs / total
+        cov = ((model - mc) * wp[:, None]).T @ (obs - oc)
+        u, _, vt = np.linalg.svd(cov)
+        d = 1.0 if np.linalg.det(vt.T @ u.T) > 0 else -1.0
+        R = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+        return _matrix_quat(R), oc - R @ mc
+
+    def _update_size(self, y: FloatArray, w: FloatArray) -> None:
+        if self._fixed_size is not None or len(self._size_samples) >= self.size_frames:
+            return
+        sample = estimate_hand_size(y, w)
+        if sample is None:
+            return
+        self._size_samples.append((sample.length_mm, sample.breadth_mm))
+        length, breadth = np.median(np.array(self._size_samples), axis=0)
+        size = HandSize(float(length), float(breadth))
+        if size != self._model.size:
+            self._model = _Model(size)
+
+
+def _palm_points_m(length_mm: float, breadth_mm: FloatArray) -> FloatArray:
+    """(K, 6, 3) palm keypoints (wrist, thumb CMC, finger MCPs) for K candidate breadths.
+
+    The same geometry as :class:`HandSkeleton`, vectorised over the breadth.
+    """
+    hl = length_mm / 1000.0
+    hb = np.asarray(breadth_mm, dtype=np.float64) / 1000.0
+    out = np.zeros((hb.shape[0], 6, 3))
+    out[:, 1, 0] = CMC_LATERAL_HB["thumb"] * hb
+    out[:, 1, 1] = CMC_DISTAL_HL * hl
+    out[:, 1, 2] = THUMB_PALMAR_OFFSET_HB * hb
+    for d, name in enumerate(("index", "middle", "ring", "pinky"), start=2):
+        metacarpal = SEGMENT_RATIOS[name][0] * hl
+        lateral = METACARPAL_LATERAL_HB[name] * hb
+        out[:, d, 0] = CMC_LATERAL_HB[name] * hb + lateral
+        out[:, d, 1] = CMC_DISTAL_HL * hl + np.sqrt(np.maximum(metacarpal**2 - lateral**2, 0.0))
+    return out
+
+
+_BREADTH_GRID_MM = np.linspace(40.0, 150.0, 441)
+_PALM_PAIRS = np.array([(i, j) for i in range(6) for j in range(i + 1, 6)])
+
+
+def estimate_hand_size(keypoints_m: FloatArray, weights: FloatArray) -> HandSize | None:
+    """Hand length and breadth from one frame's bone lengths (None if too few bones seen).
+
+    The 15 digit segments scale with hand length alone (Buchholz et al. 1992 ratios). Keypoint
+    noise lengthens every distance on average (``E|b + n|^2 = |b|^2 + 6 var`` for independent
+    per-axis noise of variance ``var`` at both ends), so the squared segment lengths are
+    regressed on the reference skeleton's, ``|b|^2 = s^2 |b_ref|^2 + c``: the slope gives the
+    length, the intercept the noise term. The breadth is then the best fit (0.25 mm grid) of
+    the 15 pairwise distances between the palm's rigid points, less the same noise term.
+    Exact on noise-free keypoints.
+    """
+    ref = HAND_SIZE_PRESETS[DEFAULT_HAND_SIZE]
+    ref_bones = HandSkeleton.from_size(ref).bone_lengths_m()
+    seen = (weights[1:] > 0) & (weights[_PARENTS] > 0)
+    squared = np.sum((keypoints_m[1:] - keypoints_m[_PARENTS]) ** 2, axis=1)
+    seg = _SEGMENT_BONES[seen[_SEGMENT_BONES]]
+    if len(seg) < 4:
+        return None
+    design = np.stack([ref_bones[seg] ** 2, np.ones(len(seg))], axis=1)
+    (slope, noise), *_ = np.linalg.lstsq(design, squared[seg], rcond=None)
+    if slope <= 0:
+        slope, noise = float(squared[seg] @ ref_bones[seg] ** 2 / np.sum(ref_bones[seg] ** 4)), 0.0
+    noise = max(float(noise), 0.0)
+    length_mm = ref.length_mm * math.sqrt(slope)
+    if not 100.0 <= length_mm <= 300.0:
+        raise FitError(
+            f"the bone lengths imply a hand length of {length_mm:.0f} mm; keypoints_m must be "
+            "a human hand in metres"
+        )
+    breadth_mm = ref.breadth_mm * length_mm / ref.length_mm
+    palm = np.array(PALM_KEYPOINTS)
+    pairs = _PALM_PAIRS[
+        (weights[palm][_PALM_PAIRS[:, 0]] > 0) & (weights[palm][_PALM_PAIRS[:, 1]] > 0)
+    ]
+    if len(pairs) >= 3:
+        obs = keypoints_m[palm]
+        obs_sq = np.sum((obs[pairs[:, 0]] - obs[pairs[:, 1]]) ** 2, axis=1) - noise
+        model = _palm_points_m(length_mm, _BREADTH_GRID_MM)
+        model_sq = np.sum((model[:, pairs[:, 0]] - model[:, pairs[:, 1]]) ** 2, axis=2)
+        err = np.sum((model_sq - obs_sq) ** 2, axis=1)
+        breadth_mm = float(_BREADTH_GRID_MM[int(np.argmin(err))])
+    return HandSize(float(length_mm), breadth_mm)
+
+
+def _quat_matrix(q: FloatArray) -> FloatArray:
+    w, x, y, z = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _matrix_quat(R: FloatArray) -> FloatArray:
+    from vhand_live.model.rotations import matrix_to_quat
+
+    q: FloatArray = matrix_to_quat(R)
+    return np.ascontiguousarray(q / math.sqrt(float(q @ q)))

@@ -10,6 +10,7 @@ from __future__ import annotations
 import itertools
 import os
 import shutil
+import socket
 import subprocess
 import sys
 import threading
@@ -436,6 +437,74 @@ def test_attached_mode_shows_the_stream_and_sends_commands(fake_daemon: tuple) -
         assert actions.state.pose.allclose(HandPose.rest())
     finally:
         link.close()
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def test_attached_to_a_real_daemon(tmp_path: Path) -> None:
+    """`vhand serve` playing a stored gesture; the GUI shows it and switches what it plays."""
+    from vhand_live.gui.daemon_link import DaemonLink
+
+    database = GestureDB.open(tmp_path / "daemon.db", seed=False)
+    for name, angles in BASE_GESTURES.items():
+        database.save_gesture("base", name, HandPose.from_angles(angles))
+    database.close()
+    pub, observe, control = (f"tcp://127.0.0.1:{_free_port()}" for _ in range(3))
+    daemon = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "vhand_live.cli",
+            "serve",
+            "--source",
+            "playback:base/fist",
+            "--no-render",
+            "--pub",
+            pub,
+            "--observe",
+            observe,
+            "--control",
+            control,
+            "--database",
+            str(tmp_path / "daemon.db"),
+            "--seconds",
+            "60",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    link = DaemonLink(pub, control, timeout_s=20.0)
+    actions = _actions(link=link)
+    try:
+        deadline = time.monotonic() + 60.0
+        while link.received < 5 and time.monotonic() < deadline and daemon.poll() is None:
+            link.poll(actions)
+            time.sleep(0.02)
+        assert link.received >= 5, daemon.stderr.read() if daemon.poll() is not None else ""
+        fist = BASE_GESTURES["fist"]
+        assert actions.state.pose.angle("ring_pip_flex")[0] == pytest.approx(
+            fist["ring_pip_flex"], abs=1.0
+        )
+        assert "playback:base/fist" in actions.state.status.source
+        assert 0.0 < actions.state.status.rate_hz < 10_000.0
+        assert actions.daemon_command("status")["ok"] is True
+        actions.daemon_play("base/open")
+        deadline = time.monotonic() + 20.0
+        while actions.state.pose.angle("ring_pip_flex")[0] > 1.0 and time.monotonic() < deadline:
+            link.poll(actions)
+            time.sleep(0.02)
+        assert actions.state.pose.angle("ring_pip_flex")[0] == pytest.approx(0.0, abs=1.0)
+        with pytest.raises(ProtocolError, match="refused play"):
+            actions.daemon_play("base/no-such-gesture")
+    finally:
+        link.close()
+        daemon.terminate()
+        daemon.communicate(timeout=30)
 
 
 # ---------------------------------------------------------------------- the command

@@ -266,7 +266,9 @@ class GuiApp:
         screen.use()
         screen.viewport = (0, 0, fb_w, fb_h)
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
-        self._displays.color_attachments[0].use(0)
+        texture = self._displays.color_attachments[0]
+        assert isinstance(texture, moderngl.Texture)
+        texture.use(0)
         self.ctx.scissor = (0, int(fb_h - bottom * sy), fb_w, int((bottom - top) * sy))
         self._blit.render(moderngl.TRIANGLES, vertices=3)
         self.ctx.scissor = None

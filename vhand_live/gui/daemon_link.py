@@ -60,7 +60,7 @@ class DaemonLink:
         self.dropped = 0
         self.last: PoseMessage | None = None
         self.rate_hz = 0.0
-        self._last_arrival: float | None = None
+        self._last_published: float | None = None
         self._last_log = 0.0
 
     def poll(self, actions: GuiActions) -> int:
@@ -80,15 +80,17 @@ class DaemonLink:
                 self._log_bad(exc)
                 continue
             self.received += 1
-            self._count_arrival(time.perf_counter())
+            self._count_rate(message.published)
             newest = message
         if newest is not None:
             self._show(actions, newest)
         return count
 
-    def _count_arrival(self, now: float) -> None:
-        if self._last_arrival is not None:
-            interval = now - self._last_arrival
+    def _count_rate(self, published: float) -> None:
+        """The daemon's publication rate, from its own send stamps (a frame may drain a
+        backlog at once, so arrival times would overstate it)."""
+        if self._last_published is not None:
+            interval = published - self._last_published
             if interval > 0:
                 rate = 1.0 / interval
                 self.rate_hz = (
@@ -96,7 +98,7 @@ class DaemonLink:
                     if self.rate_hz == 0.0
                     else (1 - RATE_SMOOTHING) * self.rate_hz + RATE_SMOOTHING * rate
                 )
-        self._last_arrival = now
+        self._last_published = published
 
     def _show(self, actions: GuiActions, message: PoseMessage) -> None:
         self.last = message

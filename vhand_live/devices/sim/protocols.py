@@ -62,8 +62,11 @@ class LucidGlovesSim(SimProtocol):
         per_joint: bool = True,
         splay: bool = True,
         lockstep: bool = True,
+        span: tuple[float, float] = (0.0, 1.0),
     ) -> None:
         super().__init__()
+        if not 0.0 <= span[0] < span[1] <= 1.0:
+            raise ConfigError(f"span must satisfy 0 <= lo < hi <= 1, got {span}")
         if encoding not in ("alpha", "legacy"):
             raise ConfigError(f"encoding must be 'alpha' or 'legacy', got {encoding!r}")
         self.analog_max = analog_max
@@ -71,16 +74,22 @@ class LucidGlovesSim(SimProtocol):
         self.per_joint = per_joint
         self.splay = splay
         self.lockstep = lockstep
+        self.span = span  # the fraction of the ADC range the sensors use (no firmware ranging)
         self.force_feedback: dict[str, int] | None = None
         self._host_buf = bytearray()
 
     def counts(self, angles_deg: FloatArray) -> dict[str, object]:
         """The integer readings for a pose (curls, joints, splay, trigger, flags)."""
         m = self.analog_max
+        lo, hi = self.span
         v = sensors.lucidgloves_values(angles_deg)
-        curls = [round(float(x) * m) for x in v["curls"]]
-        joints = [[round(float(x) * m) for x in j] for j in v["joints"]]
-        splay = [round(float(x) * m) for x in v["splay"]]
+
+        def count(x: float) -> int:
+            return round((lo + float(x) * (hi - lo)) * m)
+
+        curls = [count(x) for x in v["curls"]]
+        joints = [[count(x) for x in j] for j in v["joints"]]
+        splay = [count(x) for x in v["splay"]]
         half = m // 2
         index = curls[1]
         # Firmware gestures (glove_protocols.md section 1): trigger = index > max/2,
@@ -92,8 +101,14 @@ class LucidGlovesSim(SimProtocol):
             "pinch": (curls[0] + curls[1]) / 2 > half,
         }
         trigger = max(0, (index - half) * 2)
-        return {"curls": curls, "joints": joints, "splay": splay, "trigger": trigger,
-                "flags": flags, "joystick": (half, half)}  # fmt: skip
+        return {
+            "curls": curls,
+            "joints": joints,
+            "splay": splay,
+            "trigger": trigger,
+            "flags": flags,
+            "joystick": (half, half),
+        }
 
     def encode(self, angles_deg: FloatArray) -> bytes:
         c = self.counts(angles_deg)

@@ -359,3 +359,38 @@ def test_manifest_validation_reports_problems() -> None:
     problems = validate_manifest({**good, "frames": [bad_frame]})
     assert any("pose" in p for p in problems) and any("images" in p for p in problems)
     assert json.loads(json.dumps(good)) == good
+
+
+def test_encoder_process_failure_stops_the_recording_and_keeps_earlier_frames(
+    tmp_path: Path,
+) -> None:
+    rig = small_rig()
+    folder = tmp_path / "rec"
+    w = RecordingWriter(folder, [rig[0], rig[1]], prefix="p", encoder_processes=1, workers=1)
+    # A folder squatting on frame 3's image name: the encoder process cannot rename onto it.
+    (folder / "p_000003_cam1.png").mkdir()
+    # 50 frames through an 8-frame queue: the producer meets the error of frame 3.
+    with pytest.raises(RecordingError, match=r"p_000003_cam1\.png"):
+        for i in range(50):
+            w.add_frame(i, i / 10.0, HandPose.rest(), synthetic_outputs([0, 1], i))
+    with pytest.raises(RecordingError, match="3 earlier frame"):
+        w.close()
+    rec = validate_recording(folder)
+    assert rec.manifest["status"] == "failed" and "p_000003_cam1.png" in rec.manifest["error"]
+    assert [f["index"] for f in rec.frames] == [0, 1, 2]
+    assert not (folder / "p_000003_cam0.png").exists()  # the failed frame's other image is gone
+
+
+def test_live_recorder_with_encoder_process(tmp_path: Path) -> None:
+    rig = small_rig()
+    rec = LiveRecorder(tmp_path / "live", rig, [2, 6], SIZE, "cam", depth=True, masks=True)
+    for i in range(6):
+        rec.submit(float(i) / 30.0, HandPose.rest(), synthetic_outputs([2, 6], i), extra={"seq": i})
+    stats = rec.close()
+    assert stats.written + stats.dropped == 6 and stats.written >= 1
+    loaded = validate_recording(tmp_path / "live")
+    assert all(f["seq"] == f["index"] for f in loaded.frames)
+    assert loaded.manifest["stats"]["written"] == stats.written
+    assert (
+        stats.bytes_written > sum(p.stat().st_size for p in (tmp_path / "live").glob("*.png")) // 2
+    )

@@ -121,9 +121,11 @@ class FileSink:
         self.bytes_written += len(data)
 
     def remove(self, name: str) -> None:
-        """Delete file ``name`` if it exists (the rest of a frame that failed)."""
-        with contextlib.suppress(FileNotFoundError):
-            self.path_for(name).unlink()
+        """Delete file ``name`` if it is a file (the rest of a frame that failed); best effort."""
+        path = self.path_for(name)
+        if path.is_symlink() or path.is_file():
+            with contextlib.suppress(OSError):
+                path.unlink()
 
     def _write_all(self, fd: int, data: bytes) -> None:
         """The file-write boundary: every byte of a recording passes through here."""

@@ -37,7 +37,12 @@ from vhand_live.vision.overlay import (
     label,
     side_by_side,
 )
-from vhand_live.vision.placement import place_hand, project, root_keypoints
+from vhand_live.vision.placement import (
+    keypoints_in_root_frame,
+    place_hand,
+    project,
+    root_keypoints,
+)
 from vhand_live.vision.sources import Frame, open_frames
 from vhand_live.wire import DEFAULT_OBSERVE, DEFAULT_PUB
 
@@ -209,13 +214,15 @@ class VisionBridge:
         overlay = None
         if cfg.overlay is not None:
             t = time.perf_counter()
-            pose = self._pose_for(det, stamp) if det is not None else None
+            answer = self._pose_for(det, stamp) if det is not None else None
             timings["fit"] = time.perf_counter() - t
             t = time.perf_counter()
-            if pose is not None and det is not None:
+            model = None
+            if answer is not None and det is not None:
+                pose, model = answer
                 try:
                     camera_from_hand, err = place_hand(
-                        root_keypoints(pose, cfg.hand_size),
+                        model,
                         intr.undistort_px(det.keypoints_px),
                         intr.K,
                         confidence=det.confidence,
@@ -224,21 +231,23 @@ class VisionBridge:
                     log.info("frame %d: no placement: %s", frame.index, exc)
             timings["place"] = time.perf_counter() - t
             t = time.perf_counter()
-            overlay = self._compose(image, intr, det, pose, camera_from_hand, err)
+            overlay = self._compose(image, intr, det, pose, model, camera_from_hand, err)
             if cfg.mirrored:
                 overlay = overlay[:, ::-1].copy()
             self._write(overlay, frame.name)
             timings["overlay"] = time.perf_counter() - t
         return FrameResult(frame, det, seq, pose, camera_from_hand, err, overlay, timings)
 
-    def _pose_for(self, det: HandDetection, stamp: float) -> HandPose | None:
+    def _pose_for(self, det: HandDetection, stamp: float) -> tuple[HandPose, FloatArray] | None:
+        """The corrected pose and its model keypoints (21, 3) in its root frame, or None."""
         if self.config.local_fit:
             fitter = self._get_fitter()
             try:
-                return fitter.fit(det.keypoints_m, confidence=det.confidence, hand=det.hand).pose
+                fr = fitter.fit(det.keypoints_m, confidence=det.confidence, hand=det.hand)
             except VHandError as exc:
                 log.info("local fit failed: %s", exc)
                 return None
+            return fr.pose, keypoints_in_root_frame(fr.pose, fr.keypoints_m)
         assert self.subscriber is not None
         msg = self.subscriber.wait_for_stamp(stamp, self.config.wait_s)
         if msg is None:
@@ -246,7 +255,9 @@ class VisionBridge:
                 "no corrected pose from %s within %.1f s", self.config.poses, self.config.wait_s
             )
             return None
-        return msg.pose
+        if msg.keypoints_m is None:
+            return msg.pose, root_keypoints(msg.pose, self.config.hand_size)
+        return msg.pose, keypoints_in_root_frame(msg.pose, msg.keypoints_m)
 
     def _get_fitter(self) -> Any:
         if self._fitter is None:
@@ -265,16 +276,16 @@ class VisionBridge:
         intr: CameraIntrinsics,
         det: HandDetection | None,
         pose: HandPose | None,
+        model: FloatArray | None,
         camera_from_hand: FloatArray | None,
         err: float,
     ) -> UInt8Array:
         cfg = self.config
         seen = image if det is None else draw_skeleton(image, det.keypoints_px, VISION_COLOR_BGR)
         twin_view = image.copy()
-        if pose is not None and camera_from_hand is not None:
-            model = root_keypoints(pose, cfg.hand_size)
+        if pose is not None and model is not None and camera_from_hand is not None:
             if cfg.overlay == "translucent":
-                rgb, mask = self._render(pose, intr, camera_from_hand)
+                rgb, mask = self._render(pose, model, intr, camera_from_hand)
                 twin_view = blend_twin(image, rgb, mask)
             else:
                 twin_view = draw_skeleton(image, project(intr.K, camera_from_hand, model))
@@ -288,8 +299,13 @@ class VisionBridge:
         return label(twin_view, status)
 
     def _render(
-        self, pose: HandPose, intr: CameraIntrinsics, camera_from_hand: FloatArray
+        self,
+        pose: HandPose,
+        model: FloatArray,
+        intr: CameraIntrinsics,
+        camera_from_hand: FloatArray,
     ) -> tuple[UInt8Array, NDArray[np.bool_]]:
+        from vhand_live.constraints.fit import estimate_hand_size
         from vhand_live.render import CameraRig, Renderer
         from vhand_live.render.camera import Camera
         from vhand_live.vision.alignment import aligned_camera
@@ -300,6 +316,15 @@ class VisionBridge:
         cam = aligned_camera(intr.camera_model(wfc), base)
         if self._renderer is None:
             self._renderer = Renderer.offscreen(intr.size, hand_size=self.config.hand_size)
+        # Draw the hand at the size the fit used (the daemon estimates it from the bones);
+        # rebuilding the mesh is slow, so only for a change of more than 2 mm.
+        size = estimate_hand_size(model, np.ones(len(model)))
+        current = self._renderer.hand_size
+        if size is not None and (
+            abs(size.length_mm - current.length_mm) > 2.0
+            or abs(size.breadth_mm - current.breadth_mm) > 2.0
+        ):
+            self._renderer.set_hand_size(size)
         world_pose = placed_pose(pose, camera_from_hand, cam.world_from_camera)
         out = self._renderer.render(
             world_pose, CameraRig([cam]), cameras=[cam.id], outputs=("rgb", "mask")

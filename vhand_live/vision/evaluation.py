@@ -35,7 +35,13 @@ from vhand_live.model.pose import HandPose
 from vhand_live.vision.detector import MediaPipeHands, select_hand
 from vhand_live.vision.intrinsics import CameraIntrinsics
 from vhand_live.vision.observation import observation_frames
-from vhand_live.vision.placement import place_hand, placed_pose, root_keypoints
+from vhand_live.vision.placement import (
+    keypoints_in_root_frame,
+    place_hand,
+    project,
+    root_keypoints,
+    transform_points,
+)
 
 FloatArray = NDArray[np.float64]
 UInt8Array = NDArray[np.uint8]
@@ -131,6 +137,7 @@ class ViewResult:
     angle_rms_all_deg: float = math.nan
     corrections_deg: dict[str, float] = field(default_factory=dict)
     placement_error_mm: float = math.nan
+    overlay_error_pct: float = math.nan
     reprojection_px: float = math.nan
     seconds: dict[str, float] = field(default_factory=dict)
 
@@ -152,6 +159,7 @@ class ViewResult:
             "angle_rms_all_deg": r(self.angle_rms_all_deg),
             "corrections_deg": {k: round(v, 1) for k, v in self.corrections_deg.items()},
             "placement_error_mm": r(self.placement_error_mm),
+            "overlay_error_pct": r(self.overlay_error_pct),
             "reprojection_px": r(self.reprojection_px),
         }
 
@@ -250,17 +258,19 @@ def evaluate_views(
             fitted: HandPose = msg.pose
             res.angle_rms_deg, res.angle_rms_all_deg = angle_errors(fitted, view.pose)
             res.corrections_deg = dict(msg.corrections_deg)
+            kp = getattr(msg, "keypoints_m", None)
+            model = root_keypoints(fitted) if kp is None else keypoints_in_root_frame(fitted, kp)
             try:
                 camera_from_hand, res.reprojection_px = place_hand(
-                    root_keypoints(fitted),
-                    det.keypoints_px,
-                    view.intrinsics.K,
-                    confidence=det.confidence,
+                    model, det.keypoints_px, view.intrinsics.K, confidence=det.confidence
                 )
             except FitError:
                 continue
-            world = placed_pose(fitted, camera_from_hand, view.world_from_camera)
-            placed_kp = kinematics_for().keypoints(world)[0]
+            drawn = project(view.intrinsics.K, camera_from_hand, model)
+            res.overlay_error_pct = 100.0 * float(
+                np.linalg.norm(drawn - view.keypoints_px, axis=1).mean() / np.max(hi - lo)
+            )
+            placed_kp = transform_points(view.world_from_camera @ camera_from_hand, model)
             res.placement_error_mm = 1000.0 * float(
                 np.linalg.norm(placed_kp - view.keypoints_world_m, axis=1).mean()
             )
@@ -298,8 +308,11 @@ class DaemonLink:
 
 @dataclass(frozen=True)
 class _LocalMessage:
+    """The fields of a ``vhand.pose/1`` answer that the comparison reads."""
+
     pose: HandPose
     corrections_deg: dict[str, float]
+    keypoints_m: FloatArray
 
 
 class LocalFitLink:
@@ -311,13 +324,19 @@ class LocalFitLink:
 
             fitter = importlib.import_module("vhand_live.constraints.fit").KeypointFitter()
         self.fitter = fitter
+        self.errors: list[str] = []
 
     def exchange(self, frames: list[bytes], stamp: float) -> Any:
         from vhand_live.wire import decode_observation
 
         obs = decode_observation(frames)
-        fr = self.fitter.fit(obs.keypoints_m, confidence=obs.confidence, hand=obs.hand)
-        return _LocalMessage(fr.pose, dict(getattr(fr, "corrections_deg", {}) or {}))
+        try:
+            fr = self.fitter.fit(obs.keypoints_m, confidence=obs.confidence, hand=obs.hand)
+        except FitError as exc:
+            # What the daemon does with such a frame: drop it and carry on.
+            self.errors.append(str(exc))
+            return None
+        return _LocalMessage(fr.pose, fr.changed(), fr.keypoints_m)
 
 
 def summarise(results: Sequence[ViewResult]) -> dict[str, Any]:
@@ -340,6 +359,7 @@ def summarise(results: Sequence[ViewResult]) -> dict[str, Any]:
         "landmark_error_pct": stats([r.landmark_error_pct for r in det]),
         "angle_rms_all_deg": stats([r.angle_rms_all_deg for r in fit]),
         "placement_error_mm": stats([r.placement_error_mm for r in fit]),
+        "overlay_error_pct": stats([r.overlay_error_pct for r in fit]),
     }
 
 
@@ -347,8 +367,8 @@ def markdown_table(results: Sequence[ViewResult]) -> str:
     """The per-view table, as Markdown."""
     head = (
         "| gesture | camera | detected | hand | 2D err % bbox | angle RMS thumb/index/middle/"
-        "ring/pinky (deg) | all | placement mm | corrections (deg) |\n"
-        "|---|---|---|---|---|---|---|---|---|\n"
+        "ring/pinky (deg) | all | placement mm | overlay err % bbox | corrections (deg) |\n"
+        "|---|---|---|---|---|---|---|---|---|---|\n"
     )
     rows = []
     for r in results:
@@ -357,7 +377,8 @@ def markdown_table(results: Sequence[ViewResult]) -> str:
         rows.append(
             f"| {r.gesture} | {r.camera_id} {r.camera_name} | {'yes' if r.detected else 'no'} | "
             f"{r.hand or '-'} | {_fmt(r.landmark_error_pct)} | {per} | "
-            f"{_fmt(r.angle_rms_all_deg)} | {_fmt(r.placement_error_mm)} | {corr} |"
+            f"{_fmt(r.angle_rms_all_deg)} | {_fmt(r.placement_error_mm)} | "
+            f"{_fmt(r.overlay_error_pct)} | {corr} |"
         )
     return head + "\n".join(rows)
 

@@ -113,6 +113,22 @@ def root_keypoints(pose: HandPose, size: str | HandSize | None = None) -> FloatA
     return np.asarray(kinematics_for(size).keypoints(local)[0], dtype=np.float64)
 
 
+def keypoints_in_root_frame(pose: HandPose, keypoints_world_m: ArrayLike) -> FloatArray:
+    """(21, 3) world keypoints of ``pose[0]`` expressed in its root frame (``R^T (k - p)``).
+
+    The daemon's ``vhand.pose/1`` carries the fitted model's own keypoints (its hand size is
+    estimated from the observed bones); in the root frame they are the model to place by PnP.
+    """
+    kp = _array(keypoints_world_m, (NUM_KEYPOINTS, 3), "keypoints_world_m")
+    R = quat_to_matrix(pose.root_quaternion_wxyz[0])
+    return np.asarray((kp - pose.root_position_m[0]) @ R, dtype=np.float64)
+
+
+def transform_points(transform: FloatArray, points_m: FloatArray) -> FloatArray:
+    """(n, 3) points mapped by a 4x4 rigid ``transform``."""
+    return np.asarray(points_m @ transform[:3, :3].T + transform[:3, 3], dtype=np.float64)
+
+
 def placed_pose(
     pose: HandPose, camera_from_hand: FloatArray, world_from_camera: FloatArray | None = None
 ) -> HandPose:

@@ -316,6 +316,10 @@ def test_gesture_crud_through_the_actions(db: GestureDB) -> None:
     assert actions.state.gestures.tree["crud"] == ["mine"]
     actions.rename_gesture("renamed")
     assert actions.state.gestures.tree["crud"] == ["renamed"]
+    actions.move_gesture("crud-2")
+    assert actions.state.gestures.tree["crud"] == []
+    assert actions.state.gestures.selected == ("crud-2", "renamed")
+    actions.move_gesture("crud")
     actions.request_delete()
     assert actions.state.gestures.confirm_delete == ("crud", "renamed")
     actions.cancel_delete()
@@ -343,6 +347,12 @@ def test_animation_editing_keeps_start_times_ordered(db: GestureDB) -> None:
         actions.set_keyframe_start(1, 2.0)  # would pass the keyframe after it
     actions.set_keyframe_start(1, 0.25)
     actions.delete_keyframe()
+    assert [k.start_s for k in actions.state.animation.keyframes] == [0.0, 1.0]
+    actions.save_animation()
+    actions.new_animation("other")
+    assert actions.state.animation.keyframes == []
+    assert "edit-me" in actions.state.gestures.animation_tree["edits"]
+    actions.load_animation("edits", "edit-me")
     assert [k.start_s for k in actions.state.animation.keyframes] == [0.0, 1.0]
     actions.play(speed=2.0)
     actions.tick(0.25)  # 0.5 s of animation time at speed 2

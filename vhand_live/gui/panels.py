@@ -248,6 +248,9 @@ def draw_gestures_panel(actions: GuiActions) -> None:
     _, browser.save_name = imgui.input_text("Name", browser.save_name)
     if imgui.button("Save as"):
         actions.attempt(actions.save_gesture, browser.save_group, browser.save_name)
+    imgui.same_line()
+    if imgui.button("Move to group"):
+        actions.attempt(actions.move_gesture, browser.save_group)
     imgui.separator()
     imgui.set_next_item_width(200)
     _, browser.rename_to = imgui.input_text("New name", browser.rename_to)
@@ -289,6 +292,7 @@ def draw_animation_panel(actions: GuiActions) -> None:
     _, anim.group = imgui.input_text("Group##anim", anim.group)
     imgui.set_next_item_width(180)
     _, anim.name = imgui.input_text("Animation name", anim.name)
+    _animation_picker(actions)
     imgui.begin_child("keyframes", imgui.ImVec2(320, 0), imgui.ChildFlags_.borders)
     imgui.text("Sequence")
     for i, key in enumerate(anim.keyframes):
@@ -330,6 +334,15 @@ def draw_animation_panel(actions: GuiActions) -> None:
     if anim.playing:
         imgui.text(f"t = {anim.play_time_s:.2f} s")
     imgui.end_group()
+
+
+def _animation_picker(actions: GuiActions) -> None:
+    """Open a stored animation in the editor."""
+    stored = [(g, n) for g, names in actions.state.gestures.animation_tree.items() for n in names]
+    imgui.set_next_item_width(180)
+    changed, index = imgui.combo("Open", -1, [f"{g}/{n}" for g, n in stored])
+    if changed and 0 <= index < len(stored):
+        actions.attempt(actions.load_animation, *stored[index])
 
 
 def _gesture_picker(actions: GuiActions) -> tuple[str, str] | None:

@@ -107,6 +107,7 @@ def test_existing_recording_needs_force_and_other_folders_are_refused(tmp_path: 
     rec = tmp_path / "rec"
     with RecordingWriter(rec, [rig[0]], prefix="a") as w:
         w.add_frame(0, 0.0, HandPose.rest(), synthetic_outputs([0]))
+    (rec / "a_000001.png").write_bytes(b"a frame completed after the last manifest flush")
     first = sorted(p.name for p in rec.iterdir())
     with pytest.raises(RecordingError, match="--force"):
         RecordingWriter(rec, [rig[0]], prefix="b")
@@ -394,3 +395,20 @@ def test_live_recorder_with_encoder_process(tmp_path: Path) -> None:
     assert (
         stats.bytes_written > sum(p.stat().st_size for p in (tmp_path / "live").glob("*.png")) // 2
     )
+
+
+def test_live_corrections_are_kept_and_plotted(tmp_path: Path) -> None:
+    from vhand_live.recorder.plot import corrections_matrix, plot_recording
+
+    rig = small_rig()
+    rec = LiveRecorder(tmp_path / "r", rig, [0], SIZE, "c", encoder_processes=0)
+    for i in range(4):
+        fix = {"index_pip_flex": -5.0 * i} if i % 2 else {}
+        rec.submit(i, HandPose.rest(), synthetic_outputs([0], i), extra={"corrections_deg": fix})
+    rec.close()
+    loaded = load_recording(tmp_path / "r")
+    matrix = corrections_matrix(loaded.frames)
+    assert matrix is not None and matrix.shape == (4, 24)
+    assert matrix[:, 7].tolist() == [0.0, -5.0, 0.0, -15.0] and np.count_nonzero(matrix) == 2
+    picture = plot_recording(loaded, tmp_path / "plot.png")
+    assert decode(picture.read_bytes()).shape[2] in (3, 4)

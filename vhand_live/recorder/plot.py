@@ -9,6 +9,7 @@ contact sheet: up to ``max_frames`` evenly spaced frames (rows) from every camer
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,8 +38,19 @@ def corrections_matrix(frames: list[dict[str, Any]]) -> FloatArray | None:
     return out
 
 
-def contact_sheet(rec: Recording, max_frames: int = 6, thumb_width: int = 160) -> NDArray[np.uint8]:
-    """(H, W, 3) grid of thumbnails: rows are evenly spaced frames, columns the cameras."""
+@dataclass(frozen=True)
+class ContactSheet:
+    """A grid of thumbnails and where its rows (frames) and columns (cameras) are."""
+
+    image: NDArray[np.uint8]
+    row_centres_px: list[float]
+    row_labels: list[str]
+    column_centres_px: list[float]
+    column_labels: list[str]
+
+
+def contact_sheet(rec: Recording, max_frames: int = 6, thumb_width: int = 160) -> ContactSheet:
+    """Thumbnails of a recording: rows are evenly spaced frames, columns the cameras."""
     frames = rec.frames
     if not frames:
         raise RecordingError(f"recording {rec.folder} has no frames to show")
@@ -60,7 +72,13 @@ def contact_sheet(rec: Recording, max_frames: int = 6, thumb_width: int = 160) -
         for c, tile in enumerate(row):
             y, x = gap + r * (h + gap), gap + c * (w + gap)
             sheet[y : y + tile.shape[0], x : x + tile.shape[1]] = tile
-    return sheet
+    return ContactSheet(
+        sheet,
+        [gap + r * (h + gap) + h / 2 for r in range(len(tiles))],
+        [f"#{frames[i]['index']}  {float(frames[i]['time_s']):.2f} s" for i in picks],
+        [gap + c * (w + gap) + w / 2 for c in range(len(ids))],
+        [f"cam {cam}" for cam in ids],
+    )
 
 
 def plot_traces(
@@ -71,8 +89,7 @@ def plot_traces(
     title: str,
     corrections_deg: FloatArray | None = None,
     keyframe_times_s: FloatArray | None = None,
-    sheet: NDArray[np.uint8] | None = None,
-    sheet_caption: str = "",
+    sheet: ContactSheet | None = None,
 ) -> Path:
     """Draw the six angle panels (and the contact sheet, if given) into a PNG file."""
     import matplotlib
@@ -115,9 +132,13 @@ def plot_traces(
         )
     if sheet is not None:
         ax = fig.add_subplot(grid[2:, :])
-        ax.imshow(sheet)
-        ax.set_axis_off()
-        ax.set_title(sheet_caption)
+        ax.imshow(sheet.image)
+        ax.set_xticks(sheet.column_centres_px, sheet.column_labels)
+        ax.set_yticks(sheet.row_centres_px, sheet.row_labels)
+        ax.tick_params(length=0)
+        for spine in ax.spines.values():
+            spine.set_visible(False)
+        ax.set_title("recorded views")
     fig.tight_layout()
     path = Path(out)
     try:
@@ -140,7 +161,6 @@ def plot_recording(rec: Recording, out: str | Path, *, max_frames: int = 6) -> P
         title=f"recording {rec.folder.name}: {len(rec.frames)} frames, cameras {rec.camera_ids}",
         corrections_deg=corrections_matrix(rec.frames),
         sheet=sheet,
-        sheet_caption="frames (rows) x cameras (columns)",
     )
 
 

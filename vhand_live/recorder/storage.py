@@ -179,6 +179,14 @@ def _remove_recording(folder: Path, manifest: Path) -> None:
     if not isinstance(data, dict) or data.get("schema") != RECORDING_SCHEMA:
         raise RecordingError(f"{manifest} is not a {RECORDING_SCHEMA} manifest; not replacing it")
     names = set(listed_files(data))
+    prefix = data.get("prefix")
+    if isinstance(prefix, str) and _PREFIX_RE.fullmatch(prefix):
+        # Frames a killed recording completed after its last manifest flush are not listed;
+        # they carry the recording's own prefix and frame-number pattern.
+        own = re.compile(
+            re.escape(prefix) + r"_\d{6}(_cam\d+)?(_depth|_mask|_fingers)?\.(png|json)"
+        )
+        names.update(p.name for p in folder.iterdir() if own.fullmatch(p.name))
     # The manifest goes first, so an interrupted removal never leaves a manifest that lists
     # missing files.
     manifest.unlink()

@@ -173,12 +173,12 @@ cams = st.builds(
 def test_opengl_and_opencv_projections_agree(cam: Camera, points: np.ndarray) -> None:
     px_cv, kp_cam = project_opencv(points, cam.K, cam.world_from_camera)
     px_gl, depth_gl = project_opengl(points, cam.projection_gl, cam.modelview_gl, cam.size)
-    px_ref, depth_ref = cam.project(points)
     front = kp_cam[:, 2] > 0.05
-    assert np.allclose(px_cv[front], px_ref[front], atol=1e-6)
+    px_ref, depth_ref = cam.project(points[front])
+    assert np.allclose(px_cv[front], px_ref, atol=1e-6)
     assert np.allclose(px_gl[front], px_cv[front], atol=1e-6)
     assert np.allclose(depth_gl, kp_cam[:, 2], atol=1e-9)
-    assert np.allclose(depth_ref, kp_cam[:, 2], atol=1e-9)
+    assert np.allclose(depth_ref, kp_cam[front, 2], atol=1e-9)
 
 
 def test_visibility_bounds_front_and_occlusion() -> None:

@@ -46,7 +46,7 @@ def project_opencv(
     w2c = np.linalg.inv(np.asarray(world_from_camera, np.float64))
     cam = pts @ w2c[:3, :3].T + w2c[:3, 3]
     hom = cam @ np.asarray(K, np.float64).T
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         pixels = hom[:, :2] / hom[:, 2:3]
     return pixels, cam
 
@@ -69,7 +69,7 @@ def project_opengl(
     hom = np.concatenate([pts, np.ones((pts.shape[0], 1))], axis=1)
     eye = hom @ np.asarray(modelview, np.float64).T
     clip = eye @ np.asarray(projection, np.float64).T
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         ndc = clip[:, :3] / clip[:, 3:4]
     u = (ndc[:, 0] + 1.0) * 0.5 * width - 0.5
     v = (1.0 - ndc[:, 1]) * 0.5 * height - 0.5

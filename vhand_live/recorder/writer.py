@@ -244,6 +244,7 @@ class RecordingWriter:
         self._last_drop_log = 0.0
         self._queue: queue.Queue[_Job | object] = queue.Queue(maxsize=queue_size)
         self._flush_interval_s = flush_interval_s
+        self._next_flush_after_s = flush_interval_s
         self._write_manifest(self._header_with_frames([]))
         self._image_bytes = 0
         self._encoder: InlineEncoder | ProcessEncoder
@@ -373,7 +374,7 @@ class RecordingWriter:
                 self._entries[job.index] = entry
                 self.stats.written += 1
                 self.stats.bytes_written = self.sink.bytes_written + self._image_bytes
-            if time.monotonic() - self._last_flush >= self._flush_interval_s:
+            if time.monotonic() - self._last_flush >= self._next_flush_after_s:
                 self._flush(final=False)
 
     def _write_frame_or_clean(self, job: _Job) -> str:
@@ -500,10 +501,14 @@ class RecordingWriter:
         self.sink.write(MANIFEST_NAME, text.encode())
 
     def _flush(self, *, final: bool) -> None:
-        with self._flush_lock:
+        # A periodic flush skips when another writer is flushing; the final one waits for it.
+        if not self._flush_lock.acquire(blocking=final):
+            return
+        try:
+            started = time.monotonic()
             with self._lock:
                 entries = [self._entries[i] for i in sorted(self._entries)]
-                self._last_flush = time.monotonic()
+                self._last_flush = started
                 text = self._header_with_frames(entries)
             try:
                 self._write_manifest(text)
@@ -513,6 +518,12 @@ class RecordingWriter:
                         self._error = exc
                 if final:
                     raise
+            # Long recordings have large manifests: keep rewriting them under ~5 % of the time.
+            self._next_flush_after_s = max(
+                self._flush_interval_s, 20.0 * (time.monotonic() - started)
+            )
+        finally:
+            self._flush_lock.release()
 
     def close(self) -> RecorderStats:
         """Finish the queued frames, write the final manifest, stop the threads.

@@ -145,3 +145,18 @@ def test_plot_a_take_and_unknown_sources(
     assert main(["plot", "nowhere", "--out", str(tmp_path / "n.png")]) == 2
     assert main(["plot", "takes/none", "--out", str(tmp_path / "n.png")]) == 2
     assert "no animation" in capsys.readouterr().err
+
+
+def test_style_flags_reach_the_renderer(db: Path, tmp_path: Path) -> None:
+    base = ["render", "--gesture", "basic/point", "--cameras", "0", "--size", "96x72"]
+    images = {}
+    for name, extra in (
+        ("default", []),
+        ("lines", ["--style", "lines", "--lighting", "diffuse"]),
+        ("fingers", ["--colors", "fingers"]),
+    ):
+        out = tmp_path / f"{name}.png"
+        assert main([*base, *extra, "--out", str(out)]) == 0
+        images[name] = decode(out.read_bytes()).astype(int)
+    assert np.abs(images["lines"] - images["default"]).mean() > 1.0
+    assert np.abs(images["fingers"] - images["default"]).mean() > 1.0

@@ -211,5 +211,66 @@ def test_glove16_default_inverts_the_glove(angles: np.ndarray) -> None:
 
 def test_default_for_unknown_driver() -> None:
     with pytest.raises(ConfigError, match="vhand calibrate"):
+        Calibration.default_for("mystery-glove")
+    with pytest.raises(ConfigError, match="profile"):
         Calibration.default_for("hid")
     assert set(Calibration.default_for("cyberglove").mapped_dofs) <= set(DOF_NAMES)
+
+
+def _asl_angles() -> dict[str, np.ndarray]:
+    from vhand_live.db.handshapes import BASIC, LETTERS, NUMBERS
+
+    out = {}
+    for group in (LETTERS, NUMBERS, BASIC):
+        for name, shape in group.items():
+            out[name] = shape.pose().angles_deg[0]
+    return out
+
+
+def test_every_builtin_handshape_survives_the_lucidgloves_format() -> None:
+    """`vhand demo` plays these through the simulated LucidGloves: the carried DOFs must come
+    back unchanged (no saturation), within the 12-bit quantisation."""
+    cal = Calibration.default_for("lucidgloves")
+    tol = _tolerance(cal, 1 / 4095)
+    for name, angles in _asl_angles().items():
+        v = sensors.lucidgloves_values(angles)
+        q = lambda x: np.rint(np.asarray(x) * 4095)  # noqa: E731
+        line = lg.format_alpha(
+            q(v["curls"]), joints=[q(j) for j in v["joints"]], splay=q(v["splay"])
+        )
+        out, mask = cal.to_angles(lg.parse_alpha(line.strip())[0])
+        err = np.abs(out - angles)
+        assert (err[mask] <= tol[mask]).all(), (
+            name,
+            np.array(DOF_NAMES)[mask][err[mask] > tol[mask]],
+        )
+
+
+def test_lucidgloves_auto_ranging_default() -> None:
+    cal = Calibration.default_for("lucidgloves", auto_range=True)
+    col = lg.CHANNEL_INDEX["index_j2"]
+    raw = np.full(len(lg.CHANNEL_NAMES), 1000.0)
+    for v in (1000.0, 3000.0):  # the user flexes the finger once: the range is learnt
+        raw[col] = v
+        cal.to_angles(raw)
+    raw[col] = 2000.0
+    angles, mask = cal.to_angles(raw)
+    assert mask[DOF_INDEX["index_pip_flex"]]
+    assert angles[DOF_INDEX["index_pip_flex"]] == pytest.approx(55.0)  # half of 0..110
+
+
+def test_hid_profile_calibrations() -> None:
+    from vhand_live.devices.hid import load_hid_profile
+
+    pulse = load_hid_profile("bifrost-pulse")
+    cal = Calibration.default_for("hid", profile="bifrost-pulse")
+    values = {f"{d}_pull": 16383 * 0.5 for d in ("thumb", "index", "middle", "ring", "pinky")}
+    values |= {f"{d}_splay": 1023 * 0.5 for d in ("thumb", "index", "middle", "ring", "pinky")}
+    angles, mask = cal.to_angles(pulse.decode(pulse.encode(values)))
+    assert angles[DOF_INDEX["index_pip_flex"]] == pytest.approx(55.0, abs=0.01)
+    assert angles[DOF_INDEX["ring_mcp_abd"]] == pytest.approx(0.0, abs=0.05)
+    assert mask.sum() == 20
+    five = Calibration.default_for("5dt-usb", profile="5dt-ultra5-usb")
+    assert five.channel_names == load_hid_profile("5dt-ultra5-usb").channel_names
+    angles, mask = five.to_angles([0.0, 1.0, 0.0, 0.0, 0.0])
+    assert angles[DOF_INDEX["index_dip_flex"]] == pytest.approx(90.0)

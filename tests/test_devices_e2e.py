@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import socket
 import subprocess
 import sys
@@ -411,3 +412,43 @@ def test_serial_drivers_do_not_import_hidapi() -> None:
         "assert 'hid' not in sys.modules, 'hidapi was imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+def test_asl_letters_through_the_pty(running: list[Any]) -> None:
+    """The `vhand demo` path: letters played by the simulated LucidGloves, read by the driver."""
+    from vhand_live.db.handshapes import LETTERS
+
+    current = [HandPose.rest()]
+    _sim, dev, sink = start_pair(running, "lucidgloves", {}, lambda t: current[0], rate_hz=400)
+    cal = Calibration.default_for("lucidgloves")
+    tol = tolerance(cal, 1 / 4095)
+    for letter, shape in LETTERS.items():
+        current[0] = shape.pose()
+        angles, mask = cal.to_angles(sink.next_samples(3)[-1].channels)
+        err = np.abs(angles - current[0].angles_deg[0])[mask]
+        assert (err <= tol[mask]).all(), letter
+    assert dev.counters["bad_frames"] == 0
+
+
+def test_third_party_driver_by_entry_point(tmp_path: Any) -> None:
+    """An installed distribution's `vhand_live.drivers` entry point is found and opened."""
+    (tmp_path / "acme_glove.py").write_text(
+        "from vhand_live.devices.lucidgloves import LucidGloves\n"
+        "class AcmeGlove(LucidGloves):\n"
+        "    driver_name = 'acme'\n"
+    )
+    info = tmp_path / "acme_glove-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: acme-glove\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text("[vhand_live.drivers]\nacme = acme_glove:AcmeGlove\n")
+    code = (
+        "from vhand_live.devices import list_drivers, open_device\n"
+        "assert 'acme' in list_drivers(), list_drivers()\n"
+        "dev = open_device('acme', 'loop://', reply=False).start()\n"
+        "assert dev.wait_state('connected', 5.0)\n"
+        "dev.send(b'A1B2C3D4E5\\n')\n"
+        "assert dev.read_sample(5.0).channels[4] == 5\n"
+        "dev.stop()\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60, env=env)

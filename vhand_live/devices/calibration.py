@@ -58,20 +58,21 @@ BoolArray = NDArray[np.bool_]
 
 # Joint ranges used by the default calibrations and by the simulated gloves (degrees), from
 # hand_reference.yaml: finger MCP 0..90 (all sources' flexion max), PIP 0..110
-# (recommended_for_twin), DIP 0..90 (AAOS/Lin); thumb CMC flexion 0..35 (Sancho max), MCP 0..55
-# (Eaton), IP 0..80 (AAOS/Eaton); thumb CMC abduction 0..60 (Eaton radial, Sancho max).
+# (recommended_for_twin), DIP 0..90 (AAOS/Lin); thumb CMC flexion -25..35 and MCP -10..80
+# (Sancho), IP -15..80 (Eaton/Sancho); thumb CMC abduction -30 (Sancho) .. 70 (AAOS). The thumb
+# spans are the widest sourced ones so that every built-in ASL handshape fits in them.
 # Finger abduction uses a symmetric span covering recommended_for_twin, so that the splay
 # midpoint is the neutral finger: index +-20, middle +-10, ring +-15, pinky +-25.
 FLEX_RANGES_DEG: Final[dict[str, tuple[float, float]]] = {
-    "thumb_cmc_flex": (0.0, 35.0),
-    "thumb_mcp_flex": (0.0, 55.0),
-    "thumb_ip_flex": (0.0, 80.0),
+    "thumb_cmc_flex": (-25.0, 35.0),
+    "thumb_mcp_flex": (-10.0, 80.0),
+    "thumb_ip_flex": (-15.0, 80.0),
     **{f"{f}_mcp_flex": (0.0, 90.0) for f in ("index", "middle", "ring", "pinky")},
     **{f"{f}_pip_flex": (0.0, 110.0) for f in ("index", "middle", "ring", "pinky")},
     **{f"{f}_dip_flex": (0.0, 90.0) for f in ("index", "middle", "ring", "pinky")},
 }
 ABD_RANGES_DEG: Final[dict[str, tuple[float, float]]] = {
-    "thumb_cmc_abd": (0.0, 60.0),
+    "thumb_cmc_abd": (-30.0, 70.0),
     "index_mcp_abd": (-20.0, 20.0),
     "middle_mcp_abd": (-10.0, 10.0),
     "ring_mcp_abd": (-15.0, 15.0),
@@ -384,8 +385,9 @@ class Calibration:
     def default_for(cls, driver: str, **options: Any) -> Calibration:
         """The built-in calibration of a driver (inverts the simulated glove of that driver).
 
-        Options: ``analog_max`` (LucidGloves, default 4095), ``sensors`` (CyberGlove 18/22),
-        ``variant`` (5DT ``glove5`` / ``glove16`` / ``ultra`` / ``ultra-usb``).
+        Options: ``analog_max`` and ``auto_range`` (LucidGloves), ``sensors`` (CyberGlove
+        18/22), ``variant`` (5DT ``glove5`` / ``glove16`` / ``ultra``), ``profile`` (HID
+        drivers: the profile's ``[calibration]`` section, or the 5DT USB defaults).
         """
         from vhand_live.devices import defaults
 

@@ -63,7 +63,14 @@ FIVEDT_SPREAD_RANGES_DEG = {
     "middle_ring": (-15.0, 25.0),  # ring_abd + middle_abd
     "ring_little": (-20.0, 30.0),  # pinky_abd - ring_abd
 }
-FIVEDT_RAW_MAX = {"glove5": 255.0, "glove16": 4095.0, "ultra": 4095.0, "ultra-usb": 1.0}
+FIVEDT_RAW_MAX = {
+    "glove5": 255.0,
+    "glove16": 4095.0,
+    "ultra": 4095.0,
+    "ultra-usb": 1.0,
+    "ultra5-usb": 1.0,
+}
+FIVEDT_5_USB = ("thumb", "index", "middle", "ring", "little")
 
 _DIGIT_TO_5DT = {"thumb": "thumb", "index": "index", "middle": "middle", "ring": "ring",
                  "pinky": "little"}  # fmt: skip
@@ -95,10 +102,16 @@ def _range_term(dof: str, channel: str, lo_hi: tuple[float, float]) -> tuple[str
     return dof, DofMap(lo, {channel: hi - lo})
 
 
-def _lucidgloves(analog_max: int = 4095, **_: Any) -> Calibration:
+def _lucidgloves(analog_max: int = 4095, auto_range: bool = False, **_: Any) -> Calibration:
+    """``auto_range=True``: running min/max per channel, as the firmware's own calibration
+    does (glove_protocols.md section 1); angles read 0 until each sensor has moved."""
     from vhand_live.devices.lucidgloves import CHANNEL_NAMES, CURL_CHANNELS, SPLAY_CHANNELS
 
-    channels = {n: ChannelMap("minmax", 0.0, float(analog_max)) for n in CHANNEL_NAMES}
+    if auto_range:
+        nan = float("nan")
+        channels = {n: ChannelMap("minmax", nan, nan, auto=True) for n in CHANNEL_NAMES}
+    else:
+        channels = {n: ChannelMap("minmax", 0.0, float(analog_max)) for n in CHANNEL_NAMES}
     dofs: dict[str, DofMap] = {}
     # Per-joint curls: thumb j0..j2 = CMC, MCP, IP; finger j0 = metacarpal (no DOF in the
     # model), j1..j3 = MCP, PIP, DIP.
@@ -190,13 +203,13 @@ def _fivedt(variant: str = "glove5", **_: Any) -> Calibration:
     raw_max = FIVEDT_RAW_MAX[variant]
     dofs: dict[str, DofMap] = {}
     names: tuple[str, ...]
-    if variant == "glove5":
-        names = FIVEDT_5
+    if variant in ("glove5", "ultra5-usb"):
+        names = FIVEDT_5 if variant == "glove5" else FIVEDT_5_USB
         # One sensor per finger: its curl spreads over the finger's joints in proportion.
         for digit in ("thumb", *FINGERS):
             for dof in fivedt_whole_finger_dofs(digit):
                 dofs.update([_range_term(dof, _DIGIT_TO_5DT[digit], FLEX_RANGES_DEG[dof])])
-        driver = "5dt"
+        driver = "5dt" if variant == "glove5" else "5dt-usb"
     else:
         names = FIVEDT_16
         for digit in ("thumb", *FINGERS):
@@ -226,6 +239,28 @@ def _fivedt(variant: str = "glove5", **_: Any) -> Calibration:
     return Calibration(driver, names, channels, dofs, {"variant": variant})
 
 
+def _hid(driver: str, profile: Any = None, **_: Any) -> Calibration:
+    from vhand_live.devices.calibration import CALIBRATION_SCHEMA
+    from vhand_live.devices.hid import HidProfile, load_hid_profile
+
+    if profile is None and driver == "5dt-usb":
+        profile = "5dt-ultra-usb"
+    if profile is None:
+        raise ConfigError("the hid driver's default calibration needs profile=NAME_OR_PATH")
+    loaded = profile if isinstance(profile, HidProfile) else load_hid_profile(profile)
+    if loaded.name == "5dt-ultra-usb":
+        return _fivedt(variant="ultra-usb")
+    if loaded.name == "5dt-ultra5-usb":
+        return _fivedt(variant="ultra5-usb")
+    if loaded.calibration is None:
+        raise ConfigError(
+            f"HID profile {loaded.name!r} has no [calibration] section; run `vhand calibrate`"
+            " or add one"
+        )
+    data = {"schema": CALIBRATION_SCHEMA, "driver": driver, **loaded.calibration}
+    return Calibration.from_dict(data, loaded.channel_names)
+
+
 def default_calibration(driver: str, **options: Any) -> Calibration:
     """The built-in calibration of ``driver`` (see the module docstring)."""
     if driver in ("lucidgloves", "opengloves"):
@@ -234,8 +269,8 @@ def default_calibration(driver: str, **options: Any) -> Calibration:
         return _cyberglove(**options)
     if driver == "5dt":
         return _fivedt(**options)
-    if driver == "5dt-usb":
-        return _fivedt(variant="ultra-usb")
+    if driver in ("5dt-usb", "hid"):
+        return _hid(driver, **options)
     raise ConfigError(
         f"no default calibration for driver {driver!r}; run `vhand calibrate` to make a profile"
     )

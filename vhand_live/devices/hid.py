@@ -22,6 +22,9 @@ A user adds a glove by writing a profile, not code::
     scale = 0.000244140625     # value = raw * scale + bias
     # bias = 0.0
 
+An optional ``[calibration]`` section holds the glove's default calibration in the
+``vhand.calibration/1`` layout (``[calibration.channels.NAME]``, ``[calibration.dofs.DOF]``).
+
 Built-in profiles live in ``vhand_live/devices/profiles`` (``5dt-ultra-usb``,
 ``5dt-ultra5-usb``, ``bifrost-pulse``). hidapi is imported only when an HID device is opened;
 tests pass ``backend=`` a stand-in module (:mod:`vhand_live.devices.sim.fakehid`).
@@ -136,6 +139,7 @@ class HidProfile:
     channels: tuple[HidChannel, ...]
     report_id: int | None = None
     description: str = ""
+    calibration: Mapping[str, Any] | None = None  # [calibration] tables, vhand.calibration/1
 
     @property
     def channel_names(self) -> tuple[str, ...]:
@@ -220,6 +224,7 @@ class HidProfile:
             tuple(channels),
             None if report_id is None else int(report_id),
             str(data.get("description", "")),
+            data.get("calibration"),
         )
 
 

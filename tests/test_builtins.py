@@ -19,9 +19,9 @@ from vhand_live.model import HandPose, kinematics_for
 KIN = kinematics_for()
 ENGINE = ConstraintEngine()
 WRIST, THUMB_TIP = 0, 4
-INDEX_MCP, INDEX_PIP, INDEX_TIP = 5, 6, 8
-MIDDLE_MCP, MIDDLE_PIP, MIDDLE_TIP = 9, 10, 12
-RING_MCP, RING_PIP, RING_TIP = 13, 14, 16
+INDEX_MCP, INDEX_PIP, INDEX_DIP, INDEX_TIP = 5, 6, 7, 8
+MIDDLE_MCP, MIDDLE_PIP, MIDDLE_DIP, MIDDLE_TIP = 9, 10, 11, 12
+RING_MCP, RING_PIP, RING_DIP, RING_TIP = 13, 14, 15, 16
 PINKY_MCP, PINKY_PIP, PINKY_TIP = 17, 18, 20
 
 
@@ -131,12 +131,13 @@ def test_fist_letters_differ_where_the_descriptions_say(db: GestureDB) -> None:
     assert _x_between(s[THUMB_TIP, 0], s[RING_MCP, 0], s[INDEX_MCP, 0])
     # T: the tip pokes up between index and middle, under the index.
     assert _x_between(t[THUMB_TIP, 0], t[INDEX_MCP, 0], t[MIDDLE_MCP, 0])
-    # M: under index, middle and ring, tip at the little-finger knuckle.
+    # M: under index, middle and ring (behind their folded middle phalanges), tip at the
+    # little-finger knuckle.
     assert _x_between(m[THUMB_TIP, 0], m[RING_MCP, 0] + 3, m[PINKY_MCP, 0] - 3)
-    assert all(m[THUMB_TIP, 2] < m[j, 2] for j in (INDEX_PIP, MIDDLE_PIP, RING_PIP))
+    assert all(m[THUMB_TIP, 2] < m[j, 2] for j in (INDEX_DIP, MIDDLE_DIP, RING_DIP))
     # N: under index and middle, tip at the ring knuckle.
     assert _x_between(n[THUMB_TIP, 0], n[MIDDLE_MCP, 0], n[RING_MCP, 0])
-    assert all(n[THUMB_TIP, 2] < n[j, 2] for j in (INDEX_PIP, MIDDLE_PIP))
+    assert all(n[THUMB_TIP, 2] < n[j, 2] for j in (INDEX_DIP, MIDDLE_DIP))
     # M and N: which fingers cover the thumb differs, so the thumb tip moves a finger over.
     assert np.linalg.norm(m[THUMB_TIP] - n[THUMB_TIP]) > 15
     # E: fingertips hooked down onto the thumb lying across the palm.

@@ -142,8 +142,8 @@ def test_contact_sheet_renders_every_builtin(vhand, tmp_path: Path) -> None:
     out = tmp_path / "sheet.png"
     code, text, _ = vhand("gestures", "sheet", "--out", str(out), "--tile", "64", "--columns", "10")
     assert code == 0
-    # 26 letters + 10 numbers + 7 basic gestures + 4 animations shown by their start and end.
-    assert "wrote 51 tiles" in text
+    # 26 letters + 10 numbers + 7 basic gestures + 4 animations by start, middle and end.
+    assert "wrote 55 tiles" in text
     img = np.asarray(Image.open(out).convert("RGB"))
     assert img.shape == (6 * (64 + 18), 10 * 64, 3)
     tiles = [

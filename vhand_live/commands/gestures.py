@@ -267,7 +267,12 @@ def _sheet(db: Any, args: argparse.Namespace) -> None:
             items.append(SheetItem(g.key, g.pose))
         for a in db.list_animations(group):
             frames = a.keyframes
-            for label, k in (("start", frames[0]), ("end", frames[-1])):
+            shown = (
+                ("start", frames[0]),
+                ("middle", frames[len(frames) // 2]),
+                ("end", frames[-1]),
+            )
+            for label, k in shown:
                 items.append(SheetItem(f"{a.key} ({label})", k.pose))
     if not items:
         from vhand_live.errors import NotFoundError

@@ -2,7 +2,7 @@
 
 Each tile is seen from camera 0's direction (the addressee's view: looking along ``-z``) with
 the camera re-aimed at the hand's own centre, so a hand pointing down (P, Q) is framed as well
-as one pointing up. Animations are shown by their first, middle and last keyframes.
+as one pointing up.
 """
 
 from __future__ import annotations
@@ -17,8 +17,9 @@ from numpy.typing import NDArray
 from vhand_live.model.kinematics import kinematics_for
 from vhand_live.model.pose import HandPose
 
-# Camera distance from the hand's centre: the default rig's camera 0 is 0.4 m from its target.
-VIEW_DISTANCE_M = 0.4
+# Camera distance from the hand's centre (the default rig's camera 0 is 0.4 m from its target;
+# closer here so small tiles still show the fingers).
+VIEW_DISTANCE_M = 0.34
 VIEW_FOV_Y_DEG = 38.0
 
 

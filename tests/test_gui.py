@@ -266,6 +266,42 @@ def test_display_areas_show_the_hand_from_their_cameras(app: object) -> None:
     actions.set_background((0.18, 0.22, 0.28))
 
 
+def test_widgets_drive_the_actions_through_real_input_events(app: object) -> None:
+    """Click a tab, a radio button and a number field, type a value: the state follows."""
+    import glfw
+
+    gui = app
+    actions: GuiActions = gui.actions  # type: ignore[attr-defined]
+    platform = gui.platform  # type: ignore[attr-defined]
+    panels = gui.layout().panels  # type: ignore[attr-defined]
+    actions.state.hand.constraints_on = False
+    actions.select_panel("Viewing")
+    _frames(gui, 2)
+
+    def click(x: float, y: float) -> None:
+        platform._on_cursor(None, x, y)
+        _frames(gui, 1)
+        platform._on_button(None, 0, glfw.PRESS, 0)
+        _frames(gui, 1)
+        platform._on_button(None, 0, glfw.RELEASE, 0)
+        _frames(gui, 1)
+
+    # Positions in the lower panel (ImGui's built-in font and default style are fixed):
+    click(panels.x + 225, panels.y + 17)  # the "Finger control" tab
+    assert actions.state.active_panel == "Finger control"
+    click(panels.x + 20, panels.y + 82)  # the "Middle" radio button
+    assert actions.state.selected_finger == "middle"
+    click(panels.x + 265, panels.y + 160)  # the PIP value field (selects its text)
+    for ch in "45":
+        platform._on_char(None, ord(ch))
+        _frames(gui, 1)
+    platform._on_key(gui.window, glfw.KEY_ENTER, 0, glfw.PRESS, 0)  # type: ignore[attr-defined]
+    _frames(gui, 1)
+    platform._on_key(gui.window, glfw.KEY_ENTER, 0, glfw.RELEASE, 0)  # type: ignore[attr-defined]
+    _frames(gui, 1)
+    assert actions.state.pose.angle("middle_pip_flex")[0] == pytest.approx(45.0)
+
+
 def test_mouse_drag_on_the_movable_camera_orbits_it(app: object) -> None:
     gui = app
     actions: GuiActions = gui.actions  # type: ignore[attr-defined]

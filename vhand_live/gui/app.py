@@ -144,6 +144,8 @@ class GuiApp:
         self._displays: moderngl.Framebuffer | None = None
         self._displays_key: tuple[object, ...] | None = None
         self.displays_rendered = 0  # how many frames re-rendered the display areas
+        self._capture = False
+        self._captured: NDArray[np.uint8] | None = None
         self._blit_program = self.ctx.program(
             vertex_shader=_BLIT_VERTEX_SHADER, fragment_shader=_BLIT_FRAGMENT_SHADER
         )
@@ -182,6 +184,9 @@ class GuiApp:
         self.ctx.screen.use()
         self.imgui_renderer.render(imgui.get_draw_data())
         self.frame_ms = (time.perf_counter() - start) * 1000.0
+        if self._capture:
+            self._capture = False
+            self._captured = self._read_screen()
         glfw.swap_buffers(self.window)
         return self.frame_ms
 
@@ -388,13 +393,22 @@ class GuiApp:
 
     # ------------------------------------------------------------------ outputs
     def screenshot(self, rect: Rect | None = None) -> NDArray[np.uint8]:
-        """(H, W, 3) RGB of the last frame drawn (top row first), optionally a window rect."""
-        fb_w, fb_h = glfw.get_framebuffer_size(self.window)
-        data = self.ctx.screen.read(viewport=(0, 0, fb_w, fb_h), components=3, alignment=1)
-        image = np.frombuffer(data, dtype=np.uint8).reshape(fb_h, fb_w, 3)[::-1]
+        """Draw one frame and return its pixels: (H, W, 3) RGB, top row first; optionally only
+        a window rectangle. (After a swap the back buffer's content is undefined, so the image
+        is read before the swap of a frame drawn for it.)"""
+        self._capture = True
+        self.frame()
+        image = self._captured
+        assert image is not None
+        self._captured = None
         if rect is not None:
             image = image[rect.y : rect.y + rect.h, rect.x : rect.x + rect.w]
         return np.ascontiguousarray(image)
+
+    def _read_screen(self) -> NDArray[np.uint8]:
+        fb_w, fb_h = glfw.get_framebuffer_size(self.window)
+        data = self.ctx.screen.read(viewport=(0, 0, fb_w, fb_h), components=3, alignment=1)
+        return np.frombuffer(data, dtype=np.uint8).reshape(fb_h, fb_w, 3)[::-1]
 
     def should_close(self) -> bool:
         """True once the user closed the window."""

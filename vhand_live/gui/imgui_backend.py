@@ -225,6 +225,12 @@ class GlfwImguiPlatform:
         self.window = window
         self.io = imgui.get_io()
         self._keys = _key_map()
+        self._modifiers = (
+            (imgui.Key.mod_ctrl, (glfw.KEY_LEFT_CONTROL, glfw.KEY_RIGHT_CONTROL)),
+            (imgui.Key.mod_shift, (glfw.KEY_LEFT_SHIFT, glfw.KEY_RIGHT_SHIFT)),
+            (imgui.Key.mod_alt, (glfw.KEY_LEFT_ALT, glfw.KEY_RIGHT_ALT)),
+            (imgui.Key.mod_super, (glfw.KEY_LEFT_SUPER, glfw.KEY_RIGHT_SUPER)),
+        )
         self._last_time: float | None = None
         glfw.set_key_callback(window, self._on_key)
         glfw.set_char_callback(window, self._on_char)
@@ -233,13 +239,14 @@ class GlfwImguiPlatform:
         glfw.set_scroll_callback(window, self._on_scroll)
         self.scroll_y = 0.0  # wheel motion not consumed by ImGui since the last frame
 
-    def _on_key(self, _window: Any, key: int, _scancode: int, action: int, mods: int) -> None:
+    def _on_key(self, window: Any, key: int, _scancode: int, action: int, _mods: int) -> None:
         if action == glfw.REPEAT:
             return
         io = self.io
-        io.add_key_event(imgui.Key.mod_ctrl, bool(mods & glfw.MOD_CONTROL))
-        io.add_key_event(imgui.Key.mod_shift, bool(mods & glfw.MOD_SHIFT))
-        io.add_key_event(imgui.Key.mod_alt, bool(mods & glfw.MOD_ALT))
+        # Modifier state from the keys themselves: on X11 the callback's ``mods`` of a
+        # modifier's own release still has it set, which would leave Ctrl stuck down.
+        for imgui_mod, keys in self._modifiers:
+            io.add_key_event(imgui_mod, any(glfw.get_key(window, k) == glfw.PRESS for k in keys))
         imgui_key = self._keys.get(key)
         if imgui_key is not None:
             io.add_key_event(imgui_key, action == glfw.PRESS)

@@ -397,10 +397,11 @@ class BoxGeometry:
 # The hand's palm centre in a flat rest pose (wrist at the origin, fingers along +y): what the
 # cameras face by default.
 DEFAULT_LOOK_AT_M: Final = (0.0, 0.07, 0.0)
-# Box extents (x, y, z): lower than wide so the corner cameras look at the hand from about 27
-# degrees above or below, where the hand is still seen well.
-DEFAULT_BOX_M: Final = (0.8, 0.6, 0.8)
-DEFAULT_FOV_Y_DEG: Final = 42.0
+# Box extents (x, y, z): lower than wide, so the corner cameras look at the hand from about 24
+# degrees above or below, where the hand is still seen well. The field of view shows the hand
+# with some room around it (about half the image height), which hand detectors handle best.
+DEFAULT_BOX_M: Final = (0.8, 0.5, 0.8)
+DEFAULT_FOV_Y_DEG: Final = 55.0
 _CORNER_SIDES: Final = (("front", 1.0), ("back", -1.0))
 _CORNER_HEIGHTS: Final = (("top", 1.0), ("bottom", -1.0))
 _CORNER_LATERAL: Final = (("left", -1.0), ("right", 1.0))

@@ -22,6 +22,7 @@ surface look like an adult hand; the joint centres and phalanx thicknesses come 
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
@@ -41,6 +42,7 @@ from vhand_live.render.skinning import (
     dual_quaternions,
 )
 
+log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 
 # Part labels as written into segmentation masks (0 = background).
@@ -88,7 +90,8 @@ BIND_ANGLES_DEG: Final[dict[str, float]] = {
     "ring_mcp_abd": 9.0,
     "pinky_mcp_abd": 18.0,
 }
-DEFAULT_VOXEL_M: Final = 0.0032
+# Sampling step of the skin as a fraction of the hand breadth: about 12k triangles at any size.
+VOXEL_HB: Final = 0.036
 
 
 @dataclass(frozen=True, eq=False)
@@ -217,10 +220,10 @@ def _layout(skeleton: HandSkeleton) -> _Layout:
         [
             (-0.31 * hb, -0.03 * hl),
             (0.27 * hb, -0.03 * hl),
-            (mcp[0, 0] + 0.10 * hb, mcp[0, 1] + 0.01 * hl),
-            (mcp[1, 0] + 0.02 * hb, mcp[1, 1] + 0.045 * hl),
-            (mcp[2, 0], mcp[2, 1] + 0.045 * hl),
-            (mcp[3, 0] - 0.07 * hb, mcp[3, 1] + 0.02 * hl),
+            (mcp[0, 0] + 0.10 * hb, mcp[0, 1] - 0.02 * hl),
+            (mcp[1, 0] + 0.02 * hb, mcp[1, 1] + 0.0 * hl),
+            (mcp[2, 0], mcp[2, 1] + 0.0 * hl),
+            (mcp[3, 0] - 0.07 * hb, mcp[3, 1] - 0.015 * hl),
             (-0.44 * hb, 0.20 * hl),
         ]
     )
@@ -231,12 +234,13 @@ def _layout(skeleton: HandSkeleton) -> _Layout:
         + (outline - centre2) * (1.0 - r_e / np.linalg.norm(outline - centre2, axis=1))[:, None]
     )
     y_mcp = float(mcp[:, 1].mean())
+    palmar_reach = 0.07 * hl
     thenar_axis = pos[2] - pos[1]
     thenar_len = float(np.linalg.norm(thenar_axis))
     thenar_rot = rot[1]
     thenar_centre = pos[1] + 0.40 * thenar_axis + rot[0] @ np.array([-0.10 * hb, 0.0, 0.06 * hb])
     thenar_local = _in_frame(thenar_centre, thenar_rot)
-    thenar_radii = np.array([0.22 * hb, 0.50 * thenar_len, 0.15 * hb])
+    thenar_radii = np.array([0.22 * hb, 0.42 * thenar_len, 0.15 * hb])
     hypo_centre = np.array([-0.32 * hb, 0.20 * hl, 0.06 * hb])
     hypo_radii = np.array([0.13 * hb, 0.16 * hl, 0.14 * hb])
 
@@ -245,7 +249,13 @@ def _layout(skeleton: HandSkeleton) -> _Layout:
         ty = np.clip(q[:, 1] / y_mcp, 0.0, 1.0)
         half = (0.165 - 0.07 * ty) * hb - r_e  # thicker at the heel of the hand
         zc = 0.03 * hb
-        slab = sdf.rounded_extrusion(sdf.convex_polygon(q[:, :2], outline), q[:, 2] - zc, half, r_e)
+        # the palmar side runs on to the fingers' proximal creases, the back stops at the
+        # knuckles: shift the outline distally with the depth toward the palm
+        palmar = np.clip((q[:, 2] - zc) / (half + r_e), 0.0, 1.0) * np.clip(
+            (q[:, 1] / y_mcp - 0.5) / 0.3, 0.0, 1.0
+        )
+        q2 = q[:, :2] - np.outer(palmar, (0.0, palmar_reach))
+        slab = sdf.rounded_extrusion(sdf.convex_polygon(q2, outline), q[:, 2] - zc, half, r_e)
         pads = np.minimum(
             sdf.ellipsoid(thenar_local(p), thenar_radii),
             sdf.ellipsoid(q - hypo_centre, hypo_radii),
@@ -336,7 +346,7 @@ def _layout(skeleton: HandSkeleton) -> _Layout:
     scales.append(0.25 * hb)
 
     k_web = 0.16 * hb  # thumb web
-    k_finger = 0.06 * hb  # interdigital folds
+    k_finger = 0.09 * hb  # interdigital folds
     k_wrist = 0.14 * hb
 
     def skin(p: FloatArray) -> FloatArray:
@@ -350,8 +360,9 @@ def _layout(skeleton: HandSkeleton) -> _Layout:
         hand = sdf.smooth_min(hand, fingers, k_finger)
         return sdf.smooth_min(hand, values[16], k_wrist)
 
-    lo = pos.min(axis=0) - 0.5 * hb
-    hi = pos.max(axis=0) + 0.5 * hb
+    # the widest primitive (the forearm, 0.37 HB) reaches 0.3 HB past the node positions
+    lo = pos.min(axis=0) - 0.32 * hb
+    hi = pos.max(axis=0) + 0.32 * hb
     finger_start = float(pos[[6, 10, 14, 18], 1].min())
     return _Layout(
         tuple(parts), tuple(nails), skin, np.stack([lo, hi]), finger_start, np.array(scales)
@@ -381,7 +392,7 @@ def _skinning_weights(
             adjacent[label - 1, parent - 1] = adjacent[parent - 1, label - 1] = True
     allowed = adjacent[primary]
     # closeness: soft-min of the distances, with a fall-off scaled to the part's radius
-    sigma = 0.35 * layout.scale_m[primary][:, None]
+    sigma = 0.12 * layout.scale_m[primary][:, None]
     excess = dist - dist[np.arange(len(dist)), primary][:, None]
     w = np.where(allowed, np.exp(-np.maximum(excess, 0.0) / sigma), 0.0)
     order = np.argsort(-w, axis=1)[:, :4]
@@ -415,19 +426,56 @@ def _along_axis(lo: float, hi: float, voxel: float, finger_start: float) -> Floa
     return np.array(ys)
 
 
+def _smooth_labels(
+    labels: NDArray[np.uint8], faces: NDArray[np.int64], rounds: int = 2
+) -> NDArray[np.uint8]:
+    """Majority vote over each vertex's ring: removes the speckle where two parts' surfaces
+    meet at a shallow angle (the thenar pad, the wrist), so masks have clean part borders."""
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    out = labels.copy()
+    for _ in range(rounds):
+        votes = np.zeros((len(out), NUM_PARTS), dtype=np.int32)
+        np.add.at(votes, (edges[:, 0], out[edges[:, 1]]), 1)
+        votes[np.arange(len(out)), out] += 1
+        out = np.argmax(votes, axis=1).astype(np.uint8)
+    return out
+
+
+def _majority_last(faces: NDArray[np.int64], labels: NDArray[np.uint8]) -> NDArray[np.int64]:
+    """Rotate each triangle's corners (winding kept) so its last corner, the one OpenGL takes a
+    flat attribute from, carries the label most of its corners have."""
+    lab = labels[faces]
+    last = np.full(len(faces), 2)
+    last[lab[:, 0] == lab[:, 1]] = 0
+    shift = (last + 1) % 3  # rotate left by this many so `last` moves to index 2
+    idx = (np.arange(3)[None, :] + shift[:, None]) % 3
+    return np.take_along_axis(faces, idx, axis=1)
+
+
+GRID_SHIFTS: Final = (0.0, 0.5)
+
+
 @lru_cache(maxsize=8)
 def _build_right(size: HandSize, voxel_m: float, nails: bool) -> HandMesh:
     skeleton = HandSkeleton.from_size(size)
     layout = _layout(skeleton)
     lo, hi = layout.bounds_m
-    axes = (
-        np.arange(lo[0], hi[0] + voxel_m, voxel_m),
-        _along_axis(lo[1], hi[1], voxel_m, layout.finger_start_m),
-        np.arange(lo[2], hi[2] + voxel_m, voxel_m),
-    )
-    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    values = layout.skin(grid).reshape(len(axes[0]), len(axes[1]), len(axes[2]))
-    vertices, faces = sdf.surface_nets(values, axes)
+    # Surface nets pinches where two sheets pass within a cell of each other (the finger webs);
+    # shifting the grid by a fraction of a voxel moves the samples off such spots.
+    for shift in GRID_SHIFTS:
+        start = lo - shift * voxel_m
+        axes = (
+            np.arange(start[0], hi[0] + voxel_m, voxel_m),
+            _along_axis(start[1], hi[1], voxel_m, layout.finger_start_m),
+            np.arange(start[2], hi[2] + voxel_m, voxel_m),
+        )
+        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        values = layout.skin(grid).reshape(len(axes[0]), len(axes[1]), len(axes[2]))
+        vertices, faces = sdf.surface_nets(values, axes)
+        if sdf.is_two_manifold(faces, len(vertices)):
+            break
+    else:
+        log.debug("hand mesh for %s keeps a pinched (non-manifold) edge", size)
     # project onto the zero set (Newton steps along the gradient)
     eps = 0.25 * voxel_m
     for _ in range(3):
@@ -437,6 +485,8 @@ def _build_right(size: HandSize, voxel_m: float, nails: bool) -> HandMesh:
     normals = _gradient(layout.skin, vertices, eps)
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     joints, weights, labels = _skinning_weights(layout, vertices)
+    labels = _smooth_labels(labels, faces)
+    faces = _majority_last(faces, labels)
     nail = np.zeros(len(vertices), dtype=np.float32)
     if nails:
         for d, nail_field in enumerate(layout.nails):
@@ -460,7 +510,7 @@ def _build_right(size: HandSize, voxel_m: float, nails: bool) -> HandMesh:
 def build_hand_mesh(
     skeleton: HandSkeleton | HandSize | str | None = None,
     hand: Hand = "right",
-    voxel_m: float = DEFAULT_VOXEL_M,
+    voxel_m: float | None = None,
     nails: bool = True,
 ) -> HandMesh:
     """Build (or fetch from the cache) the skinned mesh of a hand.
@@ -470,7 +520,7 @@ def build_hand_mesh(
     skeleton : a :class:`HandSkeleton`, a :class:`HandSize`, a preset name, or None (default).
     hand : ``"right"`` or ``"left"`` (the left is the mirror image).
     voxel_m : sampling step of the surface, metres; triangles grow as ``1 / voxel_m**2``
-        (3.2 mm gives about 12k triangles on a male-p50 hand).
+        default: 3.6 % of the hand breadth, about 12k triangles at any size.
     nails : shade fingernails.
     """
     size = (
@@ -479,6 +529,8 @@ def build_hand_mesh(
         else HandSkeleton.from_size(skeleton).size
     )
     check_hand(hand)
+    if voxel_m is None:
+        voxel_m = VOXEL_HB * size.breadth_mm / 1000.0
     if not (0.001 <= voxel_m <= 0.01):
         raise ConfigError(f"voxel_m must be between 0.001 and 0.01 m, got {voxel_m!r}")
     mesh = _build_right(size, float(voxel_m), bool(nails))

@@ -35,7 +35,7 @@ from vhand_live.model.kinematics import kinematics_for
 from vhand_live.model.pose import Hand, HandPose
 from vhand_live.model.skeleton import HandSize, HandSkeleton
 from vhand_live.render.camera import Camera, CameraRig
-from vhand_live.render.mesh import DEFAULT_VOXEL_M, NUM_PARTS, HandMesh, build_hand_mesh
+from vhand_live.render.mesh import NUM_PARTS, HandMesh, build_hand_mesh
 
 log = logging.getLogger(__name__)
 
@@ -214,7 +214,7 @@ class Renderer:
         ctx: moderngl.Context,
         window: Any = None,
         hand_size: str | HandSize | None = None,
-        voxel_m: float = DEFAULT_VOXEL_M,
+        voxel_m: float | None = None,
     ) -> None:
         self.ctx = ctx
         self.window = window
@@ -236,7 +236,7 @@ class Renderer:
         size: Sequence[int] = (640, 480),
         hand_size: str | HandSize | None = None,
         backend: str = "egl",
-        voxel_m: float = DEFAULT_VOXEL_M,
+        voxel_m: float | None = None,
     ) -> Renderer:
         """A headless renderer (EGL: Mesa llvmpipe without a GPU). ``size`` pre-allocates the
         framebuffer for one camera of that size; larger requests grow it."""
@@ -258,7 +258,7 @@ class Renderer:
         title: str = "vhand-live",
         visible: bool = True,
         hand_size: str | HandSize | None = None,
-        voxel_m: float = DEFAULT_VOXEL_M,
+        voxel_m: float | None = None,
     ) -> Renderer:
         """A renderer drawing into a new glfw window (OpenGL 3.3 core); needs a display."""
         import glfw
@@ -634,26 +634,55 @@ class Renderer:
         self.close()
 
 
+def keypoint_depth_tolerance_m(hand_size: str | HandSize | None = None) -> FloatArray:
+    """(21,) how far each keypoint lies under the skin facing a camera, at most, metres.
+
+    Joint centres sit about a radius deep in their digit (the skeleton's segment thickness);
+    the wrist and the thumb's CMC lie deeper, under the heel of the hand and the thenar pad.
+    """
+    sk = HandSkeleton.from_size(hand_size)
+    hb = sk.size.breadth_mm / 1000.0
+    tol = np.empty(21)
+    tol[0] = 0.30 * hb
+    for d in range(5):
+        radii = sk.thickness_m[d] / 2.0
+        tol[1 + 4 * d : 4 + 4 * d] = 1.3 * radii
+        tol[4 + 4 * d] = 1.3 * radii[2]
+    tol[1] = 0.30 * hb
+    tol[[5, 9, 13, 17]] = 0.22 * hb  # finger MCPs lie under the palm's pads
+    return tol
+
+
 def keypoint_visibility(
     camera: Camera,
     keypoints_world: FloatArray,
     depth_m: NDArray[np.float32],
-    tolerance_m: float = 0.015,
+    tolerance_m: float | FloatArray | None = None,
+    hand_size: str | HandSize | None = None,
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
-    """Project keypoints and tell which are seen (not hidden behind the hand's surface).
+    """Project keypoints and tell which are seen (not hidden behind another part of the hand).
 
     A keypoint (a joint centre, inside the flesh) is visible when it is in front of the camera,
     inside the image, and the rendered surface at its pixel is not more than ``tolerance_m``
-    nearer than it (about a finger's radius: joints lie that far under their own skin).
+    nearer than it: by default :func:`keypoint_depth_tolerance_m`, its own depth under the skin.
 
-    Returns ``(pixels (N, 2), visible (N,))``.
+    Parameters
+    ----------
+    camera : the camera the depth image was rendered from.
+    keypoints_world : (21, 3) metres.
+    depth_m : (H, W) the renderer's depth output (0 = background).
+
+    Returns
+    -------
+    pixels : (21, 2) OpenCV pixel coordinates; visible : (21,) bool.
     """
     px, z = camera.project(np.asarray(keypoints_world, dtype=np.float64))
+    tol = keypoint_depth_tolerance_m(hand_size) if tolerance_m is None else tolerance_m
     w, h = camera.size
     col = np.rint(px[:, 0]).astype(np.int64)
     row = np.rint(px[:, 1]).astype(np.int64)
     inside = (z > camera.znear) & (col >= 0) & (col < w) & (row >= 0) & (row < h)
     surface = np.zeros(len(px), dtype=np.float64)
     surface[inside] = depth_m[row[inside], col[inside]]
-    occluded = (surface > 0) & (surface < z - tolerance_m)
+    occluded = (surface > 0) & (surface < z - tol)
     return px, inside & ~occluded

@@ -169,3 +169,13 @@ def surface_nets(
     tri_b = np.where(short02[:, None], q[:, [0, 2, 3]], q[:, [1, 2, 3]])
     faces = np.concatenate([tri_a, tri_b])
     return vertices, faces
+
+
+def is_two_manifold(faces: IntArray, num_vertices: int) -> bool:
+    """True if every edge is shared by exactly two faces, once in each direction."""
+    f = faces.astype(np.int64)
+    directed = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    key = directed[:, 0] * num_vertices + directed[:, 1]
+    rev = directed[:, 1] * num_vertices + directed[:, 0]
+    unique = np.unique(key)
+    return len(unique) == len(key) and bool(np.all(np.isin(rev, unique)))

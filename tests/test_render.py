@@ -1,0 +1,247 @@
+"""Offscreen rendering through EGL/llvmpipe: coverage, outputs that agree, exact projection."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vhand_live.errors import ConfigError
+from vhand_live.model import HandPose, kinematics_for
+from vhand_live.render import Camera, CameraRig, RenderStyle
+from vhand_live.render.renderer import (
+    COLORS,
+    DRAWINGS,
+    LIGHTINGS,
+    Renderer,
+    default_layout,
+    keypoint_visibility,
+)
+
+OPEN = {"index_mcp_abd": 10, "ring_mcp_abd": 8, "pinky_mcp_abd": 15, "thumb_cmc_abd": 10}
+FIST = {
+    **{
+        f"{f}_{j}": a
+        for f in ("index", "middle", "ring", "pinky")
+        for j, a in (("mcp_flex", 85.0), ("pip_flex", 100.0), ("dip_flex", 65.0))
+    },
+    "thumb_cmc_flex": 10,
+    "thumb_cmc_abd": 40,
+    "thumb_mcp_flex": 45,
+    "thumb_ip_flex": 20,
+}
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    r = Renderer.offscreen(size=(320, 240))
+    yield r
+    r.close()
+
+
+@pytest.fixture(scope="module")
+def rig():
+    return CameraRig.default(size=(320, 240))
+
+
+def dilated(mask: np.ndarray) -> np.ndarray:
+    """The mask grown by one pixel (a point on the silhouette may round to either side)."""
+    m = mask > 0
+    out = m.copy()
+    out[1:] |= m[:-1]
+    out[:-1] |= m[1:]
+    out[:, 1:] |= m[:, :-1]
+    out[:, :-1] |= m[:, 1:]
+    return out
+
+
+def posed_vertices(renderer: Renderer, pose: HandPose) -> tuple[np.ndarray, np.ndarray]:
+    mesh = renderer.mesh(pose.hand)
+    return mesh.skin_with_normals(kinematics_for(renderer.hand_size).frames(pose))
+
+
+def test_outputs_agree_with_each_other(renderer, rig):
+    style = RenderStyle(background_rgb=(0.2, 0.3, 0.4))
+    out = renderer.render(
+        HandPose.from_angles(OPEN), rig, outputs=("rgb", "depth", "mask"), style=style
+    )
+    assert sorted(out) == list(range(9))
+    bg = np.rint(np.array(style.background_rgb) * 255).astype(np.uint8)
+    for cid, o in out.items():
+        assert o.camera_id == cid
+        assert o.rgb.shape == (240, 320, 3) and o.rgb.dtype == np.uint8
+        assert o.depth_m.shape == (240, 320) and o.depth_m.dtype == np.float32
+        assert o.mask.shape == (240, 320) and o.mask.dtype == np.uint8
+        hand = o.mask > 0
+        assert 0.03 < hand.mean() < 0.5
+        np.testing.assert_array_equal(hand, o.depth_m > 0)  # background depth is 0
+        np.testing.assert_array_equal(hand, np.any(o.rgb != bg, axis=2))
+        assert np.all(o.rgb[~hand] == bg)
+        dist = np.linalg.norm(rig[cid].position_m - rig[cid].look_at_m)
+        assert np.all(np.abs(o.depth_m[hand] - dist) < 0.2)
+        assert set(np.unique(o.mask)) <= set(range(18))
+
+
+def test_the_hand_covers_the_pixels_its_vertices_project_to(renderer, rig):
+    pose = HandPose.from_angles(FIST)
+    verts, normals = posed_vertices(renderer, pose)
+    for cid in (0, 3, 8):
+        cam = rig[cid]
+        o = renderer.render(pose, rig, cameras=[cid], outputs=("depth", "mask"))[cid]
+        px, z = cam.project(verts)
+        w, h = cam.size
+        inside = (px[:, 0] > 0) & (px[:, 0] < w - 1) & (px[:, 1] > 0) & (px[:, 1] < h - 1)
+        assert inside.mean() > 0.8  # the forearm leaves the image at the bottom
+        col, row = np.rint(px[:, 0]).astype(int), np.rint(px[:, 1]).astype(int)
+        assert np.all(dilated(o.mask)[row[inside], col[inside]])  # every vertex is on the hand
+        assert np.mean(o.mask[row[inside], col[inside]] > 0) > 0.95  # the rest: silhouette
+        # the silhouette's extent is the vertices' extent (top, left, right stay in the image)
+        rows, cols = np.nonzero(o.mask)
+        assert abs(rows.min() - px[:, 1].min()) < 1.5
+        assert abs(cols.min() - px[inside, 0].min()) < 1.5
+        assert abs(cols.max() - px[inside, 0].max()) < 1.5
+        # front-facing vertices: the rendered depth is theirs
+        view = cam.position_m - verts
+        facing = np.einsum("ij,ij->i", normals, view / np.linalg.norm(view, axis=1)[:, None]) > 0.5
+        facing &= inside
+        depth_at = o.depth_m[row[facing], col[facing]]
+        # nothing is drawn behind a vertex that faces the camera (GPU and CPU skin agree; a
+        # few vertices in folds of skin, e.g. the thenar pad of a fist, face away locally) ...
+        assert np.mean(depth_at <= z[facing] + 0.003) > 0.99
+        # ... and most of them are what is seen (the rest are hidden by other fingers)
+        assert np.mean(np.abs(depth_at - z[facing]) < 0.003) > 0.6
+
+
+def test_points_land_exactly_where_k_projects_them(renderer, rig):
+    """Each vertex drawn as a 1-px point lights the pixel K rounds it to: GL == OpenCV."""
+    pose = HandPose.from_angles(OPEN)
+    verts, _ = posed_vertices(renderer, pose)
+    style = RenderStyle(drawing="points", point_size_px=1.0)
+    for cid in (0, 2, 7):
+        cam = rig[cid]
+        o = renderer.render(pose, rig, cameras=[cid], style=style, outputs=("mask",))[cid]
+        px, _ = cam.project(verts)
+        expected = set(
+            zip(np.rint(px[:, 1]).astype(int), np.rint(px[:, 0]).astype(int), strict=True)
+        )
+        lit = set(zip(*np.nonzero(o.mask), strict=True))
+        # a half-pixel error would move most points to a neighbouring pixel
+        assert len(lit & expected) / len(lit) > 0.995
+
+
+def test_keypoints_land_on_the_mask_and_on_their_part(renderer, rig):
+    pose = HandPose.from_angles(OPEN)
+    kp = kinematics_for(renderer.hand_size).keypoints(pose)[0]
+    out = renderer.render(pose, rig, cameras=[0], outputs=("depth", "mask"))[0]
+    px, visible = keypoint_visibility(rig[0], kp, out.depth_m)
+    assert visible.all()  # an open palm facing the camera hides none of its joints
+    col, row = np.rint(px[:, 0]).astype(int), np.rint(px[:, 1]).astype(int)
+    assert np.all(dilated(out.mask)[row, col])  # tips lie on the silhouette itself
+    labels = out.mask[row, col]
+    assert np.mean(labels > 0) > 0.8
+    # just inside the tips: the distal parts; the middle finger's PIP: its proximal/middle part
+    near_tip = 0.8 * kp[[4, 8, 12, 16, 20]] + 0.2 * kp[[3, 7, 11, 15, 19]]
+    tip_px = np.rint(rig[0].project(near_tip)[0]).astype(int)
+    assert list(out.mask[tip_px[:, 1], tip_px[:, 0]]) == [4, 7, 10, 13, 16]
+    assert labels[10] in (8, 9)
+    # through the OpenGL matrices the same keypoints land within 0.5 px
+    cam = rig[0]
+    clip = (cam.projection_gl @ cam.modelview_gl @ np.c_[kp, np.ones(21)].T).T
+    ndc = clip[:, :2] / clip[:, 3:]
+    w, h = cam.size
+    gl_px = np.stack([(ndc[:, 0] + 1) * w / 2 - 0.5, (1 - ndc[:, 1]) * h / 2 - 0.5], axis=1)
+    assert np.abs(gl_px - px).max() < 0.5
+
+
+def test_a_fist_hides_its_fingertips_from_behind(renderer, rig):
+    pose = HandPose.from_angles(FIST)
+    kp = kinematics_for(renderer.hand_size).keypoints(pose)[0]
+    back = 7  # back-bottom-left: sees the back of the hand
+    out = renderer.render(pose, rig, cameras=[back], outputs=("depth",))[back]
+    _, visible = keypoint_visibility(rig[back], kp, out.depth_m)
+    assert not visible[[8, 12, 16]].any()
+    assert visible[[5, 9, 13]].all()  # the knuckles are in view
+
+
+@pytest.mark.parametrize("drawing", DRAWINGS)
+@pytest.mark.parametrize("lighting", LIGHTINGS)
+@pytest.mark.parametrize("colors", COLORS)
+def test_every_style_renders(renderer, rig, drawing, lighting, colors):
+    style = RenderStyle(drawing=drawing, lighting=lighting, colors=colors)
+    o = renderer.render(
+        HandPose.from_angles(OPEN), rig, cameras=[0], style=style, outputs=("rgb", "mask")
+    )[0]
+    covered = (o.mask > 0).mean()
+    solid = {"solid": (0.05, 0.4), "lines": (0.02, 0.4), "points": (0.005, 0.3)}[drawing]
+    assert solid[0] < covered < solid[1]
+    lit = o.rgb[o.mask > 0].astype(float)
+    assert lit.std(axis=0).max() > 3  # shaded, not flat
+
+
+def test_styles_differ_as_described(renderer, rig):
+    pose = HandPose.from_angles(OPEN)
+
+    big = CameraRig.default(size=(640, 480))  # points are sparse only at a finer resolution
+
+    def image(**kw):
+        return renderer.render(
+            pose, big, cameras=[0], style=RenderStyle(**kw), outputs=("rgb", "mask")
+        )[0]
+
+    solid, lines, points = image(), image(drawing="lines"), image(drawing="points")
+    assert (points.mask > 0).sum() < (lines.mask > 0).sum() < (solid.mask > 0).sum()
+    phong, diffuse = image(lighting="phong"), image(lighting="diffuse")
+    assert np.abs(phong.rgb.astype(int) - diffuse.rgb.astype(int)).max() > 10
+    fingers = image(colors="fingers")
+    mean = {lab: fingers.rgb[fingers.mask == lab].mean(axis=0) for lab in (7, 10, 13, 16)}
+    assert mean[10][1] > mean[10][0] and mean[10][1] > mean[10][2]  # middle finger green
+    assert mean[13][2] > mean[13][0]  # ring finger blue
+    skin = solid.rgb[solid.mask == 1].mean(axis=0)
+    assert skin[0] > skin[1] > skin[2]  # skin: red > green > blue
+
+
+def test_left_hand_is_the_mirror_image_on_screen(renderer):
+    cam = Camera((0.0, 0.07, 0.4), (0.0, 0.07, 0.0), size=(320, 240), fov_y_deg=55)
+    right = renderer.render(HandPose.from_angles(OPEN), [cam], outputs=("mask",))[0].mask > 0
+    left = renderer.render(HandPose.from_angles(OPEN, hand="left"), [cam], outputs=("mask",))
+    mirrored = left[0].mask[:, ::-1] > 0
+    # principal point at (w - 1) / 2: the image mirror is exact up to rasterisation
+    iou = (right & mirrored).sum() / (right | mirrored).sum()
+    assert iou > 0.97
+
+
+def test_draw_into_a_viewport_matches_render(renderer, rig):
+    pose = HandPose.from_angles(FIST)
+    cam = rig[3]
+    fbo = renderer.ctx.simple_framebuffer((640, 240))
+    fbo.use()
+    fbo.clear(1.0, 0.0, 0.0, 1.0)
+    renderer.draw(pose, cam, (320, 0, 320, 240), framebuffer=fbo)  # right half, top-left origin
+    shot = np.frombuffer(fbo.read(components=3), dtype=np.uint8).reshape(240, 640, 3)[::-1]
+    assert np.all(shot[:, :320] == (255, 0, 0))  # left half untouched
+    expected = renderer.render(pose, rig, cameras=[3])[3].rgb
+    assert np.mean(np.abs(shot[:, 320:].astype(int) - expected.astype(int)) > 8) < 0.002
+    fbo.release()
+
+
+def test_default_layout_has_five_areas():
+    layout = default_layout((1280, 720))
+    assert len(layout) == 5 and layout[0].camera_id == 0
+    assert layout[0].rect == (0, 0, 640, 720)
+    area = sum(w * h for _, _, w, h in (v.rect for v in layout))
+    assert area == 1280 * 720
+    with pytest.raises(ConfigError, match="1 to 5"):
+        default_layout((1280, 720), camera_ids=range(6))
+
+
+def test_bad_requests_are_rejected(renderer, rig):
+    pose = HandPose.rest()
+    with pytest.raises(ConfigError, match="outputs"):
+        renderer.render(pose, rig, outputs=("normals",))
+    with pytest.raises(ConfigError, match="no camera with id 42"):
+        renderer.render(pose, rig, cameras=[42])
+    with pytest.raises(ConfigError, match="drawing"):
+        RenderStyle(drawing="dots")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="background_rgb"):
+        RenderStyle(background_rgb=(2.0, 0.0, 0.0))
+    with pytest.raises(ConfigError, match="HandPose"):
+        renderer.render({"angles": []}, rig)  # type: ignore[arg-type]

@@ -452,3 +452,48 @@ def test_third_party_driver_by_entry_point(tmp_path: Any) -> None:
     )
     env = {**os.environ, "PYTHONPATH": str(tmp_path)}
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60, env=env)
+
+
+def test_pty_passes_every_byte_unchanged_both_ways() -> None:
+    import serial
+
+    from vhand_live.devices.sim import PtyPort
+
+    port = PtyPort("raw")
+    port.plug()
+    ser = serial.serial_for_url(port.path, timeout=0.5)
+    try:
+        assert port.master_fd is not None
+        everything = bytes(range(256)) * 4  # includes ^C, XON/XOFF, CR, LF, EOF, DEL
+        os.write(port.master_fd, everything)
+        got = b""
+        while len(got) < len(everything):
+            chunk = ser.read(len(everything) - len(got))
+            assert chunk, f"only {len(got)} bytes arrived"
+            got += chunk
+        assert got == everything
+        ser.write(everything)
+        back = b""
+        deadline = time.monotonic() + 5
+        while len(back) < len(everything) and time.monotonic() < deadline:
+            try:
+                back += os.read(port.master_fd, 4096)
+            except BlockingIOError:
+                time.sleep(0.01)
+        assert back == everything
+    finally:
+        ser.close()
+        port.close()
+
+
+def test_simulator_rejects_bad_requests() -> None:
+    with pytest.raises(ConfigError, match="bad options"):
+        SimulatedGlove("lucidgloves", nonsense=1)
+    with pytest.raises(ConfigError, match="no simulated serial glove"):
+        SimulatedGlove("hid")
+    sim = SimulatedGlove("cyberglove").start()
+    try:
+        with pytest.raises(ConfigError, match="unknown fault"):
+            sim.inject("explode")
+    finally:
+        sim.stop()

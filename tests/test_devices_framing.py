@@ -310,3 +310,19 @@ def test_mutated_stream_resyncs_on_the_next_good_frame(
     _run(framer, decode, _split(bytes(damaged), cuts))
     recovered = _run(framer, decode, [trailer + trailer])
     assert trailer.rstrip(b"\n").rstrip(b"\x00") in [r.rstrip(b"\x00") for r in recovered]
+
+
+@given(report=st.binary(max_size=80))
+def test_hid_profiles_decode_any_report_or_raise_protocol_error(report: bytes) -> None:
+    from vhand_live.devices.hid import builtin_hid_profiles, load_hid_profile
+
+    for name in builtin_hid_profiles():
+        profile = load_hid_profile(name)
+        try:
+            values = profile.decode(report)
+        except ProtocolError:
+            assert len(report) < profile.report_length
+            continue
+        assert values.shape == (len(profile.channels),) and np.isfinite(values).all()
+        # encode is the inverse of decode on the bits the channels cover
+        np.testing.assert_allclose(profile.decode(profile.encode(values.tolist())), values)

@@ -187,6 +187,17 @@ def test_take_is_reduced_and_replays_within_tolerance(db: GestureDB) -> None:
     db.delete_keyframe("takes/t1", 1)
 
 
+def test_take_drops_frames_out_of_time_order(db: GestureDB) -> None:
+    times = [10.0, 10.1, 10.1, 10.05, 10.2, 10.3]
+    angles = np.zeros((6, 24))
+    angles[:, 5] = [0, 10, 99, 99, 20, 30]  # the tie and the step back carry garbage
+    take = db.save_take("t", "jitter", times, HandPose.from_angles(angles), tolerance_deg=0.5)
+    replay = take.poses_at([0.0, 0.1, 0.2, 0.3], project=False)
+    assert np.allclose(replay.angle("index_mcp_flex"), [0, 10, 20, 30])
+    with pytest.raises(DatabaseError, match="one finite time per pose"):
+        db.save_take("t", "bad", [0.0, float("nan")], HandPose.rest(2))
+
+
 def test_builtins_are_protected(db: GestureDB) -> None:
     with db.transaction() as w:
         gid = w.create_group("core", builtin=True)

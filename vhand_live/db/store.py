@@ -16,6 +16,7 @@ portable statements), so a PostgreSQL backend for a shared lab server is one mor
 from __future__ import annotations
 
 import json
+import logging
 import os
 import sqlite3
 import threading
@@ -28,6 +29,7 @@ from typing import Any, Final
 import numpy as np
 
 from vhand_live.db.names import check_name, join_key, split_key
+from vhand_live.db.playback import select_poses
 from vhand_live.db.records import (
     Animation,
     AnimationKind,
@@ -41,6 +43,8 @@ from vhand_live.db.schema import MIGRATIONS, SCHEMA_VERSION
 from vhand_live.errors import DatabaseError, NotFoundError, PoseError
 from vhand_live.model.pose import HandPose
 from vhand_live.model.skeleton import HandSize
+
+log = logging.getLogger(__name__)
 
 DB_ENV: Final = "VHAND_DB"
 DB_FILE_NAME: Final = "vhand.sqlite"
@@ -516,7 +520,8 @@ class GestureDB:
     ) -> Animation:
         """Store a captured stream as an animation of its reduced keyframes.
 
-        Times are shifted so the take starts at 0; frames that interpolation reproduces within
+        Times are shifted so the take starts at 0; a frame stamped at or before an earlier
+        one (clock jitter) is dropped; frames that interpolation reproduces within
         ``tolerance_deg`` (angles and root rotation) and ``tolerance_m`` (root position) are
         dropped (see :mod:`vhand_live.db.reduction`).
         """
@@ -525,9 +530,21 @@ class GestureDB:
         check_name("group", group)
         check_name("take", name)
         t = np.asarray(times_s, dtype=np.float64)
-        keep = reduce_keyframes(t, poses, tolerance_deg, tolerance_m)
+        if t.shape != (len(poses),) or not np.all(np.isfinite(t)):
+            raise DatabaseError(
+                f"a take needs one finite time per pose: {t.shape} times for {len(poses)} poses"
+            )
+        # Device clocks jitter: a frame stamped at or before an earlier one cannot be placed on
+        # the timeline, so it is dropped (the frames around it carry the motion).
+        in_order = np.concatenate([[True], t[1:] > np.maximum.accumulate(t)[:-1]])
+        if not np.all(in_order):
+            log.info(
+                "take %s/%s: dropped %d out-of-order frame(s)", group, name, int(np.sum(~in_order))
+            )
+        t, stream = t[in_order], select_poses(poses, np.flatnonzero(in_order))
+        keep = reduce_keyframes(t, stream, tolerance_deg, tolerance_m)
         t0 = t[0]
-        frames = [Keyframe(float(t[i] - t0), poses[int(i)]) for i in keep]
+        frames = [Keyframe(float(t[i] - t0), stream[int(i)]) for i in keep]
         with self._db.write() as cur:
             w = _Writer(cur)
             if overwrite:

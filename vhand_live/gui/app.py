@@ -163,7 +163,7 @@ class GuiApp:
 
     # ------------------------------------------------------------------ frame
     def frame(self) -> float:
-        """Run one frame; returns its duration in milliseconds (input to swap)."""
+        """Run one frame; returns its duration in milliseconds (input to swap, inclusive)."""
         start = time.perf_counter()
         dt = start - self._last_frame_s
         self._last_frame_s = start
@@ -183,11 +183,11 @@ class GuiApp:
         self._draw_displays(layout)
         self.ctx.screen.use()
         self.imgui_renderer.render(imgui.get_draw_data())
-        self.frame_ms = (time.perf_counter() - start) * 1000.0
         if self._capture:
             self._capture = False
             self._captured = self._read_screen()
         glfw.swap_buffers(self.window)
+        self.frame_ms = (time.perf_counter() - start) * 1000.0
         return self.frame_ms
 
     def _progress_frame(self, done: int, total: int) -> None:

@@ -128,10 +128,23 @@ def draw_wrist_panel(actions: GuiActions) -> None:
     lo, hi = DISPLACEMENT_RANGE_MM
     position = actions.state.pose.root_position_m[0]
     for i, axis in enumerate(DISPLACEMENT_AXES):
-        imgui.set_next_item_width(220)
-        changed, value = imgui.slider_float(axis, float(position[i]) * 1000.0, lo, hi, "%.1f")
+        value = float(position[i]) * 1000.0
+        imgui.set_next_item_width(180)
+        changed, new = imgui.slider_float(f"##{axis}_slider", value, lo, hi, "%.1f")
         if changed:
-            actions.attempt(actions.set_displacement, axis, value)
+            actions.attempt(actions.set_displacement, axis, new)
+        imgui.same_line()
+        imgui.set_next_item_width(90)
+        typed, number = imgui.input_float(
+            f"{axis}##{axis}_value",
+            value,
+            0.0,
+            0.0,
+            "%.1f",
+            imgui.InputTextFlags_.enter_returns_true,
+        )
+        if typed:
+            actions.attempt(actions.set_displacement, axis, number)
     imgui.end_group()
 
 

@@ -19,11 +19,13 @@ import numpy as np
 import pytest
 
 from vhand_live.db import GestureDB
+from vhand_live.model.pose import HandPose
 from vhand_live.vision.detector import MediaPipeHands
 from vhand_live.vision.evaluation import (
     DEFAULT_GESTURES,
     View,
     ViewResult,
+    angle_errors,
     evaluate_views,
     gesture_poses,
     render_views,
@@ -115,3 +117,42 @@ def test_closed_loop_table_has_a_row_per_view(detections: list[ViewResult]) -> N
     table = markdown_table(detections)
     assert table.count("\n") == len(detections) + 1
     assert "basic/fist" in table
+
+
+# ------------------------------------------------------------------ fitting the detections
+# The fit at the twin's configured hand size (the daemon's ``model.size``, male-p50 by default;
+# the built-in gestures are made for it). Measured on the 12 views: all 12 fitted; joint-angle
+# RMS over the 21 digit DOFs 9-57 deg (median 19); the placed twin drawn 3.6-20 % of the hand's
+# bounding box from the true keypoints (median 7 %). The worst view is basic/point from
+# camera 6, where MediaPipe's own landmarks are already 20 % off.
+
+
+@pytest.fixture(scope="module")
+def fitted(views: list[View], detector: MediaPipeHands) -> list[ViewResult]:
+    from vhand_live.constraints.fit import KeypointFitter
+    from vhand_live.vision.evaluation import LocalFitLink
+
+    return evaluate_views(views, LocalFitLink(KeypointFitter(size="male-p50")), detector=detector)
+
+
+def test_every_detection_is_fitted(fitted: list[ViewResult]) -> None:
+    assert all(r.fitted for r in fitted if r.detected)
+
+
+def test_fitted_angles_follow_the_known_poses(fitted: list[ViewResult], views: list[View]) -> None:
+    rms = np.array([r.angle_rms_all_deg for r in fitted if r.fitted])
+    assert np.median(rms) < 25.0, rms
+    assert rms.max() < 70.0, rms
+    # The fit is not just the rest pose: a flat hand would miss the fist's curled fingers by
+    # far more than the fitted fist does.
+    fist_view = next(v for v in views if v.gesture == "basic/fist")
+    flat_miss, _ = angle_errors(HandPose.rest(), fist_view.pose)
+    assert flat_miss["index"] > 60.0
+    fist = [r for r in fitted if r.gesture == "basic/fist" and r.fitted]
+    assert fist and all(r.angle_rms_deg["index"] < 40.0 for r in fist)
+
+
+def test_the_placed_twin_lands_on_the_hand_in_the_image(fitted: list[ViewResult]) -> None:
+    overlay = np.array([r.overlay_error_pct for r in fitted if r.fitted])
+    assert np.median(overlay) < 10.0, overlay
+    assert overlay.max() < 25.0, overlay

@@ -31,6 +31,7 @@ STATUS_HEIGHT_PX = 26
 DISPLAY_FRACTION = 0.52  # of the window height below the menu, as in figure 1
 LARGE_DISPLAY_FRACTION = 0.42  # of the window width
 MAX_FPS = 60.0
+FRAME_SMOOTHING = 0.05  # weight of the newest frame in the status bar's frame time
 
 # A full-window triangle that copies texel (x, y) of the display areas' texture to pixel (x, y).
 _BLIT_VERTEX_SHADER = """
@@ -140,6 +141,7 @@ class GuiApp:
         self.skeleton = SkeletonView(self.ctx)
         self._last_frame_s = time.perf_counter()
         self.frame_ms = 0.0
+        self.average_frame_ms = 0.0  # smoothed, for the status bar
         self._drag_from: tuple[float, float] | None = None
         self._displays: moderngl.Framebuffer | None = None
         self._displays_key: tuple[object, ...] | None = None
@@ -188,6 +190,7 @@ class GuiApp:
             self._captured = self._read_screen()
         glfw.swap_buffers(self.window)
         self.frame_ms = (time.perf_counter() - start) * 1000.0
+        self.average_frame_ms += FRAME_SMOOTHING * (self.frame_ms - self.average_frame_ms)
         return self.frame_ms
 
     def _progress_frame(self, done: int, total: int) -> None:
@@ -343,7 +346,7 @@ class GuiApp:
         imgui.set_next_window_pos(imgui.ImVec2(s.x, s.y))
         imgui.set_next_window_size(imgui.ImVec2(s.w, s.h))
         imgui.begin("Status", None, fixed | imgui.WindowFlags_.no_scrollbar)
-        draw_status_bar(actions, self.frame_ms)
+        draw_status_bar(actions, self.average_frame_ms)
         imgui.end()
 
     def _label_displays(self, layout: Layout) -> None:

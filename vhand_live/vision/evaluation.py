@@ -281,29 +281,60 @@ def evaluate_views(
 
 
 class DaemonLink:
-    """A :class:`PoseLink` through a running daemon: observation endpoint in, pose stream out."""
+    """A :class:`PoseLink` through a running daemon: observation endpoint in, pose stream out.
 
-    def __init__(self, observe: str, poses: str, *, timeout_s: float = 5.0) -> None:
+    With the daemon's ``control`` endpoint, an observation the daemon dropped (a failed fit,
+    the other hand) is recognised from its ``status`` counters at once instead of by timeout.
+    """
+
+    def __init__(
+        self, observe: str, poses: str, *, control: str | None = None, timeout_s: float = 5.0
+    ) -> None:
         from vhand_live.vision.publisher import ObservationPublisher, PoseSubscriber
 
         self.timeout_s = timeout_s
         self.subscriber = PoseSubscriber(poses)
         self.publisher = ObservationPublisher(observe)
+        self._control: Any = None
+        if control is not None:
+            import zmq
+
+            self._control = zmq.Context.instance().socket(zmq.REQ)
+            self._control.setsockopt(zmq.LINGER, 0)
+            self._control.connect(control)
 
     def wait_ready(self, timeout_s: float) -> bool:
         return self.publisher.wait_for_subscriber(timeout_s)
 
+    def handled(self) -> int:
+        """Observations the daemon has finished with (fitted and passed on, or dropped)."""
+        from vhand_live.wire import decode_reply, encode_request
+
+        self._control.send(encode_request("status"))
+        if not self._control.poll(int(self.timeout_s * 1000)):
+            raise VHandError("the daemon did not answer a status request")
+        stats = decode_reply(self._control.recv())["stats"]
+        return int(stats["received"]) + int(stats["dropped_total"])
+
     def exchange(self, frames: list[bytes], stamp: float) -> Any:
+        before = self.handled() if self._control is not None else 0
         self.publisher.send(frames)
         deadline = time.monotonic() + self.timeout_s
-        while True:
-            msg = self.subscriber.wait_for_stamp(stamp, max(0.0, deadline - time.monotonic()))
-            if msg is None or msg.stamp == stamp:
+        while time.monotonic() < deadline:
+            msg = self.subscriber.wait_for_stamp(stamp, 0.05)
+            if msg is not None and msg.stamp == stamp:
                 return msg
+            if self._control is not None and self.handled() > before:
+                # Handled: its pose, if any, is already on the way.
+                msg = self.subscriber.wait_for_stamp(stamp, 0.5)
+                return msg if msg is not None and msg.stamp == stamp else None
+        return None
 
     def close(self) -> None:
         self.publisher.close()
         self.subscriber.close()
+        if self._control is not None:
+            self._control.close(0)
 
 
 @dataclass(frozen=True)

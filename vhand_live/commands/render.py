@@ -41,9 +41,21 @@ def register(sub: Any) -> None:
     p.add_argument("--frames", type=int, default=None, help="number of frames (default: all)")
     p.add_argument("--fps", type=float, default=20.0, help="frames per second (default 20)")
     p.add_argument("--speed", type=float, default=1.0, help="animation speed factor (default 1)")
-    p.add_argument("--style", choices=_STYLES, default="solid")
-    p.add_argument("--lighting", choices=_LIGHTING, default="phong")
-    p.add_argument("--colors", choices=_COLORS, default="skin")
+    p.add_argument("--style", choices=_STYLES, default="solid", help="drawing (default solid)")
+    p.add_argument(
+        "--lighting",
+        choices=_LIGHTING,
+        default="phong",
+        help="phong or diffuse only (default phong)",
+    )
+    p.add_argument(
+        "--colors", choices=_COLORS, default="skin", help="lifelike skin or one colour per finger"
+    )
+    p.add_argument(
+        "--hand-size",
+        default=None,
+        help="hand size preset, e.g. female-p50 (default: the gesture's or animation's own)",
+    )
     p.add_argument("--depth", action="store_true", help="also write 16-bit depth PNGs (mm)")
     p.add_argument("--masks", action="store_true", help="also write part-label mask PNGs")
     p.add_argument(
@@ -60,7 +72,12 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--db", default=None, help="gesture database file (default $VHAND_DB)")
     p.add_argument("--force", action="store_true", help="replace an existing recording")
-    p.add_argument("--progress", choices=("auto", "always", "never"), default="auto")
+    p.add_argument(
+        "--progress",
+        choices=("auto", "always", "never"),
+        default="auto",
+        help="progress bar on stderr (auto: when it is a terminal)",
+    )
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.add_argument("--out", required=True, help="recording folder, or FILE.png for one image")
     p.set_defaults(func=run)
@@ -198,6 +215,10 @@ def run(args: argparse.Namespace) -> int:
     rig = CameraRig.default(size=size)
     cameras = parse_cameras(args.cameras, [c.id for c in rig])
     poses, times, default_prefix, source, hand_size = _source(args, args.fps)
+    if args.hand_size is not None:
+        from vhand_live.model import hand_size as check_hand_size
+
+        hand_size = check_hand_size(args.hand_size)
     prefix = args.prefix if args.prefix is not None else _safe_prefix(default_prefix)
     out = Path(args.out)
     if out.suffix.lower() == ".png":

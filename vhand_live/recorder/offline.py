@@ -70,6 +70,7 @@ def record_offline(
     style : the :class:`~vhand_live.render.RenderStyle` of the colour images.
     depth, masks : also write 16-bit depth (mm) and part-label masks per camera.
     fingers : also write a finger-colour image per camera, rendered with ``finger_style``.
+    hand_size : the skeleton of the keypoints; default (and it must equal) the renderer's.
     progress : ``progress(done, total)`` after each frame.
     workers, encoder_processes, queue_size : writer threads, PNG-encoding processes (0: encode
         in the threads) and frames waiting for a writer (see :class:`RecordingWriter`).
@@ -84,6 +85,15 @@ def record_offline(
         raise RecordingError(f"{len(poses)} poses but {times.shape[0]} frame times")
     if len(poses) == 0:
         raise RecordingError("nothing to record: no poses")
+    # The keypoints must come from the skeleton the renderer draws.
+    drawn = getattr(renderer, "hand_size", None)
+    if hand_size is None:
+        hand_size = drawn
+    elif drawn is not None and _size(hand_size) != drawn:
+        raise RecordingError(
+            f"hand_size {hand_size!r} differs from the renderer's {drawn!r}; "
+            "build the renderer with the same hand size"
+        )
     cams = [rig.by_id(c) for c in cameras]
     mask_labels = _mask_labels() if masks else None
     writer = RecordingWriter(
@@ -127,6 +137,12 @@ def record_offline(
             writer.close()
         raise
     return writer.close()
+
+
+def _size(value: Any) -> Any:
+    from vhand_live.model.skeleton import hand_size
+
+    return hand_size(value)
 
 
 def _mask_labels() -> dict[int, str] | None:

@@ -596,6 +596,18 @@ def test_vhand_gui_rejects_bad_options_with_one_line(tmp_path: Path) -> None:
     )
     assert result.returncode == 2
     assert "--size must be WIDTHxHEIGHT" in result.stderr.strip().splitlines()[-1]
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    result = subprocess.run(
+        [sys.executable, "-m", "vhand_live.cli", "gui", "--db", str(tmp_path / "g.db")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 2
+    assert result.stderr.strip() == (
+        "vhand gui: error: no display: set DISPLAY (or run under xvfb-run) to open the window"
+    )
 
 
 # ---------------------------------------------------------------------- the scripted session

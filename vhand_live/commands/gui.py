@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from typing import Any
 
 _PANEL_NAMES = ("viewing", "thumb", "finger", "wrist", "gestures", "animation", "recording")
@@ -80,6 +81,10 @@ def run(args: argparse.Namespace) -> int:
     from vhand_live.wire import DEFAULT_CONTROL, DEFAULT_PUB
 
     size = _window_size(args.size)
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        from vhand_live.errors import RenderError
+
+        raise RenderError("no display: set DISPLAY (or run under xvfb-run) to open the window")
     if (args.pub or args.control) and not args.attach:
         raise ConfigError("--pub and --control only apply with --attach")
     state = GuiState(pose=HandPose.rest(hand=args.hand))

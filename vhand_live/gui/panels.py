@@ -514,11 +514,12 @@ def draw_status_bar(actions: GuiActions, frame_ms: float) -> None:
     """Source, rate, latency, corrections, recording state, and the last message."""
     status = actions.state.status
     latency = "-" if status.latency_ms is None else f"{status.latency_ms:.1f} ms"
+    rate = f"{status.rate_hz:.1f} Hz" if status.rate_hz > 0 else "-"
     corrections = len(status.corrections)
     largest = max((abs(v) for v in status.corrections.values()), default=0.0)
     constraints = "on" if actions.state.hand.constraints_on else "off"
     imgui.text(
-        f"source: {status.source}   rate: {status.rate_hz:.1f} Hz   latency: {latency}   "
+        f"source: {status.source}   rate: {rate}   latency: {latency}   "
         f"constraints: {constraints}, {corrections} corrected (max {largest:.1f} deg)   "
         f"recording: {status.recording}   frame: {frame_ms:.1f} ms"
     )

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from vhand_live.db import GestureDB, Keyframe, default_db_path
 from vhand_live.db.schema import MIGRATIONS, SCHEMA_VERSION
@@ -403,3 +405,29 @@ def test_keyframe_objects_keep_their_reference(db: GestureDB) -> None:
     db.save_gesture("g", "a", pose(1))
     anim = db.save_animation("g", "x", [Keyframe(0.0, pose(1), "g/a"), Keyframe(1.0, pose(2))])
     assert anim.keyframes[0].gesture == "g/a" and anim.keyframes[1].gesture is None
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    st.lists(st.integers(0, 10_000), min_size=1, max_size=4),
+    st.text(alphabet=st.characters(codec="utf-8"), max_size=30),
+)
+def test_interchange_round_trip_property(tmp_path_factory, seeds: list[int], notes: str) -> None:
+    base = tmp_path_factory.mktemp("rt")
+    with GestureDB.open(base / "a.sqlite", seed=False) as a:
+        for i, s in enumerate(seeds):
+            a.save_gesture("g", f"p{i}", pose(s), notes=notes)
+        a.save_animation(
+            "g", "anim", [(0.5 * i, f"g/p{i}") for i in range(len(seeds))] + [(9.0, pose(1))]
+        )
+        doc = a.export_data()
+    with GestureDB.open(base / "b.sqlite", seed=False) as b:
+        b.import_data(json.loads(json.dumps(doc)))
+        again = b.export_data()
+        for i, s in enumerate(seeds):
+            got = b.get_gesture(f"g/p{i}")
+            assert np.array_equal(got.pose.angles_deg, pose(s).angles_deg)
+            assert got.notes == notes
+    doc.pop("exported_at")
+    again.pop("exported_at")
+    assert again == doc

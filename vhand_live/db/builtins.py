@@ -26,7 +26,7 @@ from vhand_live.model.rotations import matrix_to_quat, rot_y
 if TYPE_CHECKING:
     from vhand_live.db.store import GestureDB, _Writer
 
-BUILTINS_VERSION: Final = "2"
+BUILTINS_VERSION: Final = "3"
 META_KEY: Final = "builtins_version"
 
 GROUPS: Final[dict[str, str]] = {

@@ -17,6 +17,9 @@ fingertip for D/F/O/6-9, ...) were solved with the forward kinematics of the mal
 inside the constraint engine's limits, then rounded to whole degrees; the tests check the
 placements again with the FK and that every handshape is feasible.
 
+Some numbers share a letter's handshape, as in the manual alphabet itself: 0 = O, 6 = W,
+9 = F, and 2 = V with the palm toward the signer; their entries share the angles.
+
 ``orientation`` names the root rotation (``world_from_forearm``) from :data:`ORIENTATIONS`.
 The world is the camera rig's: camera 0 looks along ``-z`` from ``+z`` with ``+y`` up, so a
 right hand at the identity root faces camera 0 with its palm, fingers up, thumb on the
@@ -30,11 +33,12 @@ from dataclasses import dataclass
 from typing import Final
 
 import numpy as np
+from numpy.typing import NDArray
 
 from vhand_live.model.pose import HandPose
 from vhand_live.model.rotations import matrix_to_quat, rot_x, rot_y
 
-FloatArray = np.ndarray
+FloatArray = NDArray[np.float64]
 
 
 def _quat(m: FloatArray) -> tuple[float, float, float, float]:
@@ -255,7 +259,7 @@ LETTERS: Final[dict[str, Handshape]] = {
         orientation="palm-forward",
     ),
     "J": Handshape(
-        "dynamic letter",
+        "dynamic letter (this gesture: the handshape where the J motion ends)",
         (
             "thumb: flexed over index/middle",
             "index/middle/ring: flexed",
@@ -500,7 +504,7 @@ LETTERS: Final[dict[str, Handshape]] = {
         orientation="palm-forward",
     ),
     "Z": Handshape(
-        "dynamic letter",
+        "dynamic letter (this gesture: the handshape that draws the Z)",
         (
             "thumb: flexed onto middle finger",
             "index: extended pointing forward",

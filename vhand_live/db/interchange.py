@@ -10,8 +10,9 @@ The document (all values plain JSON)::
                      "notes", "hand_size", "builtin", "created_at", "updated_at",
                      "keyframes": [{"start_s", "gesture": "GROUP/NAME"} | {"start_s", "pose"}]}]}
 
-Export then import reproduces every field, timestamps included (floats are written with
-Python's shortest round-trip repr, so angles come back bit for bit).
+Export then import reproduces every field, timestamps included: poses are exported as the
+stored text (floats in Python's shortest round-trip repr) and imported without re-normalising,
+so they come back bit for bit.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from typing import TYPE_CHECKING, Any, Final
 
 from vhand_live.db.names import check_name, join_key, split_key
 from vhand_live.db.records import Animation, Gesture, Keyframe
+from vhand_live.db.store import PoseText
 from vhand_live.errors import DatabaseError, NotFoundError, PoseError, VHandError
 from vhand_live.model.pose import HandPose
 from vhand_live.model.skeleton import HandSize
@@ -111,6 +113,7 @@ def export_document(
             if k.gesture is not None:
                 chosen_g.setdefault(k.gesture, gestures[k.gesture])
     chosen_groups |= {g.group for g in chosen_g.values()} | {a.group for a in chosen_a.values()}
+    stored_gestures, stored_frames = db.stored_pose_maps()
     return {
         "schema": DOCUMENT_SCHEMA,
         "exported_at": utc_now(),
@@ -125,9 +128,21 @@ def export_document(
             for name, g in sorted(groups.items())
             if name in chosen_groups
         ],
-        "gestures": [gesture_to_dict(g) for _, g in sorted(chosen_g.items())],
-        "animations": [animation_to_dict(a) for _, a in sorted(chosen_a.items())],
+        "gestures": [
+            gesture_to_dict(g) | {"pose": stored_gestures[k]} for k, g in sorted(chosen_g.items())
+        ],
+        "animations": [
+            _with_stored_frames(animation_to_dict(a), stored_frames[k])
+            for k, a in sorted(chosen_a.items())
+        ],
     }
+
+
+def _with_stored_frames(entry: dict[str, Any], stored: list[Any]) -> dict[str, Any]:
+    for frame, pose in zip(entry["keyframes"], stored, strict=True):
+        if pose is not None:
+            frame["pose"] = pose
+    return entry
 
 
 # ---------------------------------------------------------------------- import
@@ -164,7 +179,7 @@ class _AnimationEntry:
     builtin: bool
     created_at: str | None
     updated_at: str | None
-    keyframes: tuple[tuple[float, str | HandPose], ...]
+    keyframes: tuple[tuple[float, str | PoseText], ...]
 
 
 def _field(entry: Mapping[str, Any], name: str, kind: type | tuple[type, ...], where: str) -> Any:
@@ -258,7 +273,7 @@ def _parse(document: Any) -> tuple[list[_GroupEntry], list[_GestureEntry], list[
         w = f"animations[{i}]"
         if not isinstance(e, Mapping):
             raise DatabaseError(f"{w} must be an object")
-        frames: list[tuple[float, str | HandPose]] = []
+        frames: list[tuple[float, str | PoseText]] = []
         for j, k in enumerate(_field(e, "keyframes", list, w)):
             wk = f"{w}.keyframes[{j}]"
             if not isinstance(k, Mapping):
@@ -270,7 +285,7 @@ def _parse(document: Any) -> tuple[list[_GroupEntry], list[_GestureEntry], list[
             if has_gesture:
                 frames.append((start, join_key(*split_key(_field(k, "gesture", str, wk)))))
             else:
-                frames.append((start, _pose(_field(k, "pose", dict, wk), wk)))
+                frames.append((start, PoseText(_pose_json(_field(k, "pose", dict, wk), wk))))
         kind = _opt(e, "kind", str, "animation", w)
         if kind not in ("animation", "take"):
             raise DatabaseError(f"{w}: kind must be 'animation' or 'take', got {kind!r}")
@@ -308,7 +323,7 @@ def _same_gesture(existing: Gesture, entry: _GestureEntry) -> bool:
     )
 
 
-def _same_frames(a: Sequence[Keyframe], b: Sequence[tuple[float, str | HandPose]]) -> bool:
+def _same_frames(a: Sequence[Keyframe], b: Sequence[tuple[float, str | PoseText]]) -> bool:
     if len(a) != len(b):
         return False
     for k, (t, what) in zip(a, b, strict=True):
@@ -317,7 +332,7 @@ def _same_frames(a: Sequence[Keyframe], b: Sequence[tuple[float, str | HandPose]
         if isinstance(what, str):
             if k.gesture != what:
                 return False
-        elif k.gesture is not None or not k.pose.allclose(what, atol=1e-12):
+        elif k.gesture is not None or not _same_pose(k.pose, what.text):
             return False
     return True
 

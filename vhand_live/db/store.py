@@ -22,6 +22,7 @@ import sqlite3
 import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Final
@@ -52,7 +53,15 @@ APP_NAME: Final = "vhand-live"
 # How long a writer waits for another process's transaction before giving up.
 BUSY_TIMEOUT_S: Final = 10.0
 
-KeyframeSpec = Keyframe | tuple[float, "str | HandPose"]
+
+@dataclass(frozen=True)
+class PoseText:
+    """A validated ``vhand.pose/1`` JSON text to store as is (import keeps its numbers)."""
+
+    text: str
+
+
+KeyframeSpec = Keyframe | tuple[float, "str | HandPose | PoseText"]
 
 
 def default_db_path() -> Path:
@@ -664,6 +673,32 @@ class GestureDB:
             cur.execute("DELETE FROM animations WHERE id = ?", (arow["id"],))
 
     # ------------------------------------------------------------------ interchange
+    def stored_pose_maps(self) -> tuple[dict[str, Any], dict[str, list[Any]]]:
+        """The poses exactly as stored (``vhand.pose/1`` maps), for lossless export.
+
+        Returns ``{gesture key: pose map}`` and ``{animation key: [inline pose map or None
+        per keyframe, in time order]}``. (Loading a pose re-normalises its quaternion, which
+        may move its last bit; exporting the stored text never does.)
+        """
+        with self._db.read() as cur:
+            gestures = {
+                join_key(r["grp"], r["name"]): json.loads(r["pose_json"])
+                for r in cur.execute(
+                    "SELECT gr.name AS grp, g.name, g.pose_json FROM gestures g "
+                    "JOIN groups gr ON gr.id = g.group_id"
+                )
+            }
+            frames: dict[str, list[Any]] = {}
+            for r in cur.execute(
+                "SELECT gr.name AS grp, a.name, k.pose_json FROM keyframes k "
+                "JOIN animations a ON a.id = k.animation_id JOIN groups gr ON gr.id = a.group_id "
+                "ORDER BY a.id, k.start_s"
+            ):
+                frames.setdefault(join_key(r["grp"], r["name"]), []).append(
+                    None if r["pose_json"] is None else json.loads(r["pose_json"])
+                )
+        return gestures, frames
+
     def export_data(
         self, selection: Sequence[str] = (), *, include_builtins: bool = False
     ) -> dict[str, Any]:
@@ -888,9 +923,13 @@ class _Writer:
             raise _integrity(exc, f"gesture {name}") from None
         return int(self.cur.lastrowid or 0)
 
-    def insert_keyframe(self, animation_id: int, start_s: float, what: str | HandPose) -> None:
+    def insert_keyframe(
+        self, animation_id: int, start_s: float, what: str | HandPose | PoseText
+    ) -> None:
         if isinstance(what, str):
             gesture_id, pose_json = int(_gesture_row(self.cur, what)["id"]), None
+        elif isinstance(what, PoseText):
+            gesture_id, pose_json = None, what.text
         else:
             gesture_id, pose_json = None, pose_to_json(what)
         try:
@@ -943,8 +982,8 @@ class _Writer:
         except sqlite3.IntegrityError as exc:
             raise _integrity(exc, f"animation {group}/{name}") from None
         aid = int(self.cur.lastrowid or 0)
-        for start_s, pose, ref in resolved:
-            self.insert_keyframe(aid, start_s, ref if ref is not None else pose)
+        for start_s, _, stored in resolved:
+            self.insert_keyframe(aid, start_s, stored)
         return aid
 
     def drop_animation_if_exists(self, group: str, name: str) -> None:
@@ -957,14 +996,17 @@ class _Writer:
             _protect(row, f"animation {group}/{name}", False, "overwritten")
             self.cur.execute("DELETE FROM animations WHERE id = ?", (row["id"],))
 
-    def _resolve(self, spec: KeyframeSpec) -> tuple[float, HandPose, str | None]:
+    def _resolve(self, spec: KeyframeSpec) -> tuple[float, HandPose, str | HandPose | PoseText]:
+        """``(start_s, pose, what to store)`` of a keyframe given in any accepted form."""
         if isinstance(spec, Keyframe):
-            return spec.start_s, spec.pose, spec.gesture
+            return spec.start_s, spec.pose, spec.gesture or spec.pose
         start_s, what = spec
         if isinstance(what, str):
             return float(start_s), pose_from_json(_gesture_row(self.cur, what)["pose_json"]), what
         if isinstance(what, HandPose):
-            return float(start_s), what, None
+            return float(start_s), what, what
+        if isinstance(what, PoseText):
+            return float(start_s), pose_from_json(what.text), what
         raise DatabaseError(
             f"a keyframe is (start_s, 'GROUP/NAME' or HandPose), got {type(what).__name__}"
         )

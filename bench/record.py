@@ -2,13 +2,16 @@
 
 Prints one JSON object: sustained frames/s (median and p1-low over sliding windows of 10 frames,
 after a warm-up) for colour only and for colour + 16-bit depth + part-label masks, with PNG
-encoding in worker processes (the default) and in the writer threads. Target on a 2-core
-machine: >= 15 frames/s for colour only. The numbers are noisy when other jobs share the CPU.
+encoding in the writer threads (the default) and in two worker processes. Target on a 2-core
+machine: >= 15 frames/s for colour only. Wall-clock numbers are noisy when other jobs share the
+CPU; ``cpu_ms_per_frame`` (all threads and encoder processes) is the steadier figure, and
+``cpu_bound_fps_on_2_idle_cores`` the rate it allows when nothing else runs.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import sys
 import tempfile
@@ -44,6 +47,7 @@ def animation(n: int) -> HandPose:
 
 def run_case(renderer: Renderer, rig: CameraRig, poses: HandPose, out: Path, **kw: object) -> dict:
     stamps: list[float] = []
+    cpu0 = os.times()
     t0 = time.perf_counter()
     stats = record_offline(
         poses,
@@ -59,6 +63,10 @@ def run_case(renderer: Renderer, rig: CameraRig, poses: HandPose, out: Path, **k
         **kw,  # type: ignore[arg-type]
     )
     total_s = time.perf_counter() - t0
+    cpu1 = os.times()
+    # CPU of this process (GL thread, llvmpipe's threads, writers) and of the encoder processes
+    # (counted once they have exited, at the end of the recording).
+    cpu_s = sum(cpu1[i] - cpu0[i] for i in range(4))
     st = np.array(stamps[WARMUP:])
     rates = WINDOW / (st[WINDOW:] - st[:-WINDOW])
     sustained = (len(st) - 1) / (st[-1] - st[0])
@@ -67,6 +75,8 @@ def run_case(renderer: Renderer, rig: CameraRig, poses: HandPose, out: Path, **k
         "window_fps_median": round(float(np.median(rates)), 2),
         "window_fps_p1_low": round(float(np.percentile(rates, 1)), 2),
         "end_to_end_fps": round(stats.written / total_s, 2),
+        "cpu_ms_per_frame": round(1000.0 * cpu_s / stats.written, 1),
+        "cpu_bound_fps_on_2_idle_cores": round(2.0 * stats.written / cpu_s, 1),
         "frames": stats.written,
         "mb_per_frame": round(stats.bytes_written / stats.written / 1e6, 2),
     }
@@ -81,7 +91,7 @@ def main() -> None:
     try:
         with Renderer.offscreen(size=SIZE) as renderer:
             renderer.render(poses[0], rig, cameras=range(9), outputs=("rgb", "depth", "mask"))
-            for encoder, processes in (("processes", 2), ("threads", 0)):
+            for encoder, processes in (("threads", 0), ("processes", 2)):
                 for label, extra in (("rgb", False), ("rgb_depth_masks", True)):
                     results[f"{label}_{encoder}"] = run_case(
                         renderer,

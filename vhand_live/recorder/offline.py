@@ -53,7 +53,7 @@ def record_offline(
     force: bool = False,
     progress: ProgressCallback | None = None,
     workers: int = 2,
-    encoder_processes: int = 2,
+    encoder_processes: int = 0,
     queue_size: int = 4,
     sink: Any = None,
 ) -> RecorderStats:
@@ -73,7 +73,10 @@ def record_offline(
     hand_size : the skeleton of the keypoints; default (and it must equal) the renderer's.
     progress : ``progress(done, total)`` after each frame.
     workers, encoder_processes, queue_size : writer threads, PNG-encoding processes (0: encode
-        in the threads) and frames waiting for a writer (see :class:`RecordingWriter`).
+        in the threads) and frames waiting for a writer (see :class:`RecordingWriter`). On a
+        2-core machine llvmpipe's rasteriser already keeps both cores busy during a render, so
+        encoding in the writer threads costs the least CPU per frame (``bench/record.py``);
+        worker processes pay off with more cores.
 
     Returns
     -------

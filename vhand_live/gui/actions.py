@@ -41,11 +41,14 @@ from vhand_live.gui.state import (
 )
 from vhand_live.model.dofs import DOF_INDEX, FINGERS
 from vhand_live.model.pose import HandPose, check_hand
-from vhand_live.model.skeleton import HAND_SIZE_PRESETS, HandSize, hand_size
+from vhand_live.model.skeleton import HandSize, hand_size
 
 if TYPE_CHECKING:
     from vhand_live.constraints import ConstraintEngine
+    from vhand_live.db import AnimationPlayer, GestureDB
     from vhand_live.db.records import Animation
+    from vhand_live.gui.daemon_link import DaemonLink
+    from vhand_live.render import Renderer
     from vhand_live.render.camera import CameraRig
 
 log = logging.getLogger(__name__)
@@ -75,17 +78,17 @@ class GuiActions:
         state: GuiState,
         rig: CameraRig,
         *,
-        db: Any = None,
+        db: GestureDB | None = None,
         constraints: ConstraintEngine | None = None,
-        link: Any = None,
+        link: DaemonLink | None = None,
     ) -> None:
         self.state = state
         self.rig = rig
         self.db = db
         self.link = link
-        self.renderer: Any = None  # the window's Renderer, set by GuiApp (recording uses it)
+        self.renderer: Renderer | None = None  # the window's, set by GuiApp (for recording)
         self._constraints = constraints
-        self._player: Any = None
+        self._player: AnimationPlayer | None = None
         if db is not None:
             self.refresh_tree()
 
@@ -112,7 +115,7 @@ class GuiActions:
             self._constraints = ConstraintEngine(ConstraintConfig.interactive())
         return self._constraints
 
-    def _need_db(self) -> Any:
+    def _need_db(self) -> GestureDB:
         if self.db is None:
             raise DatabaseError("no gesture database is open (start with --db FILE)")
         return self.db
@@ -510,7 +513,7 @@ class GuiActions:
         self.stop()
 
     # ------------------------------------------------------------------ attached mode
-    def _need_link(self) -> Any:
+    def _need_link(self) -> DaemonLink:
         if self.link is None:
             raise ConfigError("not attached to a daemon (start with --attach)")
         return self.link
@@ -637,4 +640,4 @@ class GuiActions:
         return manifest
 
 
-__all__ = ["FOCUS_RANGE_DEG", "HAND_SIZE_PRESETS", "GuiActions"]
+__all__ = ["FOCUS_RANGE_DEG", "GuiActions"]

@@ -81,6 +81,7 @@ def main() -> None:
                 static_images=False,
                 overlay="translucent",
                 local_fit=True,
+                hand_size="male-p50",  # the clip's hand; the fit does not estimate it
                 out_dir=Path(tmp) / "overlay",
                 calibration=calibration,
             )

@@ -102,7 +102,7 @@ class FrameResult:
     reprojection_error_px : RMS of that placement, or NaN.
     overlay_bgr : the composed overlay image, or None.
     timings_s : seconds per stage: detect, publish, fit (waiting for or computing the pose),
-        place, overlay.
+        place, overlay (drawing or rendering the twin), write (the overlay file).
     """
 
     frame: Frame
@@ -234,8 +234,10 @@ class VisionBridge:
             overlay = self._compose(image, intr, det, pose, model, camera_from_hand, err)
             if cfg.mirrored:
                 overlay = overlay[:, ::-1].copy()
-            self._write(overlay, frame.name)
             timings["overlay"] = time.perf_counter() - t
+            t = time.perf_counter()
+            self._write(overlay, frame.name)
+            timings["write"] = time.perf_counter() - t
         return FrameResult(frame, det, seq, pose, camera_from_hand, err, overlay, timings)
 
     def _pose_for(self, det: HandDetection, stamp: float) -> tuple[HandPose, FloatArray] | None:
@@ -267,7 +269,7 @@ class VisionBridge:
                 fit_module = importlib.import_module("vhand_live.constraints.fit")
             except ImportError as exc:
                 raise ConfigError(f"--local-fit needs vhand_live.constraints.fit: {exc}") from None
-            self._fitter = fit_module.KeypointFitter()
+            self._fitter = fit_module.KeypointFitter(size=self.config.hand_size)
         return self._fitter
 
     def _compose(
@@ -306,7 +308,7 @@ class VisionBridge:
         camera_from_hand: FloatArray,
     ) -> tuple[UInt8Array, NDArray[np.bool_]]:
         from vhand_live.constraints.fit import estimate_hand_size
-        from vhand_live.render import CameraRig, Renderer
+        from vhand_live.render import CameraRig, Renderer, RenderStyle
         from vhand_live.render.camera import Camera
         from vhand_live.vision.alignment import aligned_camera
         from vhand_live.vision.placement import placed_pose
@@ -326,8 +328,13 @@ class VisionBridge:
         ):
             self._renderer.set_hand_size(size)
         world_pose = placed_pose(pose, camera_from_hand, cam.world_from_camera)
+        # The coloured hand (one colour per finger) stands out from the skin in the frame.
         out = self._renderer.render(
-            world_pose, CameraRig([cam]), cameras=[cam.id], outputs=("rgb", "mask")
+            world_pose,
+            CameraRig([cam]),
+            cameras=[cam.id],
+            style=RenderStyle(colors="fingers"),
+            outputs=("rgb", "mask"),
         )[cam.id]
         return np.asarray(out.rgb, dtype=np.uint8), np.asarray(out.mask) > 0
 

@@ -35,7 +35,7 @@ from typing import Final
 import numpy as np
 from numpy.typing import NDArray
 
-from vhand_live.model.pose import HandPose
+from vhand_live.model.pose import Hand, HandPose
 from vhand_live.model.rotations import matrix_to_quat, rot_x, rot_y
 
 FloatArray = NDArray[np.float64]
@@ -111,12 +111,10 @@ class Handshape:
         out["wrist_flex"], out["wrist_dev"], out["wrist_rot"] = map(float, self.wrist)
         return out
 
-    def pose(self, hand: str = "right") -> HandPose:
-        """The handshape as a single pose at the origin."""
+    def pose(self, hand: Hand = "right") -> HandPose:
+        """The handshape as a single pose at the origin (a left hand is its mirror image)."""
         return HandPose.from_angles(
-            self.angles(),
-            quaternion_wxyz=ORIENTATIONS[self.orientation],
-            hand="left" if hand == "left" else "right",
+            self.angles(), quaternion_wxyz=ORIENTATIONS[self.orientation], hand=hand
         )
 
     def notes(self, kind: str) -> str:

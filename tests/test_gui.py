@@ -474,6 +474,11 @@ def test_attached_mode_shows_the_stream_and_sends_commands(fake_daemon: tuple) -
             actions.daemon_play("no/such")
         assert [c for c, _ in requests] == ["record_start", "snapshot", "play"]
         assert requests[1][1] == {"group": "live", "name": "grab", "overwrite": True}
+        # a silent stream is reported on the status bar
+        link._last_seen -= 10.0
+        link.poll(actions)
+        assert "no poses for" in actions.state.status.source
+        assert actions.state.status.rate_hz == 0.0
         # not following: the stream no longer moves the hand
         actions.state.follow_stream = False
         actions.reset_pose()

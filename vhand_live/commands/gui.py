@@ -94,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
         from vhand_live.gui.daemon_link import DaemonLink
 
         link = DaemonLink(args.pub or DEFAULT_PUB, args.control or DEFAULT_CONTROL)
+        state.status.source = f"daemon {link.pub}: waiting for poses"
     db = GestureDB.open(args.db)
     try:
         actions = GuiActions(state, CameraRig.default(), db=db, link=link)

@@ -27,6 +27,7 @@ log = logging.getLogger(__name__)
 MAX_MESSAGES_PER_POLL = 100
 RATE_SMOOTHING = 0.1  # weight of the newest interval in the rate estimate
 LOG_INTERVAL_S = 5.0
+SILENT_AFTER_S = 2.0  # the status bar says the stream went quiet after this long
 
 
 class DaemonLink:
@@ -61,6 +62,7 @@ class DaemonLink:
         self.last: PoseMessage | None = None
         self.rate_hz = 0.0
         self._last_published: float | None = None
+        self._last_seen = time.monotonic()
         self._last_log = 0.0
 
     def poll(self, actions: GuiActions) -> int:
@@ -82,8 +84,17 @@ class DaemonLink:
             self.received += 1
             self._count_rate(message.published)
             newest = message
+        now = time.monotonic()
         if newest is not None:
+            self._last_seen = now
             self._show(actions, newest)
+        elif now - self._last_seen > SILENT_AFTER_S:
+            status = actions.state.status
+            waited = "no poses yet" if self.received == 0 else "no poses"
+            status.source = f"daemon {self.pub}: {waited} for {now - self._last_seen:.0f} s"
+            status.rate_hz = 0.0
+            self.rate_hz = 0.0
+            self._last_published = None
         return count
 
     def _count_rate(self, published: float) -> None:

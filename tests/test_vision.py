@@ -390,3 +390,57 @@ def test_bad_sources_say_what_was_expected(tmp_path: Path, spec: str) -> None:
 def test_empty_folder_is_refused(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="no images"):
         open_frames(str(tmp_path))
+
+
+# ---------------------------------------------------------------------------------- alignment
+
+
+def test_movable_camera_takes_the_vision_cameras_intrinsics_and_pose() -> None:
+    from vhand_live.render.camera import CameraRig
+    from vhand_live.vision.alignment import aligned_camera
+    from vhand_live.wire import CameraModel
+
+    movable = CameraRig.default()[0]
+    K = np.array([[700.0, 0.0, 410.0], [0.0, 702.0, 290.0], [0.0, 0.0, 1.0]])
+    wfc = transform(np.array([0.9, 0.1, -0.3, 0.2]), np.array([0.1, 0.2, 0.6]))
+    cam = aligned_camera(CameraModel(K=K, size=(800, 600), world_from_camera=wfc), movable)
+    assert cam.size == (800, 600) and cam.id == movable.id
+    np.testing.assert_allclose(cam.world_from_camera, wfc, atol=1e-9)
+    np.testing.assert_allclose(cam.K[:, 2], K[:, 2])
+    assert cam.K[0, 0] == cam.K[1, 1] == pytest.approx(701.0)  # square pixels: the mean
+    points = np.array([[0.0, 0.05, 0.0], [0.03, 0.1, 0.02]])
+    px, _ = cam.project(points)
+    in_camera = (points - wfc[:3, 3]) @ wfc[:3, :3]
+    expected = in_camera[:, :2] / in_camera[:, 2:] * 701.0 + K[:2, 2]
+    np.testing.assert_allclose(px, expected, atol=1e-9)
+    # Without a pose in the observation the movable camera stays where it is.
+    kept = aligned_camera(CameraModel(K=K, size=(800, 600)), movable)
+    np.testing.assert_allclose(kept.world_from_camera, movable.world_from_camera)
+    np.testing.assert_allclose(movable.K, CameraRig.default()[0].K)  # the original is untouched
+
+
+def test_place_observation_puts_the_fitted_hand_where_the_camera_saw_it() -> None:
+    from vhand_live.vision.alignment import place_observation
+    from vhand_live.wire import CameraModel, Observation
+
+    pose = HandPose.from_angles({"index_mcp_flex": 40, "middle_pip_flex": 70, "thumb_ip_flex": 20})
+    wfc = transform(np.array([0.2, 0.1, 0.95, -0.1]), np.array([0.0, 0.07, 0.5]))
+    camera_from_hand = transform(np.array([0.3, -0.8, 0.2, 0.4]), np.array([0.02, -0.01, 0.45]))
+    px = project(K_640, camera_from_hand, root_keypoints(pose))
+    obs = Observation(
+        seq=0,
+        stamp=0.0,
+        hand="right",
+        keypoints_px=px,
+        camera=CameraModel(K=K_640, size=(640, 480), world_from_camera=wfc),
+    )
+    placement = place_observation(pose, obs, wfc)
+    assert placement.reprojection_error_px < 1e-3
+    world_truth = kinematics_for().keypoints(placed_pose(pose, camera_from_hand, wfc))[0]
+    np.testing.assert_allclose(
+        kinematics_for().keypoints(placement.pose)[0], world_truth, atol=1e-5
+    )
+    with pytest.raises(FitError, match="keypoints_px"):
+        place_observation(
+            pose, Observation(seq=0, stamp=0.0, hand="right", keypoints_m=root_keypoints(pose)), wfc
+        )

@@ -74,13 +74,19 @@ def _window_size(text: str) -> tuple[int, int]:
 def run(args: argparse.Namespace) -> int:
     from vhand_live.db import GestureDB
     from vhand_live.errors import ConfigError
-    from vhand_live.gui import GuiActions, GuiApp, GuiState
+    from vhand_live.gui import GuiActions, GuiState
     from vhand_live.gui.state import PANELS
     from vhand_live.model import HandPose
     from vhand_live.render.camera import CameraRig
     from vhand_live.wire import DEFAULT_CONTROL, DEFAULT_PUB
 
     size = _window_size(args.size)
+    try:
+        import imgui_bundle  # noqa: F401  (the optional "gui" extra)
+    except ImportError:
+        raise ConfigError("vhand gui needs imgui-bundle: pip install 'vhand-live[gui]'") from None
+    from vhand_live.gui.app import GuiApp
+
     if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         from vhand_live.errors import RenderError
 

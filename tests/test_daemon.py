@@ -1,0 +1,446 @@
+"""The daemon with real sockets: observation and playback sources, control, faults, takes.
+
+Every socket binds a random loopback port (``tcp://127.0.0.1:*``) and closes with linger 0.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import numpy as np
+import pytest
+import zmq
+
+from vhand_live import wire
+from vhand_live.daemon import ControlClient, Daemon, DaemonConfig
+from vhand_live.daemon.motion import open_close_motion
+from vhand_live.daemon.sources import PlaybackSource
+from vhand_live.db import GestureDB
+from vhand_live.model import HandPose
+
+ANY = "tcp://127.0.0.1:*"
+
+
+def daemon_config(tmp_path: Path, **source: Any) -> DaemonConfig:
+    """A config on random ports, no twin, no smoothing (so angles are exact), a temp database."""
+    cfg = DaemonConfig()
+    return replace(
+        cfg,
+        source=replace(cfg.source, **{"spec": "none", **source}),
+        endpoints=replace(cfg.endpoints, pub=ANY, observe=ANY, control=ANY),
+        twin=replace(cfg.twin, enabled=False),
+        smoothing=replace(cfg.smoothing, enabled=False),
+        database=replace(cfg.database, path=str(tmp_path / "vhand.sqlite")),
+    ).validate()
+
+
+class Running:
+    """A started daemon with its watchdog thread, a subscriber and a control client."""
+
+    def __init__(self, daemon: Daemon, ctx: zmq.Context[zmq.Socket[bytes]]) -> None:
+        self.daemon = daemon
+        self.ctx = ctx
+        self._thread = threading.Thread(target=daemon.run, daemon=True)
+        self._thread.start()
+        self.sub = ctx.socket(zmq.SUB)
+        self.sub.setsockopt(zmq.LINGER, 0)
+        self.sub.setsockopt(zmq.SUBSCRIBE, wire.POSE_TOPIC)
+        self.sub.connect(daemon.endpoints["pub"])
+        self.control = ControlClient(daemon.endpoints["control"], context=ctx, timeout_s=5.0)
+        self.obs: zmq.Socket[bytes] | None = None
+
+    def observer(self) -> zmq.Socket[bytes]:
+        """A PUB socket connected to the daemon's observation SUB (a fake vision system)."""
+        if self.obs is None:
+            self.obs = self.ctx.socket(zmq.PUB)
+            self.obs.setsockopt(zmq.LINGER, 0)
+            self.obs.setsockopt(zmq.SNDHWM, 100_000)
+            self.obs.connect(self.daemon.endpoints["observe"])
+        return self.obs
+
+    def recv_pose(self, timeout_s: float = 5.0) -> wire.PoseMessage:
+        if not self.sub.poll(int(timeout_s * 1000)):
+            raise TimeoutError("no pose message")
+        return wire.decode_pose(self.sub.recv_multipart())
+
+    def wait_pose(
+        self,
+        pred: Callable[[wire.PoseMessage], bool],
+        send: Callable[[], None] | None = None,
+        timeout_s: float = 10.0,
+    ) -> wire.PoseMessage:
+        """The first pose satisfying ``pred``, calling ``send`` between polls (slow joiners)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if send is not None:
+                send()
+            if self.sub.poll(50):
+                msg = wire.decode_pose(self.sub.recv_multipart())
+                if pred(msg):
+                    return msg
+        raise TimeoutError("no matching pose message")
+
+    def stats(self) -> dict[str, Any]:
+        reply = self.control.request("status")
+        assert reply["ok"], reply
+        return reply
+
+    def close(self) -> None:
+        self.daemon.stop_requested.set()
+        self._thread.join(timeout=5)
+        self.control.close()
+        self.sub.close(linger=0)
+        if self.obs is not None:
+            self.obs.close(linger=0)
+        self.daemon.close()
+
+
+@pytest.fixture
+def ctx() -> Iterator[zmq.Context[zmq.Socket[bytes]]]:
+    c: zmq.Context[zmq.Socket[bytes]] = zmq.Context()
+    yield c
+    c.destroy(linger=0)  # closes any socket a failed test left open
+
+
+@contextlib.contextmanager
+def running(cfg: DaemonConfig, ctx: zmq.Context[zmq.Socket[bytes]]) -> Iterator[Running]:
+    r = Running(Daemon(cfg).start(), ctx)
+    try:
+        yield r
+    finally:
+        r.close()
+
+
+def constrained(daemon: Daemon, pose: HandPose) -> HandPose:
+    """What the daemon should publish for ``pose`` (its projection when constraints are on)."""
+    engine = daemon.pipeline.engine if daemon.pipeline is not None else None
+    return pose if engine is None else engine.project(pose).pose
+
+
+def send_angles(sock: zmq.Socket[bytes], angles: dict[str, float], seq: int = 0, **kw: Any) -> None:
+    sock.send_multipart(
+        wire.encode_observation(seq=seq, stamp=time.time(), angles_deg=angles, **kw)
+    )
+
+
+# ---------------------------------------------------------------------------------- observation
+def test_observation_angles_are_published(tmp_path: Path, ctx: zmq.Context) -> None:
+    cfg = daemon_config(tmp_path, spec="observation")
+    angles = {"index_mcp_flex": 40.0, "middle_pip_flex": 55.0, "wrist_flex": 10.0}
+    with running(cfg, ctx) as r:
+        obs = r.observer()
+        msg = r.wait_pose(
+            lambda m: m.pose.angle("index_mcp_flex")[0] > 1, send=lambda: send_angles(obs, angles)
+        )
+        assert msg.source == "observation"
+        expected = constrained(r.daemon, HandPose.from_angles(angles))
+        assert np.allclose(msg.pose.angles_deg, expected.angles_deg, atol=1e-6)
+        for name, change in msg.corrections_deg.items():
+            assert msg.pose.angle(name)[0] - angles.get(name, 0.0) == pytest.approx(change)
+        assert msg.pose.angle("index_mcp_flex")[0] == pytest.approx(40.0)
+        assert msg.keypoints_m is not None and msg.keypoints_m.shape == (21, 3)
+        # partial observations keep the other DOFs: send only one more angle
+        send_angles(obs, {"ring_mcp_flex": 20.0})
+        later = r.wait_pose(lambda m: m.pose.angle("ring_mcp_flex")[0] > 1)
+        assert later.pose.angle("index_mcp_flex")[0] == pytest.approx(40.0)
+        assert later.seq > msg.seq
+        st = r.stats()
+        assert st["source"]["state"] == "connected"
+        assert st["stats"]["published"] >= 2
+        assert st["stats"]["latency_ms"]["n"] >= 2
+
+
+def test_faults_are_dropped_counted_and_never_fatal(tmp_path: Path, ctx: zmq.Context) -> None:
+    cfg = daemon_config(tmp_path, spec="observation")
+    with running(cfg, ctx) as r:
+        obs = r.observer()
+        r.wait_pose(lambda m: True, send=lambda: send_angles(obs, {"index_mcp_flex": 5.0}))
+        base = r.stats()["stats"]["dropped"]
+        good = msgpack.packb(
+            {
+                "schema": "vhand.observation/1",
+                "seq": 1,
+                "stamp": 1.0,
+                "hand": "right",
+                "angles_deg": {"index_mcp_flex": 1.0},
+            }
+        )
+        bad = {
+            "malformed": [b"\xc1\xc1not msgpack", msgpack.packb([1, 2])],
+            "schema": [msgpack.packb({"schema": "other/1", "seq": 1, "stamp": 1.0})],
+            "non_finite": [
+                msgpack.packb(
+                    {
+                        "schema": "vhand.observation/1",
+                        "seq": 1,
+                        "stamp": 1.0,
+                        "angles_deg": {"index_mcp_flex": float("nan")},
+                    }
+                )
+            ],
+            "unknown_dof": [
+                msgpack.packb(
+                    {
+                        "schema": "vhand.observation/1",
+                        "seq": 1,
+                        "stamp": 1.0,
+                        "angles_deg": {"index_knuckle": 3.0},
+                    }
+                )
+            ],
+            "wrong_hand": [
+                msgpack.packb({**msgpack.unpackb(good), "hand": "left"}),
+            ],
+            "oversized": [b"\x00" * (cfg.endpoints.max_message_bytes + 10)],
+        }
+        flood = 200
+        expected: dict[str, int] = {}
+        for kind, payloads in bad.items():
+            for i in range(flood):
+                obs.send_multipart([wire.OBSERVATION_TOPIC, payloads[i % len(payloads)]])
+            expected[kind] = flood
+        # wrong frame count is malformed too
+        obs.send_multipart([wire.OBSERVATION_TOPIC])
+        expected["malformed"] += 1
+        # then a good one must still get through
+        send_angles(obs, {"index_mcp_flex": 33.0})
+        r.wait_pose(lambda m: abs(m.pose.angle("index_mcp_flex")[0] - 33.0) < 1e-6)
+        dropped = r.stats()["stats"]["dropped"]
+        for kind, n in expected.items():
+            assert dropped.get(kind, 0) - base.get(kind, 0) == n, (kind, dropped)
+        assert r.daemon.source is not None and r.daemon.source.state == "connected"
+
+
+def test_stalled_subscriber_does_not_block(tmp_path: Path, ctx: zmq.Context) -> None:
+    cfg = daemon_config(tmp_path)
+    n = 5 * cfg.endpoints.send_hwm  # far more than the stalled subscriber's queue holds
+    poses = HandPose.from_angles(np.linspace(0, 60, n)[:, None] * np.ones(24))
+    with running(cfg, ctx) as r:
+        stalled = ctx.socket(zmq.SUB)
+        stalled.setsockopt(zmq.LINGER, 0)
+        stalled.setsockopt(zmq.RCVHWM, 1)
+        stalled.setsockopt(zmq.RCVBUF, 1024)
+        stalled.setsockopt(zmq.SUBSCRIBE, b"")
+        stalled.connect(r.daemon.endpoints["pub"])
+        r.sub.setsockopt(zmq.RCVHWM, 100_000)
+        # both subscribers joined: wait until a probe pose reaches the live one
+        probe = PlaybackSource("probe", np.zeros(1), HandPose.rest(), loop=True, hold_fps=50)
+        r.daemon.set_source("playback:x/probe", source=probe)
+        r.recv_pose()
+        time.sleep(0.2)
+        r.daemon.set_source("none")
+        while r.sub.poll(100):
+            r.sub.recv_multipart()
+        pipeline = r.daemon.pipeline
+        assert pipeline is not None
+        before = r.daemon.stats.published
+        got = 0
+        for i in range(n):
+            assert pipeline.submit_pose(time.time(), poses[i], "burst")
+            while r.sub.poll(0):
+                r.sub.recv_multipart()
+                got += 1
+        deadline = time.monotonic() + 5
+        while got < n and time.monotonic() < deadline:
+            if r.sub.poll(100):
+                r.sub.recv_multipart()
+                got += 1
+        assert r.daemon.stats.published - before == n
+        assert got == n  # the live subscriber lost nothing while the other one stalled
+        stalled.close(linger=0)
+
+
+def test_stale_when_stream_goes_silent(tmp_path: Path, ctx: zmq.Context) -> None:
+    cfg = daemon_config(tmp_path, spec="observation", stale_after_s=0.3)
+    with running(cfg, ctx) as r:
+        obs = r.observer()
+        r.wait_pose(lambda m: True, send=lambda: send_angles(obs, {"index_mcp_flex": 12.0}))
+        stale = r.wait_pose(lambda m: m.stale)
+        assert stale.pose.angle("index_mcp_flex")[0] == pytest.approx(12.0)
+        st = r.stats()
+        assert st["stale"] is True and st["stats"]["stale_events"] == 1
+        send_angles(obs, {"index_mcp_flex": 13.0})
+        fresh = r.wait_pose(lambda m: not m.stale)
+        assert fresh.pose.angle("index_mcp_flex")[0] == pytest.approx(13.0)
+        assert r.stats()["stale"] is False
+
+
+# ---------------------------------------------------------------------------------- playback
+def test_in_memory_playback_in_order(tmp_path: Path, ctx: zmq.Context) -> None:
+    cfg = daemon_config(tmp_path)
+    motion = open_close_motion(period_s=1.0)
+    times = np.linspace(0, 0.5, 26)
+    poses = HandPose.concatenate(motion(float(t)) for t in times)
+    with running(cfg, ctx) as r:
+        warm = PlaybackSource("warm", np.zeros(1), HandPose.rest(), hold_fps=50)
+        r.daemon.set_source("playback:x/warm", source=warm)
+        r.recv_pose()
+        r.daemon.set_source(
+            "playback:x/clip", source=PlaybackSource("x/clip", times, poses, loop=False)
+        )
+        got = []
+        while len(got) < len(times):
+            m = r.recv_pose()
+            if m.source == "playback:x/clip":
+                got.append(m)
+        flex = [m.pose.angle("index_mcp_flex")[0] for m in got]
+        assert np.allclose(flex, poses.angle("index_mcp_flex"))
+        assert all(b.seq == a.seq + 1 for a, b in itertools.pairwise(got))
+
+
+# ---------------------------------------------------------------------------------- control
+def test_control_commands_round_trip(tmp_path: Path, ctx: zmq.Context) -> None:
+    cfg = daemon_config(tmp_path)
+    with running(cfg, ctx) as r:
+        c = r.control
+        st = c.request("status")
+        assert st["ok"] and st["source"]["name"] == "none"
+        assert set(st["endpoints"]) == {"pub", "observe", "control"}
+        bad = c.request("fly")
+        assert not bad["ok"] and "unknown command" in bad["error"]
+        assert not c.request("snapshot", group="mine", name="x")["ok"]  # nothing published yet
+        assert not c.request("set_source", source="bogus")["ok"]
+        assert not c.request("snapshot")["ok"]  # missing fields -> ok false, not a crash
+        # play a built-in gesture from the database
+        reply = c.request("play", name="asl-letters/B")
+        assert reply["ok"], reply
+        with GestureDB.open(cfg.database.path) as db:
+            b_pose = constrained(r.daemon, db.get_gesture("asl-letters/B").pose)
+        msg = r.wait_pose(lambda m: m.source == "playback:asl-letters/B")
+        assert np.allclose(msg.pose.angles_deg, b_pose.angles_deg, atol=1e-6)
+        snap = c.request("snapshot", group="mine", name="bee")
+        assert snap["ok"], snap
+        assert not c.request("snapshot", group="mine", name="bee")["ok"]  # exists
+        assert c.request("snapshot", group="mine", name="bee", overwrite=True)["ok"]
+        # take: capture the playback of an animation
+        assert c.request("play", name="asl-words/green", loop=False)["ok"]
+        assert c.request("take_start", group="takes", name="green1")["ok"]
+        assert not c.request("take_start", group="takes", name="again")["ok"]
+        deadline = time.monotonic() + 10
+        while r.stats()["take"]["frames"] <= 10:
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        stop = c.request("take_stop")
+        assert stop["ok"], stop
+        assert stop["frames"] > 10 and stop["keyframes"] >= 2
+        assert not c.request("take_stop")["ok"]
+        assert c.request("set_source", source="observation")["ok"]
+        assert r.stats()["source"]["name"] == "observation"
+        assert r.daemon.endpoints["observe"].startswith("tcp://127.0.0.1:")
+        malformed = ctx.socket(zmq.REQ)
+        malformed.setsockopt(zmq.LINGER, 0)
+        malformed.connect(r.daemon.endpoints["control"])
+        malformed.send(b"\xc1 not msgpack")
+        assert malformed.poll(5000)
+        assert msgpack.unpackb(malformed.recv())["ok"] is False
+        malformed.close(linger=0)
+        assert r.stats()["stats"]["dropped"]["control"] == 1
+    db = GestureDB.open(cfg.database.path)
+    assert np.allclose(db.get_gesture("mine/bee").pose.angles_deg, b_pose.angles_deg)
+    take = db.get_animation("takes/green1")
+    assert take.kind == "take" and take.duration_s > 0
+    db.close()
+
+
+def test_take_finalised_on_close(tmp_path: Path, ctx: zmq.Context) -> None:
+    cfg = daemon_config(tmp_path)
+    motion = open_close_motion(period_s=0.5)
+    times = np.linspace(0, 1, 51)
+    poses = HandPose.concatenate(motion(float(t)) for t in times)
+    with running(cfg, ctx) as r:
+        assert r.control.request("take_start", group="takes", name="onclose")["ok"]
+        r.daemon.set_source("playback:x/y", source=PlaybackSource("x/y", times, poses, loop=False))
+        r.wait_pose(lambda m: m.seq >= 40)
+    with GestureDB.open(cfg.database.path) as db:
+        anim = db.get_animation("takes/onclose")
+        assert anim.kind == "take" and len(anim.keyframes) >= 3
+
+
+# ---------------------------------------------------------------------------------- the process
+def _serve(tmp_path: Path, *args: str) -> tuple[subprocess.Popen[str], dict[str, str]]:
+    ports = {}
+    for name in ("pub", "observe", "control"):
+        with contextlib.closing(__import__("socket").socket()) as s:
+            s.bind(("127.0.0.1", 0))
+            ports[name] = f"tcp://127.0.0.1:{s.getsockname()[1]}"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "vhand_live.cli",
+            "serve",
+            "--no-render",
+            "--database",
+            str(tmp_path / "vhand.sqlite"),
+            "--pub",
+            ports["pub"],
+            "--observe",
+            ports["observe"],
+            "--control",
+            ports["control"],
+            *args,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    return proc, ports
+
+
+def _wait_ready(proc: subprocess.Popen[str], control: str, ctx: zmq.Context) -> ControlClient:
+    client = ControlClient(control, context=ctx, timeout_s=1.0)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        with contextlib.suppress(TimeoutError):
+            if client.request("status")["ok"]:
+                return client
+    raise TimeoutError("daemon did not come up")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_serve_exits_cleanly_on_signal_and_saves_take(
+    tmp_path: Path, ctx: zmq.Context, sig: int
+) -> None:
+    proc, ports = _serve(tmp_path, "--source", "playback:asl-words/good-bye")
+    client = _wait_ready(proc, ports["control"], ctx)
+    assert client.request("take_start", group="takes", name="sig")["ok"]
+    time.sleep(0.5)
+    client.close()
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0, err
+    assert "poses on " + ports["pub"] in out
+    with GestureDB.open(tmp_path / "vhand.sqlite") as db:
+        assert db.get_animation("takes/sig").kind == "take"
+
+
+def test_kill_9_during_take_leaves_database_valid(tmp_path: Path, ctx: zmq.Context) -> None:
+    proc, ports = _serve(tmp_path, "--source", "playback:asl-words/green")
+    client = _wait_ready(proc, ports["control"], ctx)
+    deadline = time.monotonic() + 10
+    while not client.request("snapshot", group="mine", name="before")["ok"]:
+        assert time.monotonic() < deadline
+    assert client.request("take_start", group="takes", name="killed")["ok"]
+    time.sleep(0.3)
+    client.close()
+    proc.kill()
+    proc.communicate(timeout=20)
+    with GestureDB.open(tmp_path / "vhand.sqlite") as db:
+        assert db.integrity_check() == "ok"
+        assert db.has_gesture("asl-letters/A") and db.has_gesture("mine/before")
+        assert not db.has_animation("takes/killed")

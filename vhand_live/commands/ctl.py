@@ -1,0 +1,75 @@
+"""``vhand ctl CMD [--field value ...]``: send one control command to a running daemon."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "ctl",
+        help="send a control command to the daemon",
+        description="Send CMD with its fields to the daemon's control endpoint and print the "
+        "reply as JSON. Field values are parsed as JSON when they can be (numbers, true/false, "
+        "lists), as text otherwise; a flag without a value is true. Examples: "
+        "`vhand ctl status`, `vhand ctl snapshot --group mine --name wave`, "
+        "`vhand ctl play --name asl-words/green --loop false`, "
+        "`vhand ctl set_source --source observation`. Options go before CMD.",
+    )
+    p.add_argument("--control", default=None, help="control endpoint (tcp://127.0.0.1:5558)")
+    p.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the reply")
+    p.add_argument(
+        "cmd",
+        help="status, set_source, play, snapshot, take_start, take_stop, "
+        "record_start, record_stop, set_camera, shutdown",
+    )
+    p.add_argument("fields", nargs=argparse.REMAINDER, help="--field value pairs")
+    p.set_defaults(func=run)
+
+
+def parse_fields(tokens: list[str]) -> dict[str, Any]:
+    """``["--group", "g", "--loop", "false", "--force"]`` -> ``{"group": "g", "loop": False,
+    "force": True}``; raises :class:`ConfigError` for a stray value."""
+    from vhand_live.errors import ConfigError
+
+    fields: dict[str, Any] = {}
+    i = 0
+    while i < len(tokens):
+        tok = tokens[i]
+        if not tok.startswith("--") or len(tok) < 3:
+            raise ConfigError(f"expected --field [value], got {tok!r}")
+        key, eq, inline = tok[2:].partition("=")
+        key = key.replace("-", "_")
+        if eq:
+            text: str | None = inline
+        elif i + 1 < len(tokens) and not tokens[i + 1].startswith("--"):
+            text = tokens[i + 1]
+            i += 1
+        else:
+            text = None
+        if text is None:
+            fields[key] = True
+        else:
+            try:
+                fields[key] = json.loads(text)
+            except json.JSONDecodeError:
+                fields[key] = text
+        i += 1
+    return fields
+
+
+def run(args: argparse.Namespace) -> int:
+    from vhand_live.daemon.control import ControlClient
+    from vhand_live.wire import DEFAULT_CONTROL
+
+    fields = parse_fields(args.fields)
+    with ControlClient(args.control or DEFAULT_CONTROL, timeout_s=args.timeout) as client:
+        reply = client.request(args.cmd, **fields)
+    print(json.dumps(reply, indent=2, sort_keys=True))
+    if not reply.get("ok"):
+        print(f"vhand ctl: error: {reply.get('error')}", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,73 @@
+"""``vhand status``: rates, latency percentiles, drops, corrections and device state."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "status",
+        help="print the running daemon's rates, latency, drops and device state",
+        description="Ask the daemon (control endpoint) for its status and print it.",
+    )
+    p.add_argument("--control", default=None, help="control endpoint (tcp://127.0.0.1:5558)")
+    p.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the reply")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=run)
+
+
+def format_status(st: dict[str, Any]) -> str:
+    """The human-readable status report."""
+    stats = st.get("stats", {})
+    rates = stats.get("rates_hz", {})
+    lat = stats.get("latency_ms", {})
+    src = st.get("source", {})
+    lines = [
+        f"source      {src.get('name')}  state {src.get('state')}"
+        + ("  STALE (holding the last pose)" if st.get("stale") else ""),
+    ]
+    device = src.get("device")
+    if device:
+        lines.append(
+            "device      "
+            + ", ".join(f"{k} {v}" for k, v in device.items() if k not in ("driver", "url"))
+        )
+    lines += [
+        f"hand        {st.get('hand')}   constraints {'on' if st.get('constraints') else 'off'}"
+        f"   smoothing {'on' if st.get('smoothing') else 'off'}",
+        f"rates       input {rates.get('input', 0):.1f}/s"
+        f"  published {rates.get('publish', 0):.1f}/s"
+        f"  corrections {rates.get('corrections', 0):.1f}/s  render {rates.get('render', 0):.1f}/s",
+        f"latency     p50 {lat.get('p50')} ms  p90 {lat.get('p90')} ms  p99 {lat.get('p99')} ms"
+        f"  (last {lat.get('n', 0)} poses)",
+        f"totals      received {stats.get('received', 0)}  published {stats.get('published', 0)}"
+        f"  corrected poses {stats.get('corrected_poses', 0)}  stale events "
+        f"{stats.get('stale_events', 0)}",
+        f"drops       {stats.get('dropped_total', 0)}"
+        + "".join(f"  {k} {v}" for k, v in sorted(stats.get("dropped", {}).items())),
+        f"twin        {st.get('twin', {}).get('state')}",
+    ]
+    if st.get("take"):
+        lines.append(f"take        {st['take']['name']}: {st['take']['frames']} frames")
+    if st.get("recording"):
+        lines.append(f"recording   {json.dumps(st['recording'])}")
+    ep = st.get("endpoints", {})
+    lines.append(f"endpoints   pub {ep.get('pub')}  control {ep.get('control')}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from vhand_live.daemon.control import ControlClient
+    from vhand_live.errors import ProtocolError
+    from vhand_live.wire import DEFAULT_CONTROL
+
+    with ControlClient(args.control or DEFAULT_CONTROL, timeout_s=args.timeout) as client:
+        reply = client.request("status")
+    if not reply.get("ok"):
+        raise ProtocolError(f"the daemon refused status: {reply.get('error')}")
+    reply.pop("ok")
+    print(json.dumps(reply, indent=2, sort_keys=True) if args.json else format_status(reply))
+    return 0

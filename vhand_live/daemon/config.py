@@ -1,0 +1,360 @@
+"""Configuration of ``vhand serve``: dataclasses, a TOML loader and CLI overrides, validated once.
+
+The example file ``examples/vhand.toml`` documents every key; the tests load it. Errors are
+:class:`~vhand_live.errors.ConfigError` and name the key, e.g. ``twin.fps: expected a number > 0,
+got 'fast'``.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+from urllib.parse import urlsplit
+
+from vhand_live.errors import ConfigError
+from vhand_live.model.pose import HANDS, Hand
+from vhand_live.wire import DEFAULT_CONTROL, DEFAULT_OBSERVE, DEFAULT_PUB, MAX_MESSAGE_BYTES
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # Python 3.10: the same parser, packaged separately
+    import tomli as tomllib
+
+SourceKind = Literal["observation", "device", "playback", "sim", "none"]
+
+
+@dataclass(frozen=True)
+class SourceSpec:
+    """A parsed ``--source`` value.
+
+    ``observation`` -> the ZeroMQ observation stream; ``DRIVER:URL`` -> a glove driver on a port
+    or URL; ``playback:GROUP/NAME`` -> a database gesture or animation; ``sim:DRIVER`` -> a
+    simulated glove of that driver behind a pseudo-terminal; ``none`` -> no source (control only).
+    """
+
+    kind: SourceKind
+    driver: str = ""
+    target: str = ""
+
+    @property
+    def label(self) -> str:
+        """The ``source`` field of published poses."""
+        if self.kind in ("observation", "none"):
+            return self.kind
+        if self.kind == "device":
+            return f"{self.driver}:{self.target}"
+        if self.kind == "sim":
+            return f"sim:{self.driver}"
+        return f"playback:{self.target}"
+
+
+def parse_source(spec: str, key: str = "source.spec") -> SourceSpec:
+    """Parse a source string (see :class:`SourceSpec`); a :class:`ConfigError` names ``key``."""
+    if not isinstance(spec, str) or not spec.strip():
+        raise ConfigError(
+            f"{key}: expected 'observation', 'DRIVER:URL', 'playback:GROUP/NAME' or "
+            f"'sim:DRIVER', got {spec!r}"
+        )
+    spec = spec.strip()
+    if spec in ("observation", "none"):
+        return SourceSpec(spec)  # type: ignore[arg-type]
+    head, sep, rest = spec.partition(":")
+    if not sep or not head or not rest:
+        raise ConfigError(
+            f"{key}: expected 'observation', 'DRIVER:URL', 'playback:GROUP/NAME' or "
+            f"'sim:DRIVER', got {spec!r}"
+        )
+    if head == "playback":
+        if rest.count("/") != 1 or rest.startswith("/") or rest.endswith("/"):
+            raise ConfigError(f"{key}: playback needs GROUP/NAME, got {rest!r}")
+        return SourceSpec("playback", target=rest)
+    if head == "sim":
+        return SourceSpec("sim", driver=rest)
+    return SourceSpec("device", driver=head, target=rest)
+
+
+@dataclass(frozen=True)
+class SourceConfig:
+    spec: str = "observation"
+    hand: Hand = "right"
+    stale_after_s: float = 0.5
+    reconnect_min_s: float = 0.1
+    reconnect_max_s: float = 5.0
+    playback_loop: bool = True
+    playback_speed: float = 1.0
+    playback_fps: float = 60.0
+    sim_rate_hz: float = 100.0
+    calibration: str = ""
+
+    @property
+    def parsed(self) -> SourceSpec:
+        return parse_source(self.spec)
+
+
+@dataclass(frozen=True)
+class EndpointConfig:
+    pub: str = DEFAULT_PUB
+    observe: str = DEFAULT_OBSERVE
+    control: str = DEFAULT_CONTROL
+    allow_remote: bool = False
+    curve_server_secret_file: str = ""
+    curve_clients_dir: str = ""
+    send_hwm: int = 1000
+    max_message_bytes: int = MAX_MESSAGE_BYTES
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    size: str = "male-p50"
+
+
+@dataclass(frozen=True)
+class ConstraintConfig:
+    enabled: bool = True
+
+
+@dataclass(frozen=True)
+class SmoothingConfig:
+    """One Euro filter (Casiez et al. 2012; glove_protocols.md section 6 gives the defaults)."""
+
+    enabled: bool = True
+    min_cutoff_hz: float = 1.0
+    beta: float = 0.0
+    d_cutoff_hz: float = 1.0
+
+
+@dataclass(frozen=True)
+class TwinConfig:
+    enabled: bool = True
+    headless: bool = False
+    size: tuple[int, int] = (640, 480)
+    fps: float = 30.0
+    cameras: tuple[int, ...] = (0,)
+
+
+@dataclass(frozen=True)
+class RecordingConfig:
+    dir: str = "recordings"
+    cameras: tuple[int, ...] = (0, 3, 5)
+    size: tuple[int, int] = (320, 240)
+    fps: float = 10.0
+    max_frames: int = 0
+
+
+@dataclass(frozen=True)
+class DatabaseConfig:
+    path: str = ""
+
+
+@dataclass(frozen=True)
+class LogConfig:
+    rate_limit_s: float = 5.0
+
+
+@dataclass(frozen=True)
+class DaemonConfig:
+    """Everything ``vhand serve`` needs; each field is a ``[section]`` of the TOML file."""
+
+    source: SourceConfig = field(default_factory=SourceConfig)
+    endpoints: EndpointConfig = field(default_factory=EndpointConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    constraints: ConstraintConfig = field(default_factory=ConstraintConfig)
+    smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
+    twin: TwinConfig = field(default_factory=TwinConfig)
+    recording: RecordingConfig = field(default_factory=RecordingConfig)
+    database: DatabaseConfig = field(default_factory=DatabaseConfig)
+    log: LogConfig = field(default_factory=LogConfig)
+
+    def validate(self) -> DaemonConfig:
+        """Cross-field checks; returns ``self`` or raises :class:`ConfigError`."""
+        self.source.parsed  # noqa: B018 (parsing is the check)
+        if self.source.hand not in HANDS:
+            raise ConfigError(f"source.hand: expected 'right' or 'left', got {self.source.hand!r}")
+        if self.source.reconnect_max_s < self.source.reconnect_min_s:
+            raise ConfigError("source.reconnect_max_s: must be >= source.reconnect_min_s")
+        ep = self.endpoints
+        seen: dict[str, str] = {}
+        for key in ("pub", "observe", "control"):
+            url = getattr(ep, key)
+            check_endpoint(url, f"endpoints.{key}", allow_remote=ep.allow_remote)
+            if url in seen and not url.endswith(":*"):
+                raise ConfigError(f"endpoints.{key}: same endpoint as endpoints.{seen[url]}: {url}")
+            seen[url] = key
+        if bool(ep.curve_server_secret_file) != bool(ep.curve_clients_dir):
+            raise ConfigError(
+                "endpoints.curve_server_secret_file and endpoints.curve_clients_dir go together"
+            )
+        from vhand_live.model.skeleton import HAND_SIZE_PRESETS
+
+        if self.model.size not in HAND_SIZE_PRESETS:
+            raise ConfigError(
+                f"model.size: expected one of {', '.join(sorted(HAND_SIZE_PRESETS))}, "
+                f"got {self.model.size!r}"
+            )
+        for key, cams in (
+            ("twin.cameras", self.twin.cameras),
+            ("recording.cameras", self.recording.cameras),
+        ):
+            if not cams or any(c < 0 or c > 8 for c in cams):
+                raise ConfigError(f"{key}: expected camera ids 0..8, got {list(cams)}")
+        if len(self.twin.cameras) > 5:
+            raise ConfigError(
+                f"twin.cameras: at most 5 display areas, got {len(self.twin.cameras)}"
+            )
+        return self
+
+
+def check_endpoint(url: str, key: str, *, allow_remote: bool) -> None:
+    """Refuse malformed endpoints and, unless ``allow_remote``, any bind beyond loopback."""
+    if not isinstance(url, str):
+        raise ConfigError(f"{key}: expected an endpoint string, got {url!r}")
+    if url.startswith("ipc://") or url.startswith("inproc://"):
+        return
+    parts = urlsplit(url)
+    if parts.scheme != "tcp" or not parts.hostname or ":" not in parts.netloc:
+        raise ConfigError(f"{key}: expected 'tcp://HOST:PORT' (or ipc://, inproc://), got {url!r}")
+    port = parts.netloc.rsplit(":", 1)[1]
+    if port != "*" and not (port.isdigit() and 0 < int(port) < 65536):
+        raise ConfigError(f"{key}: port must be 1..65535 or '*', got {port!r}")
+    host = parts.hostname
+    if host == "localhost":
+        return
+    try:
+        loopback = ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        loopback = False
+    if not loopback and not allow_remote:
+        raise ConfigError(
+            f"{key}: {url} binds beyond loopback; set endpoints.allow_remote = true "
+            "(and CURVE keys) to allow it"
+        )
+
+
+# ------------------------------------------------------------------------------------ loading
+_T = TypeVar("_T")
+# Keys whose zero would make no sense (a rate, a period, a cutoff); the others may be 0.
+_POSITIVE = frozenset(
+    {
+        "source.stale_after_s",
+        "source.reconnect_min_s",
+        "source.reconnect_max_s",
+        "source.playback_speed",
+        "source.playback_fps",
+        "source.sim_rate_hz",
+        "smoothing.min_cutoff_hz",
+        "smoothing.d_cutoff_hz",
+        "twin.fps",
+        "recording.fps",
+        "log.rate_limit_s",
+    }
+)
+
+
+def _coerce(value: Any, default: Any, key: str) -> Any:
+    """``value`` converted to the type of ``default``, or a ConfigError naming ``key``."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ConfigError(f"{key}: expected an integer >= 0, got {value!r}")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+            raise ConfigError(f"{key}: expected a number >= 0, got {value!r}")
+        if key in _POSITIVE and value == 0:
+            raise ConfigError(f"{key}: expected a number > 0, got {value!r}")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+        return value
+    if isinstance(default, tuple):
+        if not isinstance(value, list) or not all(
+            isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in value
+        ):
+            raise ConfigError(f"{key}: expected a list of integers >= 0, got {value!r}")
+        if len(default) == 2 and key.endswith(".size") and (len(value) != 2 or min(value) <= 0):
+            raise ConfigError(f"{key}: expected [width, height] in pixels, got {value!r}")
+        return tuple(value)
+    raise ConfigError(f"{key}: unsupported value {value!r}")
+
+
+def _section(cls: type[_T], data: object, name: str) -> _T:
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{name}: expected a [{name}] table, got {data!r}")
+    defaults = cls()
+    known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+    for key in data:
+        if key not in known:
+            raise ConfigError(
+                f"{name}.{key}: unknown key; expected one of {', '.join(sorted(known))}"
+            )
+    values = {
+        key: _coerce(value, getattr(defaults, key), f"{name}.{key}") for key, value in data.items()
+    }
+    return replace(defaults, **values)  # type: ignore[type-var]
+
+
+def config_from_mapping(data: Mapping[str, Any]) -> DaemonConfig:
+    """A validated :class:`DaemonConfig` from the parsed TOML tables."""
+    sections = {f.name: f for f in fields(DaemonConfig)}
+    for name in data:
+        if name not in sections:
+            raise ConfigError(f"{name}: unknown section; expected one of {', '.join(sections)}")
+    base = DaemonConfig()
+    values = {
+        name: _section(type(getattr(base, name)), table, name) for name, table in data.items()
+    }
+    return replace(base, **values).validate()
+
+
+def load_config(path: str | Path) -> DaemonConfig:
+    """Read and validate a TOML configuration file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file {str(p)!r}: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    try:
+        return config_from_mapping(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: {exc}") from None
+
+
+def with_overrides(
+    cfg: DaemonConfig,
+    *,
+    source: str | None = None,
+    pub: str | None = None,
+    observe: str | None = None,
+    control: str | None = None,
+    headless: bool = False,
+    no_render: bool = False,
+    database: str | None = None,
+) -> DaemonConfig:
+    """``cfg`` with the CLI flags applied (flags win over the file), validated again."""
+    src = cfg.source if source is None else replace(cfg.source, spec=source)
+    ep = cfg.endpoints
+    ep = replace(
+        ep,
+        pub=pub or ep.pub,
+        observe=observe or ep.observe,
+        control=control or ep.control,
+    )
+    twin = cfg.twin
+    if headless:
+        twin = replace(twin, headless=True)
+    if no_render:
+        twin = replace(twin, enabled=False)
+    db = cfg.database if database is None else replace(cfg.database, path=database)
+    return replace(cfg, source=src, endpoints=ep, twin=twin, database=db).validate()

@@ -1,0 +1,155 @@
+"""The control server (REP) and its client (what ``vhand ctl`` and ``vhand status`` use).
+
+Requests and replies are msgpack maps (:mod:`vhand_live.wire`): ``{"cmd": NAME, ...fields}`` ->
+``{"ok": bool, ...}``, with ``error`` text when ``ok`` is false. A REP socket must answer every
+request, so a malformed one gets an ``ok: false`` reply too, and is counted.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import zmq
+
+from vhand_live.daemon.sockets import SocketFactory
+from vhand_live.daemon.status import DaemonStats, RateLimitedLog
+from vhand_live.errors import DeviceTimeout, VHandError
+from vhand_live.wire import (
+    DEFAULT_CONTROL,
+    WireError,
+    decode_reply,
+    decode_request,
+    encode_reply,
+    encode_request,
+)
+
+log = logging.getLogger(__name__)
+
+Handler = Callable[[str, dict[str, Any]], Mapping[str, Any]]
+
+
+class ControlServer:
+    """A REP socket served on its own thread; ``handler(cmd, fields)`` returns the reply fields.
+
+    The handler raises :class:`VHandError` (or ``ValueError``/``KeyError`` for bad fields) to
+    answer ``ok: false``; anything else is a bug, logged with its traceback and answered too.
+    """
+
+    def __init__(
+        self,
+        factory: SocketFactory,
+        handler: Handler,
+        stats: DaemonStats,
+        rlog: RateLimitedLog,
+    ) -> None:
+        self._sock = factory.socket(zmq.REP)
+        self.max_bytes = factory.endpoints.max_message_bytes
+        self._sock.setsockopt(zmq.MAXMSGSIZE, 16 * self.max_bytes)
+        self.endpoint = factory.bind(self._sock, factory.endpoints.control, "endpoints.control")
+        self.handler = handler
+        self.stats = stats
+        self.rlog = rlog
+        self.requests = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="vhand-control", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _run(self) -> None:
+        poller = zmq.Poller()
+        poller.register(self._sock, zmq.POLLIN)
+        try:
+            while not self._stop.is_set():
+                if not poller.poll(50):
+                    continue
+                frames = self._sock.recv_multipart()
+                reply = self._answer(frames)
+                self._sock.send(reply)
+        finally:
+            self._sock.close(linger=0)
+
+    def _answer(self, frames: list[bytes]) -> bytes:
+        self.requests += 1
+        if len(frames) != 1:
+            self.stats.drop("control")
+            return encode_reply(False, f"a control request is one frame, got {len(frames)}")
+        try:
+            cmd, fields = decode_request(frames[0], max_bytes=self.max_bytes)
+        except WireError as exc:
+            self.stats.drop("control")
+            self.rlog.warning("control", f"bad control request: {exc}")
+            return encode_reply(False, str(exc))
+        try:
+            return encode_reply(True, **dict(self.handler(cmd, fields)))
+        except (VHandError, ValueError, KeyError, TypeError) as exc:
+            return encode_reply(False, str(exc) or type(exc).__name__)
+        except Exception as exc:  # a bug must not take the control thread down
+            log.exception("control command %r failed", cmd)
+            return encode_reply(False, f"internal error in {cmd}: {exc}")
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=1.0)
+        else:
+            self._sock.close(linger=0)
+
+
+class ControlClient:
+    """A REQ client of the daemon's control endpoint.
+
+    A REQ socket that timed out cannot send again, so each timeout rebuilds the socket.
+    """
+
+    def __init__(
+        self,
+        endpoint: str = DEFAULT_CONTROL,
+        *,
+        timeout_s: float = 2.0,
+        context: zmq.Context[zmq.Socket[bytes]] | None = None,
+        curve_server_key: bytes | None = None,
+        curve_client_keys: tuple[bytes, bytes] | None = None,
+    ) -> None:
+        self.endpoint = endpoint
+        self.timeout_ms = int(timeout_s * 1000)
+        self._own_context = context is None
+        self._ctx = context or zmq.Context()
+        self._curve = (curve_server_key, curve_client_keys)
+        self._sock = self._connect()
+
+    def _connect(self) -> zmq.Socket[bytes]:
+        sock: zmq.Socket[bytes] = self._ctx.socket(zmq.REQ)
+        sock.setsockopt(zmq.LINGER, 0)
+        server_key, client_keys = self._curve
+        if server_key is not None and client_keys is not None:
+            sock.curve_serverkey = server_key
+            sock.curve_publickey, sock.curve_secretkey = client_keys
+        sock.connect(self.endpoint)
+        return sock
+
+    def request(self, cmd: str, **fields: Any) -> dict[str, Any]:
+        """Send one command; the reply map (``ok`` false replies are returned, not raised)."""
+        self._sock.send(encode_request(cmd, **fields))
+        if not self._sock.poll(self.timeout_ms, zmq.POLLIN):
+            self._sock.close(linger=0)
+            self._sock = self._connect()
+            raise DeviceTimeout(
+                f"no reply from the daemon at {self.endpoint} within {self.timeout_ms} ms "
+                "(is `vhand serve` running there?)"
+            )
+        return decode_reply(self._sock.recv())
+
+    def close(self) -> None:
+        self._sock.close(linger=0)
+        if self._own_context:
+            self._ctx.term()
+
+    def __enter__(self) -> ControlClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,345 @@
+"""The hot path: measurement -> pose -> constraint projection -> smoothing -> publish.
+
+One :class:`Pipeline` per daemon. A source calls ``submit_*`` on its own thread; the whole
+path runs there, under one lock, with no queue: the sample is published before the call
+returns. What the slower consumers need is left in cheap slots: the live twin reads
+:meth:`Pipeline.latest` at its own rate (always the newest pose, never a backlog), and
+capture sinks (takes, recordings) get an append per pose.
+
+Keypoint observations are fitted first (``KeypointFitter``), glove samples arrive already
+calibrated to angles (see :mod:`vhand_live.daemon.sources`).
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vhand_live.daemon.config import DaemonConfig
+from vhand_live.daemon.sockets import PosePublisher
+from vhand_live.daemon.status import DaemonStats, RateLimitedLog
+from vhand_live.errors import VHandError
+from vhand_live.model.kinematics import kinematics_for
+from vhand_live.model.pose import Hand, HandPose
+from vhand_live.wire import KIND_WRONG_HAND, Observation, pose_payload
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+IDENTITY_WXYZ = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+@dataclass(frozen=True)
+class PublishedPose:
+    """What was last published (the twin's and the snapshot's input).
+
+    Attributes
+    ----------
+    pose : the corrected pose, N = 1.
+    keypoints_m : (21, 3) its world keypoints.
+    """
+
+    seq: int
+    stamp: float
+    source: str
+    pose: HandPose
+    keypoints_m: FloatArray
+    corrections_deg: dict[str, float]
+    stale: bool = False
+
+
+CaptureSink = Callable[[PublishedPose], None]
+
+
+def _optional(module: str, name: str) -> Any | None:
+    """``module.name`` when that part of the package is installed, else None (logged once)."""
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as exc:
+        log.warning("%s.%s is not available (%s); that stage is skipped", module, name, exc)
+        return None
+
+
+class Pipeline:
+    """Turns measurements into published, corrected poses (see the module docstring)."""
+
+    def __init__(
+        self,
+        cfg: DaemonConfig,
+        publisher: PosePublisher | None,
+        stats: DaemonStats,
+        rlog: RateLimitedLog,
+    ) -> None:
+        self.cfg = cfg
+        self.hand: Hand = cfg.source.hand
+        self.publisher = publisher
+        self.stats = stats
+        self.rlog = rlog
+        self.kinematics = kinematics_for(cfg.model.size)
+        self._lock = threading.Lock()
+        self._seq = 0
+        self._latest: PublishedPose | None = None
+        self._last_input = time.monotonic()
+        self._held = HandPose.rest(hand=self.hand)
+        self._sinks: dict[str, CaptureSink] = {}
+        self.engine: Any | None = None
+        self.smoother: Any | None = None
+        self._fitter: Any | None = None
+        self._fitter_tried = False
+        if cfg.constraints.enabled:
+            engine_cls = _optional("vhand_live.constraints", "ConstraintEngine")
+            self.engine = engine_cls() if engine_cls is not None else None
+        if cfg.smoothing.enabled:
+            self.smoother = self._make_smoother()
+
+    # ------------------------------------------------------------------ parts
+    def warm_up(self) -> None:
+        """Run a rest pose through every stage once, unpublished, so that JIT compilation and
+        first-call allocations happen at start-up, not on the first live sample."""
+        pose = HandPose.rest(hand=self.hand)
+        if self.engine is not None:
+            pose = self.engine.project(pose).pose
+        if self.smoother is not None:
+            self.smoother(pose, time.time())
+            self.smoother = self._make_smoother()
+        self.kinematics.keypoints_from_arrays(
+            pose.angles_deg, pose.root_position_m, pose.root_quaternion_wxyz, self.hand == "left"
+        )
+
+    def _make_smoother(self) -> Any | None:
+        smoother_cls = _optional("vhand_live.constraints.smoothing", "PoseSmoother")
+        if smoother_cls is None:
+            return None
+        sm = self.cfg.smoothing
+        try:
+            return smoother_cls(
+                min_cutoff_hz=sm.min_cutoff_hz, beta=sm.beta, d_cutoff_hz=sm.d_cutoff_hz
+            )
+        except TypeError:
+            return smoother_cls()
+
+    def _get_fitter(self) -> Any | None:
+        if not self._fitter_tried:
+            self._fitter_tried = True
+            fitter_cls = _optional("vhand_live.constraints.fit", "KeypointFitter")
+            self._fitter = fitter_cls() if fitter_cls is not None else None
+        return self._fitter
+
+    def reset_smoothing(self) -> None:
+        """Forget the filter state (a new source must not be blended with the old one)."""
+        with self._lock:
+            if self.cfg.smoothing.enabled:
+                self.smoother = self._make_smoother()
+
+    # ------------------------------------------------------------------ capture
+    def add_sink(self, name: str, sink: CaptureSink) -> None:
+        """Call ``sink`` with every published pose (on the hot path: it must only append)."""
+        with self._lock:
+            self._sinks[name] = sink
+
+    def remove_sink(self, name: str) -> None:
+        with self._lock:
+            self._sinks.pop(name, None)
+
+    def latest(self) -> PublishedPose | None:
+        """The newest published pose (a plain attribute read; no lock needed)."""
+        return self._latest
+
+    @property
+    def seconds_since_input(self) -> float:
+        return time.monotonic() - self._last_input
+
+    # ------------------------------------------------------------------ inputs
+    def submit_angles(
+        self,
+        stamp: float,
+        angles_deg: FloatArray,
+        source: str,
+        *,
+        mask: BoolArray | None = None,
+        root_position_m: FloatArray | None = None,
+        root_quaternion_wxyz: FloatArray | None = None,
+        received: float | None = None,
+    ) -> bool:
+        """Publish the pose of a (possibly partial) set of angles; False when dropped.
+
+        Parameters
+        ----------
+        stamp : source time of the measurement, seconds since the epoch.
+        angles_deg : (24,) angles in DOF order, degrees.
+        mask : (24,) True where ``angles_deg`` is measured; other DOFs keep their last value.
+        received : ``time.time()`` when the measurement reached us (latency origin); default
+            ``stamp``.
+        """
+        t_in = stamp if received is None else received
+        with self._lock:
+            held = self._held
+            if mask is not None and not mask.all():
+                angles_deg = np.where(mask, angles_deg, held.angles_deg[0])
+            if not np.all(np.isfinite(angles_deg)):
+                self._drop("non_finite", f"angles from {source} contain NaN/inf")
+                return False
+            pos = held.root_position_m[0] if root_position_m is None else root_position_m
+            quat = (
+                held.root_quaternion_wxyz[0]
+                if root_quaternion_wxyz is None
+                else root_quaternion_wxyz
+            )
+            try:
+                pose = HandPose(angles_deg[None, :], pos[None, :], quat[None, :], self.hand)
+            except VHandError as exc:
+                self._drop("field", f"pose from {source} rejected: {exc}")
+                return False
+            return self._process(pose, stamp, t_in, source)
+
+    def submit_pose(
+        self, stamp: float, pose: HandPose, source: str, received: float | None = None
+    ) -> bool:
+        """Publish a full pose (playback); its hand is mirrored to the daemon's if needed."""
+        if pose.hand != self.hand:
+            pose = pose.replace(hand=self.hand)
+        with self._lock:
+            return self._process(pose, stamp, stamp if received is None else received, source)
+
+    def submit_observation(
+        self, obs: Observation, received: float, source: str = "observation"
+    ) -> bool:
+        """Publish the pose of one decoded observation (angles, world or image keypoints)."""
+        if obs.hand != self.hand:
+            self._drop(
+                KIND_WRONG_HAND,
+                f"observation for the {obs.hand} hand; this daemon tracks the {self.hand}",
+            )
+            return False
+        if obs.keypoints_m is not None or obs.keypoints_px is not None:
+            return self._submit_keypoints(obs, received, source)
+        assert obs.angles_deg is not None
+        return self.submit_angles(
+            obs.stamp, obs.angles_deg, source, mask=obs.angles_mask, received=received
+        )
+
+    def _submit_keypoints(self, obs: Observation, received: float, source: str) -> bool:
+        fitter = self._get_fitter()
+        if fitter is None:
+            self._drop("unsupported", "keypoint observations need vhand_live.constraints.fit")
+            return False
+        t0 = time.perf_counter()
+        try:
+            if obs.keypoints_m is not None:
+                fit = fitter.fit(obs.keypoints_m, confidence=obs.confidence, hand=self.hand)
+            else:
+                fit_px = getattr(fitter, "fit_image", None)
+                if fit_px is None:
+                    self._drop("unsupported", "image keypoints need KeypointFitter.fit_image")
+                    return False
+                fit = fit_px(
+                    obs.keypoints_px, obs.camera, confidence=obs.confidence, hand=self.hand
+                )
+        except VHandError as exc:
+            self._drop("fit", f"keypoints could not be fitted: {exc}")
+            return False
+        self.stats.stage("fit", time.perf_counter() - t0)
+        pose: HandPose = fit.pose
+        if obs.angles_deg is not None and obs.angles_mask is not None:
+            angles = np.where(obs.angles_mask, obs.angles_deg, pose.angles_deg[0])
+            pose = pose.replace(angles_deg=angles[None, :])
+        with self._lock:
+            return self._process(pose, obs.stamp, received, source)
+
+    # ------------------------------------------------------------------ the path
+    def _drop(self, kind: str, message: str) -> None:
+        self.stats.drop(kind)
+        self.rlog.warning(kind, message)
+
+    def _process(self, pose: HandPose, stamp: float, t_in: float, source: str) -> bool:
+        """Project, smooth, publish; the caller holds the lock."""
+        stats = self.stats
+        stats.received += 1
+        stats.input_rate.tick()
+        self._last_input = time.monotonic()
+        corrections: dict[str, float] = {}
+        t0 = time.perf_counter()
+        if self.engine is not None:
+            try:
+                res = self.engine.project(pose)
+            except VHandError as exc:
+                self._drop("constraints", f"projection failed: {exc}")
+                return False
+            pose = res.pose
+            corrections = res.changed(0)
+            if corrections:
+                stats.corrected_poses += 1
+                stats.corrected_dofs += len(corrections)
+                stats.correction_rate.tick()
+        t1 = time.perf_counter()
+        if self.smoother is not None:
+            pose = self.smoother(pose, stamp)
+        t2 = time.perf_counter()
+        keypoints = self.kinematics.keypoints_from_arrays(
+            pose.angles_deg, pose.root_position_m, pose.root_quaternion_wxyz, pose.hand == "left"
+        )[0]
+        t3 = time.perf_counter()
+        self._seq += 1
+        self._held = pose
+        published = PublishedPose(self._seq, stamp, source, pose, keypoints, corrections)
+        self._latest = published
+        self._publish(published)
+        t4 = time.perf_counter()
+        stats.stage("constraints", t1 - t0)
+        stats.stage("smoothing", t2 - t1)
+        stats.stage("keypoints", t3 - t2)
+        stats.stage("publish", t4 - t3)
+        stats.latency.add(time.time() - t_in)
+        for sink in self._sinks.values():
+            sink(published)
+        return True
+
+    def _publish(self, p: PublishedPose) -> None:
+        if self.publisher is None:
+            return
+        payload = pose_payload(
+            p.pose.angles_deg[0],
+            p.pose.root_position_m[0],
+            p.pose.root_quaternion_wxyz[0],
+            hand=p.pose.hand,
+            seq=p.seq,
+            stamp=p.stamp,
+            source=p.source,
+            keypoints_m=p.keypoints_m,
+            corrections_deg=p.corrections_deg,
+            stale=p.stale,
+        )
+        if self.publisher.send(payload):
+            self.stats.published += 1
+            self.stats.publish_rate.tick()
+        else:
+            self.stats.publish_dropped += 1
+
+    def mark_stale(self) -> bool:
+        """Republish the held pose once, marked ``stale``; False if none or already stale."""
+        with self._lock:
+            last = self._latest
+            if last is None or last.stale:
+                return False
+            self._seq += 1
+            held = PublishedPose(
+                self._seq, last.stamp, last.source, last.pose, last.keypoints_m, {}, stale=True
+            )
+            self._latest = held
+            self.stats.stale_events += 1
+            self._publish(held)
+            return True
+
+    @property
+    def is_stale(self) -> bool:
+        last = self._latest
+        return last is not None and last.stale

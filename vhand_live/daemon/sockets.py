@@ -1,0 +1,111 @@
+"""ZeroMQ sockets of the daemon: binding (loopback by default, CURVE when remote), the publisher.
+
+One :class:`zmq.Context` per daemon. Every socket is created with ``linger = 0`` so that closing
+never waits for a peer; the publisher's high-water mark bounds the queue of each subscriber,
+and a full queue drops messages for that subscriber only (ZeroMQ PUB semantics), so a stalled
+subscriber can never block the hot path.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import zmq
+
+from vhand_live.daemon.config import EndpointConfig
+from vhand_live.errors import ConfigError
+from vhand_live.wire import POSE_TOPIC
+
+log = logging.getLogger(__name__)
+
+
+class SocketFactory:
+    """Creates and binds the daemon's sockets on one context, applying CURVE when configured.
+
+    With ``curve_server_secret_file`` (a ``zmq.auth`` certificate with a secret key) and
+    ``curve_clients_dir`` (public certificates of the clients allowed in), every bound socket is
+    a CURVE server and an authenticator thread admits only the listed clients.
+    """
+
+    def __init__(self, endpoints: EndpointConfig) -> None:
+        self.endpoints = endpoints
+        self.context = zmq.Context()
+        self._auth: object | None = None
+        self._curve: tuple[bytes, bytes] | None = None
+        if endpoints.curve_server_secret_file:
+            self._setup_curve(endpoints)
+
+    def _setup_curve(self, ep: EndpointConfig) -> None:
+        import zmq.auth
+        from zmq.auth.thread import ThreadAuthenticator
+
+        if not zmq.has("curve"):
+            raise ConfigError(
+                "endpoints.curve_server_secret_file: this libzmq has no CURVE support"
+            )
+        try:
+            public, secret = zmq.auth.load_certificate(ep.curve_server_secret_file)
+        except (OSError, ValueError) as exc:
+            raise ConfigError(f"endpoints.curve_server_secret_file: {exc}") from None
+        if not secret:
+            raise ConfigError(
+                "endpoints.curve_server_secret_file: "
+                f"{ep.curve_server_secret_file} has no secret key"
+            )
+        if not Path(ep.curve_clients_dir).is_dir():
+            raise ConfigError(f"endpoints.curve_clients_dir: not a folder: {ep.curve_clients_dir}")
+        auth = ThreadAuthenticator(self.context)
+        auth.start()
+        auth.configure_curve(domain="*", location=ep.curve_clients_dir)
+        self._auth = auth
+        self._curve = (public, secret)
+
+    def socket(self, kind: int) -> zmq.Socket[bytes]:
+        sock: zmq.Socket[bytes] = self.context.socket(kind)
+        sock.setsockopt(zmq.LINGER, 0)
+        if self._curve is not None:
+            sock.curve_server = True
+            sock.curve_publickey, sock.curve_secretkey = self._curve
+        return sock
+
+    @staticmethod
+    def bind(sock: zmq.Socket[bytes], url: str, key: str) -> str:
+        """Bind ``sock`` to ``url``; returns the endpoint actually bound (``:*`` resolved)."""
+        try:
+            sock.bind(url)
+        except zmq.ZMQError as exc:
+            raise ConfigError(f"{key}: cannot bind {url}: {exc}") from None
+        last = sock.getsockopt(zmq.LAST_ENDPOINT)
+        return last.decode() if isinstance(last, bytes) else str(last)
+
+    def close(self) -> None:
+        if self._auth is not None:
+            self._auth.stop()  # type: ignore[attr-defined]
+            self._auth = None
+        self.context.term()
+
+
+class PosePublisher:
+    """The PUB socket of corrected poses; :meth:`send` never blocks.
+
+    ``send`` is called from whichever thread runs the active source, always under the
+    pipeline's lock, so the socket is used by one thread at a time (ZeroMQ's rule).
+    """
+
+    def __init__(self, factory: SocketFactory) -> None:
+        ep = factory.endpoints
+        self._sock = factory.socket(zmq.PUB)
+        self._sock.setsockopt(zmq.SNDHWM, ep.send_hwm)
+        self.endpoint = factory.bind(self._sock, ep.pub, "endpoints.pub")
+
+    def send(self, payload: bytes) -> bool:
+        """Publish one pose payload; False when the socket refused it (counted by the caller)."""
+        try:
+            self._sock.send_multipart((POSE_TOPIC, payload), flags=zmq.NOBLOCK, copy=True)
+        except zmq.Again:
+            return False
+        return True
+
+    def close(self) -> None:
+        self._sock.close(linger=0)

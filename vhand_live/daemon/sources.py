@@ -1,0 +1,353 @@
+"""Sources of the daemon: where measurements come from. One is active at a time.
+
+- :class:`ObservationSource`: the ``vhand.observation/1`` ZeroMQ stream (a SUB socket bound at
+  ``endpoints.observe``).
+- :class:`DeviceSource`: a glove driver; samples are calibrated to angles on the driver's reader
+  thread and handed straight to the pipeline.
+- :class:`SimulatedSource`: a simulated glove behind a pseudo-terminal, read by the real driver
+  through a :class:`DeviceSource` (what ``vhand demo`` runs).
+- :class:`PlaybackSource`: a sequence of poses (a database gesture or animation) played in real
+  time.
+
+Each source runs its own thread and calls ``Pipeline.submit_*`` there; ``state`` is one of
+``starting``, ``connected``, ``waiting`` (no data yet), ``disconnected``, ``finished``, ``stopped``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import threading
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import zmq
+from numpy.typing import NDArray
+
+from vhand_live.daemon.pipeline import Pipeline
+from vhand_live.daemon.sockets import SocketFactory
+from vhand_live.daemon.status import DaemonStats, RateLimitedLog
+from vhand_live.errors import ConfigError, VHandError
+from vhand_live.model.pose import HandPose
+from vhand_live.wire import KIND_OVERSIZED, OBSERVATION_TOPIC, WireError, decode_observation
+
+log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
+
+
+def _part(module: str) -> Any:
+    """A module of another part of the package, imported when a source of that kind starts."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise ConfigError(f"this source needs {module}, which is not available: {exc}") from None
+
+
+class Source(ABC):
+    """A running producer of measurements for the pipeline."""
+
+    label: str = ""
+
+    def __init__(self) -> None:
+        self.state = "starting"
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    @abstractmethod
+    def start(self, pipeline: Pipeline) -> None:
+        """Begin producing; raises :class:`VHandError` when the source cannot be opened."""
+
+    def stop(self) -> None:
+        """Stop producing and release the source; returns within about 0.1 s."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        self.state = "stopped"
+
+    def describe(self) -> dict[str, Any]:
+        """The ``source`` map of the status reply."""
+        return {"name": self.label, "state": self.state}
+
+
+# ------------------------------------------------------------------------------------ observation
+class ObservationSource(Source):
+    """The ZeroMQ observation stream: bind SUB, decode, hand each message to the pipeline.
+
+    Every message is checked at this boundary (size, msgpack, schema, shapes, NaN, DOF names,
+    hand); a bad one is counted under its kind, logged once per period, and dropped.
+    """
+
+    label = "observation"
+
+    def __init__(self, factory: SocketFactory, stats: DaemonStats, rlog: RateLimitedLog) -> None:
+        super().__init__()
+        self.factory = factory
+        self.stats = stats
+        self.rlog = rlog
+        self.max_bytes = factory.endpoints.max_message_bytes
+        self.endpoint = ""
+        self.received = 0
+        self._sock: zmq.Socket[bytes] | None = None
+
+    def start(self, pipeline: Pipeline) -> None:
+        sock = self.factory.socket(zmq.SUB)
+        # A hard cap far above the checked limit: libzmq refuses giant frames before allocating
+        # them (it drops the connection), while moderately oversized ones reach us to be counted.
+        sock.setsockopt(zmq.MAXMSGSIZE, 16 * self.max_bytes)
+        sock.setsockopt(zmq.RCVHWM, 10_000)
+        sock.setsockopt(zmq.SUBSCRIBE, OBSERVATION_TOPIC)
+        try:
+            self.endpoint = self.factory.bind(
+                sock, self.factory.endpoints.observe, "endpoints.observe"
+            )
+        except ConfigError:
+            sock.close(linger=0)
+            raise
+        self._sock = sock
+        self.state = "waiting"
+        self._thread = threading.Thread(
+            target=self._run, args=(pipeline,), name="vhand-observation", daemon=True
+        )
+        self._thread.start()
+
+    def _run(self, pipeline: Pipeline) -> None:
+        sock = self._sock
+        assert sock is not None
+        poller = zmq.Poller()
+        poller.register(sock, zmq.POLLIN)
+        try:
+            while not self._stop.is_set():
+                if not poller.poll(50):
+                    continue
+                while True:
+                    try:
+                        frames = sock.recv_multipart(flags=zmq.NOBLOCK)
+                    except zmq.Again:
+                        break
+                    self._handle(frames, pipeline)
+        finally:
+            sock.close(linger=0)
+
+    def _handle(self, frames: list[bytes], pipeline: Pipeline) -> None:
+        received = time.time()
+        self.received += 1
+        if len(frames) == 2 and len(frames[1]) > self.max_bytes:
+            # checked before anything touches the payload
+            self.stats.drop(KIND_OVERSIZED)
+            self.rlog.warning(KIND_OVERSIZED, f"observation of {len(frames[1])} bytes dropped")
+            return
+        try:
+            obs = decode_observation(frames, max_bytes=self.max_bytes)
+        except WireError as exc:
+            self.stats.drop(exc.kind)
+            self.rlog.warning(exc.kind, f"observation dropped: {exc}")
+            return
+        if pipeline.submit_observation(obs, received):
+            self.state = "connected"
+
+
+# ------------------------------------------------------------------------------------ gloves
+class DeviceSource(Source):
+    """A glove driver at a URL, calibrated on its reader thread, fed straight to the pipeline.
+
+    The device layer reconnects an unplugged glove with exponential backoff; this source mirrors
+    its state (``connected`` / ``disconnected``) for the status reply, and the daemon's watchdog
+    marks the held pose stale while no samples arrive.
+    """
+
+    def __init__(
+        self,
+        driver: str,
+        url: str,
+        *,
+        stats: DaemonStats,
+        rlog: RateLimitedLog,
+        backoff_initial_s: float = 0.1,
+        backoff_max_s: float = 5.0,
+        calibration_file: str = "",
+        label: str | None = None,
+    ) -> None:
+        super().__init__()
+        self.driver = driver
+        self.url = url
+        self.stats = stats
+        self.rlog = rlog
+        self.label = label or f"{driver}:{url}"
+        self._backoff = (backoff_initial_s, backoff_max_s)
+        self._calibration_file = calibration_file
+        self.device: Any | None = None
+
+    def _calibration(self) -> Any:
+        calibration = _part("vhand_live.devices.calibration")
+        if self._calibration_file:
+            return calibration.load_profile(self._calibration_file)
+        return calibration.Calibration.default_for(self.driver)
+
+    def start(self, pipeline: Pipeline) -> None:
+        calibration = self._calibration()
+        device = _part("vhand_live.devices").open_device(
+            self.driver,
+            self.url,
+            backoff_initial_s=self._backoff[0],
+            backoff_max_s=self._backoff[1],
+        )
+        to_angles: Callable[[FloatArray], tuple[FloatArray, Any]] = calibration.to_angles
+        label = self.label
+        stats, rlog = self.stats, self.rlog
+
+        def on_sample(sample: Any) -> None:
+            # runs on the driver's reader thread: calibration -> pipeline, no hand-off
+            t0 = time.perf_counter()
+            try:
+                angles, mask = to_angles(sample.channels)
+            except VHandError as exc:
+                stats.drop("calibration")
+                rlog.warning("calibration", f"{label}: sample not calibrated: {exc}")
+                return
+            stats.stage("calibration", time.perf_counter() - t0)
+            pipeline.submit_angles(sample.t_s, angles, label, mask=mask)
+
+        def on_state(state: str) -> None:
+            self.state = state
+            log.info("%s: %s", label, state)
+
+        self.device = device
+        device.start(on_sample=on_sample, on_state=on_state)
+        self.state = device.state
+
+    def stop(self) -> None:
+        if self.device is not None:
+            self.device.stop()
+        super().stop()
+
+    def describe(self) -> dict[str, Any]:
+        out = super().describe()
+        if self.device is not None:
+            out["state"] = self.device.state
+            out["device"] = {"driver": self.driver, "url": self.url, **self.device.counters}
+        return out
+
+
+class SimulatedSource(DeviceSource):
+    """A simulated glove (``vhand_live.devices.sim``) behind a pty, read by the real driver.
+
+    Parameters
+    ----------
+    pose_at : callable ``t_s -> HandPose`` giving the pose the simulated hand makes at time
+        ``t_s`` (seconds since the simulation started).
+    """
+
+    def __init__(
+        self,
+        driver: str,
+        pose_at: Callable[[float], HandPose],
+        *,
+        rate_hz: float,
+        stats: DaemonStats,
+        rlog: RateLimitedLog,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(driver, "", stats=stats, rlog=rlog, label=f"sim:{driver}", **kwargs)
+        self.pose_at = pose_at
+        self.rate_hz = rate_hz
+        self.sim: Any | None = None
+
+    def start(self, pipeline: Pipeline) -> None:
+        simulated_glove = _part("vhand_live.devices.sim").SimulatedGlove
+        self.sim = simulated_glove(self.driver, pose_source=self.pose_at, rate_hz=self.rate_hz)
+        self.sim.start()
+        self.url = self.sim.port_path
+        try:
+            super().start(pipeline)
+        except BaseException:
+            self.sim.stop()
+            raise
+
+    def stop(self) -> None:
+        super().stop()
+        if self.sim is not None:
+            self.sim.stop()
+
+    def describe(self) -> dict[str, Any]:
+        out = super().describe()
+        out["simulated"] = True
+        return out
+
+
+# ------------------------------------------------------------------------------------ playback
+class PlaybackSource(Source):
+    """Poses played in real time: frame ``i`` is submitted at ``times_s[i] / speed``.
+
+    Parameters
+    ----------
+    times_s : (N,) increasing frame times, seconds from the start.
+    poses : N poses.
+    loop : start again after the last frame (a single pose is then held at ``hold_fps``).
+    """
+
+    def __init__(
+        self,
+        name: str,
+        times_s: FloatArray,
+        poses: HandPose,
+        *,
+        loop: bool = True,
+        speed: float = 1.0,
+        hold_fps: float = 30.0,
+    ) -> None:
+        super().__init__()
+        times = np.asarray(times_s, dtype=np.float64)
+        if times.ndim != 1 or times.shape[0] != len(poses) or times.shape[0] == 0:
+            raise ConfigError(
+                f"playback {name}: need one time per pose, got {times.shape} times for "
+                f"{len(poses)} poses"
+            )
+        if np.any(np.diff(times) < 0):
+            raise ConfigError(f"playback {name}: frame times must not decrease")
+        if speed <= 0:
+            raise ConfigError(f"playback {name}: speed must be > 0, got {speed}")
+        self.label = f"playback:{name}"
+        self.times_s = times - times[0]
+        self.poses = poses
+        self.loop = loop
+        self.speed = speed
+        self.hold_period_s = 1.0 / hold_fps
+        self.frames_played = 0
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.times_s[-1]) / self.speed
+
+    def start(self, pipeline: Pipeline) -> None:
+        self.state = "connected"
+        self._thread = threading.Thread(
+            target=self._run, args=(pipeline,), name="vhand-playback", daemon=True
+        )
+        self._thread.start()
+
+    def _run(self, pipeline: Pipeline) -> None:
+        n = len(self.poses)
+        # a single pose or a zero-length animation is held: resubmitted at hold_fps
+        period = self.duration_s + self.hold_period_s if n > 1 else self.hold_period_s
+        t_start = time.monotonic()
+        cycle = 0
+        while not self._stop.is_set():
+            for i in range(n):
+                due = t_start + cycle * period + float(self.times_s[i]) / self.speed
+                if self._stop.wait(max(0.0, due - time.monotonic())):
+                    return
+                pipeline.submit_pose(time.time(), self.poses[i], self.label)
+                self.frames_played += 1
+            if not self.loop:
+                self.state = "finished"
+                return
+            cycle += 1
+
+    def describe(self) -> dict[str, Any]:
+        out = super().describe()
+        out.update(frames=len(self.poses), played=self.frames_played, loop=self.loop)
+        return out

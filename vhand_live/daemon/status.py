@@ -1,0 +1,154 @@
+"""Live counters of the daemon: rates, latency percentiles, drops per kind, rate-limited logging.
+
+Everything here is cheap enough for the hot path: a counter increment, a ring-buffer write.
+The control thread reads snapshots; a torn read of a counter is harmless (it is a statistic).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import defaultdict
+from typing import Any
+
+import numpy as np
+
+
+class RateLimitedLog:
+    """Log each kind of recurring problem at most once per ``period_s``, with the count skipped."""
+
+    def __init__(self, logger: logging.Logger, period_s: float = 5.0) -> None:
+        self.logger = logger
+        self.period_s = period_s
+        self._last: dict[str, float] = {}
+        self._skipped: dict[str, int] = defaultdict(int)
+        self._lock = threading.Lock()
+
+    def warning(self, kind: str, message: str) -> bool:
+        """Log ``message`` unless ``kind`` was logged within the period; True when logged."""
+        now = time.monotonic()
+        with self._lock:
+            if now - self._last.get(kind, -float("inf")) < self.period_s:
+                self._skipped[kind] += 1
+                return False
+            self._last[kind] = now
+            skipped = self._skipped.pop(kind, 0)
+        suffix = f" ({skipped} more of this kind since the last report)" if skipped else ""
+        self.logger.warning("%s: %s%s", kind, message, suffix)
+        return True
+
+
+class LatencyWindow:
+    """The last ``size`` latencies in a ring buffer; percentiles on demand (control thread)."""
+
+    def __init__(self, size: int = 4096) -> None:
+        self._buf = np.zeros(size)
+        self._n = 0
+
+    def add(self, seconds: float) -> None:
+        self._buf[self._n % self._buf.shape[0]] = seconds
+        self._n += 1
+
+    def percentiles_ms(self) -> dict[str, float | None]:
+        n = min(self._n, self._buf.shape[0])
+        if n == 0:
+            return {"p50": None, "p90": None, "p99": None, "max": None, "n": 0}
+        window = self._buf[:n] * 1000.0
+        p50, p90, p99 = np.percentile(window, [50, 90, 99])
+        return {
+            "p50": round(float(p50), 4),
+            "p90": round(float(p90), 4),
+            "p99": round(float(p99), 4),
+            "max": round(float(window.max()), 4),
+            "n": int(n),
+        }
+
+
+class RateMeter:
+    """Events per second over the last ``window_s``, counted in quarter-second buckets.
+
+    ``tick`` is O(1) and allocation-free; ``rate`` reads the complete buckets of the window (the
+    bucket being filled is left out so that a rate does not sag at the start of every bucket).
+    """
+
+    BUCKETS_PER_S = 4
+
+    def __init__(self, window_s: float = 2.0) -> None:
+        self._window = max(1, round(window_s * self.BUCKETS_PER_S))
+        self._stamp = [-1] * (self._window + 2)
+        self._count = [0] * (self._window + 2)
+
+    def tick(self, now: float | None = None) -> None:
+        b = int((time.monotonic() if now is None else now) * self.BUCKETS_PER_S)
+        i = b % len(self._stamp)
+        if self._stamp[i] != b:
+            self._stamp[i] = b
+            self._count[i] = 0
+        self._count[i] += 1
+
+    def rate(self, now: float | None = None) -> float:
+        b = int((time.monotonic() if now is None else now) * self.BUCKETS_PER_S)
+        total = 0
+        for stamp, count in zip(self._stamp, self._count, strict=True):
+            if b - self._window <= stamp < b:
+                total += count
+        return round(total * self.BUCKETS_PER_S / self._window, 2)
+
+
+class DaemonStats:
+    """All the daemon's counters; :meth:`snapshot` is the ``status`` reply's ``stats`` map."""
+
+    def __init__(self) -> None:
+        self.started = time.monotonic()
+        self.received = 0
+        self.published = 0
+        self.publish_dropped = 0
+        self.dropped: dict[str, int] = defaultdict(int)
+        self.corrected_poses = 0
+        self.corrected_dofs = 0
+        self.stale_events = 0
+        self.rendered = 0
+        self.recorded_frames = 0
+        self.input_rate = RateMeter()
+        self.publish_rate = RateMeter()
+        self.correction_rate = RateMeter()
+        self.render_rate = RateMeter()
+        self.latency = LatencyWindow()
+        # seconds of hot-path work per stage (sum) and calls, for "CPU per stage"
+        self.stage_s: dict[str, float] = defaultdict(float)
+        self.stage_calls: dict[str, int] = defaultdict(int)
+
+    def drop(self, kind: str) -> None:
+        self.dropped[kind] += 1
+
+    def stage(self, name: str, seconds: float) -> None:
+        self.stage_s[name] += seconds
+        self.stage_calls[name] += 1
+
+    def snapshot(self) -> dict[str, Any]:
+        now = time.monotonic()
+        return {
+            "uptime_s": round(now - self.started, 3),
+            "received": self.received,
+            "published": self.published,
+            "publish_dropped": self.publish_dropped,
+            "dropped": dict(self.dropped),
+            "dropped_total": sum(self.dropped.values()),
+            "corrected_poses": self.corrected_poses,
+            "corrected_dofs": self.corrected_dofs,
+            "stale_events": self.stale_events,
+            "rendered": self.rendered,
+            "recorded_frames": self.recorded_frames,
+            "rates_hz": {
+                "input": self.input_rate.rate(now),
+                "publish": self.publish_rate.rate(now),
+                "corrections": self.correction_rate.rate(now),
+                "render": self.render_rate.rate(now),
+            },
+            "latency_ms": self.latency.percentiles_ms(),
+            "stage_us": {
+                name: round(1e6 * total / max(self.stage_calls[name], 1), 2)
+                for name, total in self.stage_s.items()
+            },
+        }

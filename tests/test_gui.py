@@ -710,3 +710,27 @@ def test_scripted_session_builds_saves_plays_and_records(
     actions.request_record()
     _frames(gui, 1)
     assert len(validate_recording(tmp_path / "take").frames) == 1
+
+
+def test_the_layout_follows_a_resized_window(app: object) -> None:
+    import glfw
+
+    gui = app
+    window = gui.window  # type: ignore[attr-defined]
+    glfw.set_window_size(window, 1024, 700)
+    try:
+        deadline = time.monotonic() + 5.0
+        while gui.size() != (1024, 700) and time.monotonic() < deadline:  # type: ignore[attr-defined]
+            _frames(gui, 1)
+        assert gui.size() == (1024, 700)  # type: ignore[attr-defined]
+        layout = gui.layout()  # type: ignore[attr-defined]
+        image = gui.screenshot()  # type: ignore[attr-defined]
+        assert image.shape == (700, 1024, 3)
+        assert layout.status.y + layout.status.h == 700
+        for rect in layout.displays:
+            assert _non_blank(image[rect.y : rect.y + rect.h, rect.x : rect.x + rect.w])
+    finally:
+        glfw.set_window_size(window, 1280, 800)
+        deadline = time.monotonic() + 5.0
+        while gui.size() != (1280, 800) and time.monotonic() < deadline:  # type: ignore[attr-defined]
+            _frames(gui, 1)

@@ -145,6 +145,19 @@ def test_rgb_png_round_trips(image: np.ndarray) -> None:
     assert np.array_equal(decode(encode_rgb(image)), image)
 
 
+@given(
+    hnp.arrays(np.uint8, st.tuples(st.integers(1, 30), st.integers(1, 30), st.just(4))),
+    st.integers(0, 1),
+    st.integers(1, 2),
+)
+def test_rgb_views_of_rgba_rows_encode_like_packed_copies(
+    rgba: np.ndarray, first: int, step: int
+) -> None:
+    # The renderer hands out RGB as a view of RGBA rows; any such view must encode exactly.
+    view = rgba[::step, :, first : first + 3]
+    assert np.array_equal(decode(encode_rgb(view)), np.ascontiguousarray(view))
+
+
 def test_depth_to_mm_rounds_and_marks_background() -> None:
     depth = np.array([[0.0, np.nan, np.inf, -1.0, 0.4234, 0.0015, 70.0]], np.float32)
     assert depth_to_mm(depth).tolist() == [[0, 0, 0, 0, 423, 2, 0]]

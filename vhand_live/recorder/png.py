@@ -11,6 +11,7 @@ A 16-bit depth frame takes about 1.3 ms this way, against about 6 ms through Pil
 from __future__ import annotations
 
 import struct
+import sys
 import zlib
 from typing import Any
 
@@ -25,6 +26,7 @@ _COLOUR_TYPE_GREY = 0
 # Depth is stored in millimetres; 0 means "no surface" and 65535 mm is the largest distance.
 DEPTH_SCALE_MM_PER_M = 1000.0
 DEPTH_MAX_MM = 65535
+_LITTLE_ENDIAN = sys.byteorder == "little"
 
 
 def _chunk(kind: bytes, data: bytes) -> bytes:
@@ -40,7 +42,60 @@ def encode_rgb(image: NDArray[np.uint8]) -> bytes:
         raise RecordingError(
             f"a colour image must be (H, W, 3|4) uint8, got {image.shape} {image.dtype}"
         )
-    return bytes(fpng.from_ndarray(np.ascontiguousarray(image)))
+    if not image.flags.c_contiguous:
+        image = _packed(image)
+    return bytes(fpng.from_ndarray(image))
+
+
+def _packed(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """A C-contiguous copy of a strided RGB image.
+
+    The renderer's RGB is a view of RGBA rows (pixel stride 4), which numpy copies pixel by
+    pixel (about 2.5 ms a 640x480 frame); seen as its RGBA rows, the kernel below packs it in
+    well under 0.1 ms.
+    """
+    height, width, _ = image.shape
+    out = np.empty((height, width, 3), np.uint8)
+    if image.strides[1:] == (4, 1) and image.strides[0] >= 4 * width and _has_fourth_byte(image):
+        rgba = np.lib.stride_tricks.as_strided(
+            image, shape=(height, width, 4), strides=(image.strides[0], 4, 1), writeable=False
+        )
+        _pack_rgba_pixels(rgba.view(np.uint32)[..., 0], out)
+    else:
+        out[...] = image
+    return out
+
+
+def _has_fourth_byte(image: NDArray[np.uint8]) -> bool:
+    """True when the byte after each pixel's three (the alpha of an RGBA view) is in memory."""
+    try:
+        from numpy.lib.array_utils import byte_bounds
+    except ImportError:  # numpy < 2
+        byte_bounds = getattr(np, "byte_bounds")  # noqa: B009
+    root = image
+    while isinstance(root.base, np.ndarray):
+        root = root.base
+    _, high = byte_bounds(root)
+    start = int(image.__array_interface__["data"][0])
+    height, width, _ = image.shape
+    return bool(start + (height - 1) * image.strides[0] + 4 * width <= high)
+
+
+@numba.njit(cache=True)
+def _pack_rgba_pixels(pixels: NDArray[np.uint32], out: NDArray[np.uint8]) -> None:
+    # One 32-bit load per pixel; the byte order of R, G, B in it is the machine's.
+    little = _LITTLE_ENDIAN
+    for r in range(pixels.shape[0]):
+        for c in range(pixels.shape[1]):
+            p = pixels[r, c]
+            if little:
+                out[r, c, 0] = p & 0xFF
+                out[r, c, 1] = (p >> 8) & 0xFF
+                out[r, c, 2] = (p >> 16) & 0xFF
+            else:
+                out[r, c, 0] = (p >> 24) & 0xFF
+                out[r, c, 1] = (p >> 16) & 0xFF
+                out[r, c, 2] = (p >> 8) & 0xFF
 
 
 def encode_grey(image: NDArray[np.uint8] | NDArray[np.uint16], level: int = 1) -> bytes:

@@ -734,3 +734,20 @@ def test_the_layout_follows_a_resized_window(app: object) -> None:
         deadline = time.monotonic() + 5.0
         while gui.size() != (1280, 800) and time.monotonic() < deadline:  # type: ignore[attr-defined]
             _frames(gui, 1)
+
+
+def test_hand_menu_changes_reach_the_renderer(app: object) -> None:
+    gui = app
+    actions: GuiActions = gui.actions  # type: ignore[attr-defined]
+    layout = gui.layout()  # type: ignore[attr-defined]
+    before = gui.screenshot(layout.displays[0])  # type: ignore[attr-defined]
+    actions.set_hand_size_preset("female-p5")
+    actions.set_hand("left")
+    try:
+        after = gui.screenshot(layout.displays[0])  # type: ignore[attr-defined]
+        assert gui.renderer.hand_size.length_mm == 165.0  # type: ignore[attr-defined]
+        assert _non_blank(after)
+        assert np.mean(np.any(after != before, axis=2)) > 0.01
+    finally:
+        actions.set_hand_size_preset("male-p50")
+        actions.set_hand("right")

@@ -214,3 +214,70 @@ def test_cli_prints_a_line_per_frame_and_a_summary(
 def test_cli_rejects_a_bad_input(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["vision", "/no/such/input"]) == 2
     assert "neither a camera index, a folder" in capsys.readouterr().err
+
+
+@pytest.fixture
+def xvfb() -> Iterator[str]:
+    """A private X server (free display number) for the preview window; DISPLAY meanwhile."""
+    import os
+    import shutil
+    import subprocess
+    import time
+
+    if shutil.which("Xvfb") is None:
+        pytest.fail("Xvfb is required for the window test (apt-get install xvfb)")
+    number = next(
+        n
+        for n in range(190, 290)
+        if not Path(f"/tmp/.X{n}-lock").exists() and not Path(f"/tmp/.X11-unix/X{n}").exists()
+    )
+    proc = subprocess.Popen(
+        ["Xvfb", f":{number}", "-screen", "0", "1600x900x24", "-nolisten", "tcp"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 10.0
+    while not Path(f"/tmp/.X11-unix/X{number}").exists():
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f"Xvfb :{number} did not start")
+        time.sleep(0.05)
+    previous = os.environ.get("DISPLAY")
+    os.environ["DISPLAY"] = f":{number}"
+    try:
+        yield f":{number}"
+    finally:
+        if previous is None:
+            os.environ.pop("DISPLAY", None)
+        else:
+            os.environ["DISPLAY"] = previous
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def test_window_shows_the_side_by_side_view(
+    clip: tuple[Path, Path, list[HandPose], np.ndarray], daemon: DaemonStandIn, xvfb: str
+) -> None:
+    folder, calibration, _, world_from_camera = clip
+    bridge = VisionBridge(
+        BridgeConfig(
+            source=str(folder),
+            observe=daemon.observe,
+            poses=daemon.poses_endpoint,
+            calibration=calibration,
+            world_from_camera=world_from_camera,
+            overlay="wireframe",
+            side_by_side=True,
+            show=True,
+            out_dir=None,
+            wait_s=5.0,
+        )
+    )
+    shown = []
+    for result in bridge.frames():
+        assert bridge.window is not None
+        shown.append((result.overlay_bgr, bridge.window.read()))
+    assert len(shown) == 2
+    for composed, on_screen in shown:
+        assert on_screen.shape == (480, 1280, 3)
+        np.testing.assert_array_equal(on_screen, composed)

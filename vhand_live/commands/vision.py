@@ -117,6 +117,11 @@ def register(sub: Any) -> None:
         help="input with MediaPipe landmarks on the left, the twin on the right",
     )
     out.add_argument(
+        "--show",
+        action="store_true",
+        help="a window with the side-by-side view (needs a display; close it to stop)",
+    )
+    out.add_argument(
         "--local-fit",
         action="store_true",
         help="fit in this process instead of waiting for the daemon's pose",
@@ -178,6 +183,7 @@ def run(args: argparse.Namespace) -> int:
         output=args.output,
         out_dir=args.out,
         side_by_side=args.side_by_side,
+        show=args.show,
         local_fit=args.local_fit,
         wait_s=args.wait,
         fps=args.fps,

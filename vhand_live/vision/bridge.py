@@ -71,6 +71,7 @@ class BridgeConfig:
     output: str = "images"
     out_dir: Path | None = None
     side_by_side: bool = False
+    show: bool = False  # a window with the side-by-side view
     local_fit: bool = False
     wait_s: float = 1.0
     fps: float = 30.0
@@ -136,12 +137,17 @@ class VisionBridge:
         self.publisher = ObservationPublisher(config.observe)
         self.subscriber = (
             PoseSubscriber(config.poses)
-            if config.overlay is not None and not config.local_fit
+            if (config.overlay is not None or config.show) and not config.local_fit
             else None
         )
         self._fitter: Any = None
         self._renderer: Any = None
         self._writer: OverlayWriter | None = None
+        self.window: Any = None
+        if config.show:
+            from vhand_live.vision.window import PreviewWindow
+
+            self.window = PreviewWindow()
         self.seq = 0
         self.detected = 0
         self.frames_seen = 0
@@ -177,6 +183,8 @@ class VisionBridge:
         try:
             for frame in self.source.frames:
                 yield self._process(frame, t_wall0)
+                if self.window is not None and self.window.should_close:
+                    break
         finally:
             self.close()
 
@@ -212,7 +220,7 @@ class VisionBridge:
         camera_from_hand = None
         err = float("nan")
         overlay = None
-        if cfg.overlay is not None:
+        if cfg.overlay is not None or cfg.show:
             t = time.perf_counter()
             answer = self._pose_for(det, stamp) if det is not None else None
             timings["fit"] = time.perf_counter() - t
@@ -231,13 +239,20 @@ class VisionBridge:
                     log.info("frame %d: no placement: %s", frame.index, exc)
             timings["place"] = time.perf_counter() - t
             t = time.perf_counter()
-            overlay = self._compose(image, intr, det, pose, model, camera_from_hand, err)
-            if cfg.mirrored:
-                overlay = overlay[:, ::-1].copy()
+            seen, twin_view, status = self._compose(
+                image, intr, det, pose, model, camera_from_hand, err
+            )
+            if cfg.mirrored:  # back to the view the user knows
+                seen, twin_view = seen[:, ::-1], twin_view[:, ::-1]
+            seen, twin_view = label(seen, "vision"), label(twin_view, status)
+            overlay = side_by_side(seen, twin_view) if cfg.side_by_side else twin_view
+            if self.window is not None:
+                self.window.show(overlay if cfg.side_by_side else side_by_side(seen, twin_view))
             timings["overlay"] = time.perf_counter() - t
-            t = time.perf_counter()
-            self._write(overlay, frame.name)
-            timings["write"] = time.perf_counter() - t
+            if cfg.overlay is not None:
+                t = time.perf_counter()
+                self._write(overlay, frame.name)
+                timings["write"] = time.perf_counter() - t
         return FrameResult(frame, det, seq, pose, camera_from_hand, err, overlay, timings)
 
     def _pose_for(self, det: HandDetection, stamp: float) -> tuple[HandPose, FloatArray] | None:
@@ -281,7 +296,8 @@ class VisionBridge:
         model: FloatArray | None,
         camera_from_hand: FloatArray | None,
         err: float,
-    ) -> UInt8Array:
+    ) -> tuple[UInt8Array, UInt8Array, str]:
+        """The input with MediaPipe's landmarks, the input with the twin over it, a status."""
         cfg = self.config
         seen = image if det is None else draw_skeleton(image, det.keypoints_px, VISION_COLOR_BGR)
         twin_view = image.copy()
@@ -294,11 +310,9 @@ class VisionBridge:
             status = f"twin: reprojection {err:.1f} px"
         else:
             status = "no hand" if det is None else "hand seen, no corrected pose"
-        if cfg.side_by_side:
-            return side_by_side(label(seen, "vision"), label(twin_view, status))
-        if det is not None and cfg.overlay == "wireframe":
+        if det is not None and cfg.overlay == "wireframe" and not cfg.side_by_side:
             twin_view = draw_skeleton(twin_view, det.keypoints_px, VISION_COLOR_BGR, 1)
-        return label(twin_view, status)
+        return seen, twin_view, status
 
     def _render(
         self,
@@ -359,5 +373,7 @@ class VisionBridge:
             self.subscriber.close()
         if self._writer is not None:
             self._writer.close()
-        if self._renderer is not None and hasattr(self._renderer, "close"):
+        if self._renderer is not None:
             self._renderer.close()
+        if self.window is not None:
+            self.window.close()

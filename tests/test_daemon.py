@@ -28,7 +28,7 @@ from vhand_live.daemon import ControlClient, Daemon, DaemonConfig
 from vhand_live.daemon.motion import open_close_motion
 from vhand_live.daemon.sources import PlaybackSource
 from vhand_live.db import GestureDB
-from vhand_live.model import HandPose
+from vhand_live.model import DOF_NAMES, HandPose
 
 ANY = "tcp://127.0.0.1:*"
 
@@ -444,3 +444,114 @@ def test_kill_9_during_take_leaves_database_valid(tmp_path: Path, ctx: zmq.Conte
         assert db.integrity_check() == "ok"
         assert db.has_gesture("asl-letters/A") and db.has_gesture("mine/before")
         assert not db.has_animation("takes/killed")
+
+
+# ---------------------------------------------------------------------------------- gloves
+def test_simulated_glove_through_pty_end_to_end(tmp_path: Path, ctx: zmq.Context) -> None:
+    from vhand_live.devices.calibration import Calibration
+
+    pose = HandPose.from_angles(
+        {
+            "index_mcp_flex": 45.0,
+            "index_pip_flex": 50.0,
+            "middle_mcp_flex": 20.0,
+            "ring_mcp_flex": 60.0,
+            "ring_pip_flex": 70.0,
+            "thumb_mcp_flex": 20.0,
+        }
+    )
+    cfg = daemon_config(tmp_path, spec="sim:lucidgloves", sim_rate_hz=200.0, stale_after_s=0.3)
+    r = Running(Daemon(cfg, sim_motion=lambda t: pose).start(), ctx)
+    try:
+        msg = r.wait_pose(lambda m: m.pose.angle("ring_mcp_flex")[0] > 10)
+        assert msg.source == "sim:lucidgloves"
+        _, mask = Calibration.default_for("lucidgloves").to_angles(
+            np.zeros(len(r.daemon.source.device.channel_names))
+        )  # type: ignore[union-attr]
+        expected = constrained(r.daemon, pose).angles_deg[0]
+        got = msg.pose.angles_deg[0]
+        # the glove measures what its calibration maps; 12-bit ADC steps and the curl model
+        # limit agreement to a few degrees
+        assert np.all(np.abs(got - expected)[mask] < 6.0), (got - expected)[mask]
+        st = r.stats()
+        assert st["source"]["state"] == "connected"
+        assert st["source"]["device"]["samples"] > 0
+        sim = r.daemon.source.sim  # type: ignore[union-attr]
+        # garbage on the line: counted by the driver, the daemon keeps publishing
+        bad_before = st["source"]["device"]["bad_frames"]
+        sim.inject("garbage")
+        seq = r.recv_pose().seq
+        r.wait_pose(lambda m: m.seq > seq + 20)
+        # unplug: disconnected, held pose marked stale; replug: reconnects and streams again
+        sim.inject("unplug")
+        stale = r.wait_pose(lambda m: m.stale)
+        assert np.allclose(stale.pose.angles_deg, msg.pose.angles_deg, atol=6.0)
+        deadline = time.monotonic() + 10
+        while r.stats()["source"]["state"] != "disconnected":
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        assert r.stats()["stale"] is True
+        sim.inject("replug")
+        fresh = r.wait_pose(lambda m: not m.stale, timeout_s=20)
+        assert fresh.seq > stale.seq
+        st = r.stats()
+        assert st["source"]["state"] == "connected" and st["stale"] is False
+        assert st["source"]["device"]["reconnects"] >= 1
+        assert st["source"]["device"]["bad_frames"] + st["source"]["device"]["resyncs"] > bad_before
+    finally:
+        r.close()
+
+
+# ---------------------------------------------------------------------------------- vision
+def test_fake_vision_keypoints_are_fitted_and_constrained(tmp_path: Path, ctx: zmq.Context) -> None:
+    from vhand_live.model import kinematics_for
+
+    truth = HandPose.from_angles(
+        {
+            "index_mcp_flex": 30.0,
+            "index_pip_flex": 40.0,
+            "index_dip_flex": 26.0,
+            "middle_mcp_flex": 35.0,
+            "middle_pip_flex": 45.0,
+            "middle_dip_flex": 30.0,
+            "ring_mcp_flex": 40.0,
+            "ring_pip_flex": 50.0,
+            "ring_dip_flex": 33.0,
+            "pinky_mcp_flex": 45.0,
+            "pinky_pip_flex": 55.0,
+            "pinky_dip_flex": 36.0,
+        },
+        position_m=(0.05, -0.02, 0.4),
+        quaternion_wxyz=(0.9, 0.1, 0.3, 0.0),
+    )
+    keypoints = kinematics_for("male-p50").keypoints(truth)[0]
+    cfg = daemon_config(tmp_path, spec="observation")
+    with running(cfg, ctx) as r:
+        obs = r.observer()
+
+        def send() -> None:
+            obs.send_multipart(
+                wire.encode_observation(seq=1, stamp=time.time(), keypoints_m=keypoints)
+            )
+
+        msg = r.wait_pose(lambda m: m.pose.angle("ring_pip_flex")[0] > 20, send=send)
+        # the fit reproduces the keypoints and the angles that made them (they are feasible)
+        assert msg.keypoints_m is not None
+        err_m = np.linalg.norm(msg.keypoints_m - keypoints, axis=1)
+        assert err_m.max() < 0.01, err_m
+        expected = constrained(r.daemon, truth).angles_deg[0]
+        flex = [
+            i
+            for i, n in enumerate(DOF_NAMES)
+            if n.endswith("_flex") and "wrist" not in n and "thumb" not in n
+        ]
+        assert np.all(np.abs(msg.pose.angles_deg[0][flex] - expected[flex]) < 5.0)
+        assert np.allclose(msg.pose.root_position_m[0], truth.root_position_m[0], atol=0.01)
+        # garbage keypoints (not a hand) are dropped and counted as a failed fit
+        obs.send_multipart(
+            wire.encode_observation(seq=2, stamp=time.time(), keypoints_m=np.zeros((21, 3)))
+        )
+        deadline = time.monotonic() + 10
+        while r.stats()["stats"]["dropped"].get("fit", 0) < 1:
+            assert time.monotonic() < deadline, r.stats()["stats"]["dropped"]
+            time.sleep(0.05)

@@ -27,7 +27,7 @@ from vhand_live.daemon.config import DaemonConfig
 from vhand_live.daemon.sockets import PosePublisher
 from vhand_live.daemon.status import DaemonStats, RateLimitedLog
 from vhand_live.errors import VHandError
-from vhand_live.model.kinematics import kinematics_for
+from vhand_live.model.kinematics import HandKinematics, kinematics_for
 from vhand_live.model.pose import Hand, HandPose
 from vhand_live.wire import KIND_WRONG_HAND, Observation, pose_payload
 
@@ -120,12 +120,7 @@ class Pipeline:
         if smoother_cls is None:
             return None
         sm = self.cfg.smoothing
-        try:
-            return smoother_cls(
-                min_cutoff_hz=sm.min_cutoff_hz, beta=sm.beta, d_cutoff_hz=sm.d_cutoff_hz
-            )
-        except TypeError:
-            return smoother_cls()
+        return smoother_cls(min_cutoff=sm.min_cutoff_hz, beta=sm.beta, d_cutoff=sm.d_cutoff_hz)
 
     def _get_fitter(self) -> Any | None:
         if not self._fitter_tried:
@@ -228,45 +223,88 @@ class Pipeline:
         )
 
     def _submit_keypoints(self, obs: Observation, received: float, source: str) -> bool:
+        """Fit world keypoints; with pixel keypoints and a camera as well, place the hand by PnP.
+
+        Pixel keypoints alone carry no depth to fit angles from: such observations are dropped
+        (kind ``unsupported``) unless they come with world keypoints or angles.
+        """
+        if obs.keypoints_m is None:
+            if obs.angles_deg is not None:
+                return self.submit_angles(
+                    obs.stamp, obs.angles_deg, source, mask=obs.angles_mask, received=received
+                )
+            self._drop("unsupported", "keypoints_px need keypoints_m or angles_deg to fit")
+            return False
         fitter = self._get_fitter()
         if fitter is None:
             self._drop("unsupported", "keypoint observations need vhand_live.constraints.fit")
             return False
         t0 = time.perf_counter()
         try:
-            if obs.keypoints_m is not None:
-                fit = fitter.fit(obs.keypoints_m, confidence=obs.confidence, hand=self.hand)
-            else:
-                fit_px = getattr(fitter, "fit_image", None)
-                if fit_px is None:
-                    self._drop("unsupported", "image keypoints need KeypointFitter.fit_image")
-                    return False
-                fit = fit_px(
-                    obs.keypoints_px, obs.camera, confidence=obs.confidence, hand=self.hand
-                )
+            fit = fitter.fit(obs.keypoints_m, confidence=obs.confidence, hand=self.hand)
         except VHandError as exc:
             self._drop("fit", f"keypoints could not be fitted: {exc}")
             return False
-        self.stats.stage("fit", time.perf_counter() - t0)
         pose: HandPose = fit.pose
         if obs.angles_deg is not None and obs.angles_mask is not None:
             angles = np.where(obs.angles_mask, obs.angles_deg, pose.angles_deg[0])
             pose = pose.replace(angles_deg=angles[None, :])
+        kinematics = kinematics_for(fit.hand_size)
+        if obs.keypoints_px is not None and obs.camera is not None:
+            pose = self._place(pose, obs, kinematics)
+        self.stats.stage("fit", time.perf_counter() - t0)
         with self._lock:
-            return self._process(pose, obs.stamp, received, source)
+            return self._process(
+                pose, obs.stamp, received, source, kinematics=kinematics, corrections=fit.changed()
+            )
+
+    def _place(self, pose: HandPose, obs: Observation, kinematics: HandKinematics) -> HandPose:
+        """The fitted pose placed in the world from its pixel keypoints (OpenCV PnP)."""
+        try:
+            placement = importlib.import_module("vhand_live.vision.placement")
+        except ImportError as exc:
+            self.rlog.warning("placement", f"keypoints_px ignored, no PnP available: {exc}")
+            return pose
+        assert obs.camera is not None
+        local = pose.replace(root_position_m=np.zeros(3), root_quaternion_wxyz=IDENTITY_WXYZ)
+        model_m = kinematics.keypoints(local)[0]
+        try:
+            camera_from_hand, _ = placement.place_hand(
+                model_m, obs.keypoints_px, obs.camera.K, confidence=obs.confidence
+            )
+        except VHandError as exc:
+            self.rlog.warning("placement", f"hand not placed from keypoints_px: {exc}")
+            return pose
+        placed: HandPose = placement.placed_pose(
+            pose, camera_from_hand, obs.camera.world_from_camera
+        )
+        return placed
 
     # ------------------------------------------------------------------ the path
     def _drop(self, kind: str, message: str) -> None:
         self.stats.drop(kind)
         self.rlog.warning(kind, message)
 
-    def _process(self, pose: HandPose, stamp: float, t_in: float, source: str) -> bool:
-        """Project, smooth, publish; the caller holds the lock."""
+    def _process(
+        self,
+        pose: HandPose,
+        stamp: float,
+        t_in: float,
+        source: str,
+        *,
+        kinematics: HandKinematics | None = None,
+        corrections: dict[str, float] | None = None,
+    ) -> bool:
+        """Project, smooth, publish; the caller holds the lock.
+
+        ``kinematics`` gives the keypoints of a fitted pose at the fit's hand size (default the
+        configured one); ``corrections`` are changes a fit already made.
+        """
         stats = self.stats
         stats.received += 1
         stats.input_rate.tick()
         self._last_input = time.monotonic()
-        corrections: dict[str, float] = {}
+        corrections = dict(corrections or {})
         t0 = time.perf_counter()
         if self.engine is not None:
             try:
@@ -275,16 +313,17 @@ class Pipeline:
                 self._drop("constraints", f"projection failed: {exc}")
                 return False
             pose = res.pose
-            corrections = res.changed(0)
-            if corrections:
-                stats.corrected_poses += 1
-                stats.corrected_dofs += len(corrections)
-                stats.correction_rate.tick()
+            for name, change in res.changed(0).items():
+                corrections[name] = corrections.get(name, 0.0) + change
+        if corrections:
+            stats.corrected_poses += 1
+            stats.corrected_dofs += len(corrections)
+            stats.correction_rate.tick()
         t1 = time.perf_counter()
         if self.smoother is not None:
             pose = self.smoother(pose, stamp)
         t2 = time.perf_counter()
-        keypoints = self.kinematics.keypoints_from_arrays(
+        keypoints = (kinematics or self.kinematics).keypoints_from_arrays(
             pose.angles_deg, pose.root_position_m, pose.root_quaternion_wxyz, pose.hand == "left"
         )[0]
         t3 = time.perf_counter()

@@ -31,6 +31,7 @@ STATUS_HEIGHT_PX = 26
 DISPLAY_FRACTION = 0.52  # of the window height below the menu, as in figure 1
 LARGE_DISPLAY_FRACTION = 0.42  # of the window width
 MAX_FPS = 60.0
+IDLE_REFRESH_S = 0.25  # an idle window still redraws this often (status bar, hover effects)
 FRAME_SMOOTHING = 0.05  # weight of the newest frame in the status bar's frame time
 
 # A full-window triangle that copies texel (x, y) of the display areas' texture to pixel (x, y).
@@ -421,7 +422,8 @@ class GuiApp:
         """Frame loop until the window closes (or ``seconds`` pass), at most ``max_fps``.
 
         The cap matters where swaps do not wait for a display (Xvfb, vsync off): the loop would
-        otherwise spin a core the daemon and the renderer need.
+        otherwise spin a core the daemon and the renderer need. When nothing moves by itself
+        the loop waits for input instead, refreshing a few times a second.
         """
         end = None if seconds is None else time.perf_counter() + seconds
         period = 1.0 / max_fps
@@ -431,8 +433,15 @@ class GuiApp:
                 break
             self.frame()
             rest = period - (time.perf_counter() - start)
-            if rest > 0:
+            if self._idle():
+                # Nothing moves by itself: sleep until input arrives (or a slow refresh).
+                glfw.wait_events_timeout(max(rest, IDLE_REFRESH_S))
+            elif rest > 0:
                 time.sleep(rest)
+
+    def _idle(self) -> bool:
+        """True when no frame would change without input: no playback, no daemon stream."""
+        return not self.state.animation.playing and self.actions.link is None
 
     def close(self) -> None:
         """Release GL objects, ImGui and the window."""

@@ -91,7 +91,7 @@ BIND_ANGLES_DEG: Final[dict[str, float]] = {
     "pinky_mcp_abd": 18.0,
 }
 # Sampling step of the skin as a fraction of the hand breadth: about 12k triangles at any size.
-VOXEL_HB: Final = 0.036
+VOXEL_HB: Final = 0.042
 
 
 @dataclass(frozen=True, eq=False)
@@ -273,8 +273,8 @@ def _layout(skeleton: HandSkeleton) -> _Layout:
             radii = (0.72 * r[0], 1.05 * r[1], 1.0 * r[1], 0.85 * r[2])
             depth_ratio = 0.95
         else:
-            radii = (r[0], 0.97 * r[0], 0.96 * r[1], 0.84 * r[2])
-            depth_ratio = 0.88  # phalanges are wider than deep (shape)
+            radii = (1.08 * r[0], 1.06 * r[0], 1.06 * r[1], 0.95 * r[2])
+            depth_ratio = 0.9  # phalanges are wider than deep (shape)
         for s in range(3):
             node = base + s
             start = pos[node]

@@ -467,7 +467,9 @@ class Renderer:
 
         Returns
         -------
-        ``{camera id: RenderOutput}``; the arrays are fresh each call (views into one block).
+        ``{camera id: RenderOutput}``; the arrays are fresh each call: views into one block per
+        output (``rgb`` is a view of an RGBA block; ``np.ascontiguousarray`` it if a library
+        needs packed pixels).
         """
         style = style or RenderStyle()
         wanted = tuple(outputs)
@@ -492,13 +494,17 @@ class Renderer:
         self._set_style(style)
         atlas_size, origins = self._tiles([c.size for c in chosen])
         atlas = self._ensure_atlas_at_least(atlas_size)
-        atlas.color_only.clear(*style.background_rgb, 1.0)
+        used = (0, 0, *atlas_size)
+        atlas.color_only.clear(*style.background_rgb, 1.0, viewport=used)
+        # the fragment shader's depth and label writes cost time: skip them when not wanted
+        target = atlas.color_only
         if "depth" in wanted or "mask" in wanted:
-            atlas.aux_only.clear(0.0, 0.0, 0.0, 0.0)
-        atlas.full.use()
+            atlas.aux_only.clear(0.0, 0.0, 0.0, 0.0, viewport=used)
+            target = atlas.full
+        target.use()
         for cam, (x, y) in zip(chosen, origins, strict=True):
             w, h = cam.size
-            atlas.full.viewport = (x, y, w, h)
+            target.viewport = (x, y, w, h)
             self._draw_mesh(vaos, cam, style, flip_y=True)
         return self._read(atlas, atlas_size, chosen, origins, wanted)
 
@@ -524,8 +530,10 @@ class Renderer:
         viewport = (0, 0, aw, ah)
         rgb = depth = mask = None
         if "rgb" in wanted:
-            rgb = np.empty((ah, aw, 3), dtype=np.uint8)
-            atlas.full.read_into(rgb, viewport=viewport, components=3, attachment=0, alignment=1)
+            # RGBA comes back as a plain copy; asking the driver for RGB converts per pixel
+            rgba = np.empty((ah, aw, 4), dtype=np.uint8)
+            atlas.full.read_into(rgba, viewport=viewport, components=4, attachment=0)
+            rgb = rgba[..., :3]
         if "depth" in wanted:
             depth = np.empty((ah, aw), dtype=np.float32)
             atlas.full.read_into(depth, viewport=viewport, components=1, attachment=1, dtype="f4")

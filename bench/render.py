@@ -1,0 +1,70 @@
+"""Offscreen rendering speed (EGL; llvmpipe on a CPU-only machine).
+
+Prints one JSON object: frames/s for the nine-camera rig at 640x480 with RGB readback, with all
+three outputs (RGB, depth, mask), and for a single 640x480 view; the median and the slowest 1%
+of frames. Targets on a 2-core machine: nine views >= 25 frames/s, one view >= 150 frames/s.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from vhand_live.model import HandPose
+from vhand_live.render import CameraRig, Renderer, RenderStyle
+
+
+def rates(step: Callable[[int], object], frames: int) -> dict[str, float]:
+    step(0)  # warm up: shader compile, buffers, first allocation
+    times = []
+    for i in range(frames):
+        t0 = time.perf_counter()
+        step(i)
+        times.append(time.perf_counter() - t0)
+    fps = 1.0 / np.array(times)
+    return {
+        "median_fps": round(float(np.median(fps)), 1),
+        "p99_fps": round(float(np.percentile(fps, 1)), 1),
+    }
+
+
+def main() -> None:
+    rig = CameraRig.default(size=(640, 480))
+    t0 = time.perf_counter()
+    renderer = Renderer.offscreen(size=(640, 480))
+    mesh = renderer.mesh()
+    build_s = time.perf_counter() - t0
+    rng = np.random.default_rng(0)
+    poses = [HandPose.from_angles(rng.uniform(0, 60, 24)) for _ in range(16)]
+    style = RenderStyle()
+    nine = list(range(9))
+
+    def nine_rgb(i: int) -> object:
+        return renderer.render(poses[i % 16], rig, cameras=nine, style=style)
+
+    def nine_all(i: int) -> object:
+        return renderer.render(
+            poses[i % 16], rig, cameras=nine, style=style, outputs=("rgb", "depth", "mask")
+        )
+
+    def one_rgb(i: int) -> object:
+        return renderer.render(poses[i % 16], rig, cameras=[0], style=style)
+
+    result = {
+        "bench": "render",
+        "renderer": renderer.ctx.info["GL_RENDERER"],
+        "triangles": mesh.num_triangles,
+        "mesh_build_and_context_s": round(build_s, 2),
+        "nine_views_640x480_rgb": {**rates(nine_rgb, 60), "target_min_fps": 25},
+        "nine_views_640x480_rgb_depth_mask": rates(nine_all, 40),
+        "one_view_640x480_rgb": {**rates(one_rgb, 300), "target_min_fps": 150},
+    }
+    renderer.close()
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

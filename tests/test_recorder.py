@@ -425,3 +425,25 @@ def test_live_corrections_are_kept_and_plotted(tmp_path: Path) -> None:
     assert matrix[:, 7].tolist() == [0.0, -5.0, 0.0, -15.0] and np.count_nonzero(matrix) == 2
     picture = plot_recording(loaded, tmp_path / "plot.png")
     assert decode(picture.read_bytes()).shape[2] in (3, 4)
+
+
+def test_live_recorder_drops_bad_frames_and_keeps_recording(tmp_path: Path) -> None:
+    rig = small_rig()
+    rec = LiveRecorder(tmp_path / "r", rig, [0], SIZE, "b", encoder_processes=0)
+    good = synthetic_outputs([0])
+    small = {0: SimpleNamespace(rgb=np.zeros((8, 8, 3), np.uint8), depth_m=None, mask=None)}
+    assert rec.submit(0, HandPose.rest(), good, extra={"stamp": np.float32(1.5)})
+    rec.submit(1, HandPose.rest(), small)  # wrong image size
+    rec.submit(2, HandPose.rest(), good, extra={"note": object()})  # not JSON
+    assert not rec.submit(3, HandPose.rest(), good, extra={"pose": "mine"})  # reserved name
+    assert not rec.submit(4, HandPose.rest(), {})  # no output for camera 0
+    assert rec.submit(5, HandPose.rest(), good, extra={"seq": np.int64(5)})
+    stats = rec.close()
+    assert stats.written == 2 and stats.failed == 4 and rec.error is None
+    loaded = validate_recording(tmp_path / "r")
+    assert loaded.manifest["status"] == "complete"
+    assert [f["index"] for f in loaded.frames] == [0, 5]
+    assert loaded.frames[0]["stamp"] == 1.5 and loaded.frames[1]["seq"] == 5
+    assert not list((tmp_path / "r").glob("b_000001*")) and not list(
+        (tmp_path / "r").glob("b_000002*")
+    )

@@ -9,6 +9,7 @@ rendering, and the bounded queue holds the renderer back when the writers fall b
 from __future__ import annotations
 
 import contextlib
+import logging
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,8 @@ from numpy.typing import ArrayLike
 from vhand_live.errors import RecordingError
 from vhand_live.model.pose import HandPose
 from vhand_live.recorder.writer import RecorderStats, RecordingWriter
+
+log = logging.getLogger(__name__)
 
 ProgressCallback = Callable[[int, int], None]
 """Called as ``progress(frames_done, frames_total)`` after each frame is queued."""
@@ -70,7 +73,8 @@ def record_offline(
     style : the :class:`~vhand_live.render.RenderStyle` of the colour images.
     depth, masks : also write 16-bit depth (mm) and part-label masks per camera.
     fingers : also write a finger-colour image per camera, rendered with ``finger_style``.
-    hand_size : the skeleton of the keypoints; default (and it must equal) the renderer's.
+    hand_size : the skeleton of the keypoints and the mesh; default the renderer's (a different
+        one switches the renderer to it, so images and keypoints always agree).
     progress : ``progress(done, total)`` after each frame.
     workers, encoder_processes, queue_size : writer threads, PNG-encoding processes (0: encode
         in the threads) and frames waiting for a writer (see :class:`RecordingWriter`). On a
@@ -93,10 +97,8 @@ def record_offline(
     if hand_size is None:
         hand_size = drawn
     elif drawn is not None and _size(hand_size) != drawn:
-        raise RecordingError(
-            f"hand_size {hand_size!r} differs from the renderer's {drawn!r}; "
-            "build the renderer with the same hand size"
-        )
+        log.info("recording: the renderer switches to hand size %s", hand_size)
+        renderer.set_hand_size(_size(hand_size))
     cams = [rig.by_id(c) for c in cameras]
     mask_labels = _mask_labels() if masks else None
     writer = RecordingWriter(

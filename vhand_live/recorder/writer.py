@@ -87,6 +87,27 @@ class CameraLike(Protocol):
     def to_dict(self) -> dict[str, Any]: ...
 
 
+class FrameError(RecordingError):
+    """One frame's own data is unusable (a missing or mis-sized image, fields that are not JSON).
+
+    Live recordings drop such a frame and go on; offline recordings stop.
+    """
+
+
+_RESERVED = frozenset(
+    {"index", "time_s", "pose", "text", "images", "keypoints_px", "depth", "masks", "fingers"}
+)
+
+
+def _json_value(value: Any) -> Any:
+    """JSON form of the numpy values callers put in ``extra`` (``json.dumps`` ``default``)."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON")
+
+
 @dataclass
 class RecorderStats:
     """Counters of one recording (read them any time; they only grow)."""
@@ -203,6 +224,7 @@ class RecordingWriter:
         self.sink = sink if sink is not None else FileSink(self.folder)
         self.camera_ids = ids
         self.depth, self.masks, self.fingers = depth, masks, fingers
+        self._live = clock == "live"
         self._kin = kinematics_for(hand_size)
         self._tolerance_m = keypoint_tolerance_m(HandSkeleton.from_size(hand_size))
         self._header: dict[str, Any] = {
@@ -295,6 +317,9 @@ class RecordingWriter:
             raise self._error
         if self._closed:
             raise RecordingError("the recording is closed")
+        clash = sorted(_RESERVED & set(extra or {}))
+        if clash:
+            raise RecordingError(f"extra fields may not replace the frame's own {clash}")
         missing = [c for c in self.camera_ids if c not in outputs]
         if missing:
             raise RecordingError(f"frame {index} has no render output for camera(s) {missing}")
@@ -354,21 +379,19 @@ class RecordingWriter:
                 continue
             try:
                 entry = self._write_frame_or_clean(job)
-            except RecordingError as exc:
-                with self._lock:
-                    self.stats.failed += 1
-                    if self._error is None:
-                        self._error = exc
-                log.error("recording %s stopped: %s", self.folder, exc)
+            except FrameError as exc:
+                if self._live:
+                    # A live stream drops the bad frame and keeps recording (counted, logged).
+                    self.reject(job.index, str(exc))
+                    continue
+                self._stop(exc)
                 continue
-            except Exception as exc:  # a bad frame must not kill the writer silently
-                with self._lock:
-                    self.stats.failed += 1
-                    if self._error is None:
-                        self._error = RecordingError(
-                            f"frame {job.index} could not be written: {exc}"
-                        )
+            except RecordingError as exc:  # the disk or the folder failed: stop
+                self._stop(exc)
+                continue
+            except Exception as exc:  # a bug must not kill the writer thread silently
                 log.exception("recording %s: frame %d failed", self.folder, job.index)
+                self._stop(RecordingError(f"frame {job.index} could not be written: {exc}"))
                 continue
             with self._lock:
                 self._entries[job.index] = entry
@@ -376,6 +399,13 @@ class RecordingWriter:
                 self.stats.bytes_written = self.sink.bytes_written + self._image_bytes
             if time.monotonic() - self._last_flush >= self._next_flush_after_s:
                 self._flush(final=False)
+
+    def _stop(self, exc: RecordingError) -> None:
+        with self._lock:
+            self.stats.failed += 1
+            if self._error is None:
+                self._error = exc
+        log.error("recording %s stopped: %s", self.folder, exc)
 
     def _write_frame_or_clean(self, job: _Job) -> str:
         """Write a frame; if any of its files fails, remove the ones already written."""
@@ -421,11 +451,11 @@ class RecordingWriter:
                 wanted.append(("fingers", "rgb", "fingers", (job.fingers or {}).get(cam_id)))
             for field_name, kind, suffix, array in wanted:
                 if array is None:
-                    raise RecordingError(
+                    raise FrameError(
                         f"frame {job.index}: camera {cam_id} has no {field_name} image"
                     )
                 if tuple(array.shape[:2]) != (size[1], size[0]):
-                    raise RecordingError(
+                    raise FrameError(
                         f"frame {job.index}: camera {cam_id} {field_name} image is "
                         f"{array.shape[1]}x{array.shape[0]}, the camera is {size[0]}x{size[1]}"
                     )
@@ -465,7 +495,10 @@ class RecordingWriter:
             **job.extra,
             "cameras": views,
         }
-        text = json.dumps(frame_text, separators=(",", ":")).encode()
+        try:
+            text = json.dumps(frame_text, separators=(",", ":"), default=_json_value).encode()
+        except (TypeError, ValueError) as exc:
+            raise FrameError(f"frame {job.index}: extra fields are not JSON: {exc}") from None
         written.append(text_name)
         self.sink.write(text_name, text)
         if isinstance(self._encoder, ProcessEncoder):
@@ -483,7 +516,7 @@ class RecordingWriter:
             {field: names_ for field, names_ in files.items() if names_ and field != "images"}
         )
         entry.update(job.extra)
-        return json.dumps(entry, separators=(",", ":"))
+        return json.dumps(entry, separators=(",", ":"), default=_json_value)
 
     # ------------------------------------------------------------------ manifest
     def _header_with_frames(self, entries: list[str]) -> str:

@@ -245,3 +245,14 @@ def test_bad_requests_are_rejected(renderer, rig):
         RenderStyle(background_rgb=(2.0, 0.0, 0.0))
     with pytest.raises(ConfigError, match="HandPose"):
         renderer.render({"angles": []}, rig)  # type: ignore[arg-type]
+
+
+def test_cameras_of_different_sizes_render_in_one_call(renderer):
+    rig = CameraRig.default(size=(320, 240))
+    small = rig[4].resized((160, 120))
+    wide = rig[0].resized((400, 200))
+    out = renderer.render(HandPose.from_angles(FIST), [wide, small], outputs=("rgb", "mask"))
+    assert out[0].rgb.shape == (200, 400, 3) and out[4].mask.shape == (120, 160)
+    alone = renderer.render(HandPose.from_angles(FIST), [small], outputs=("mask",))[4].mask
+    np.testing.assert_array_equal(out[4].mask, alone)
+    assert (out[0].mask > 0).mean() > 0.03

@@ -581,6 +581,8 @@ class Renderer:
         fbo.clear(*style.background_rgb, 1.0, viewport=gl_rect)
         self._draw_mesh(vaos, camera.resized((w, h)), style, flip_y=False)
         fbo.scissor = None  # type: ignore[assignment]
+        # leave the state 2-D overlays (a GUI drawn on top) expect
+        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
 
     def draw_views(
         self,

@@ -147,7 +147,7 @@ class VisionBridge:
         if config.show:
             from vhand_live.vision.window import PreviewWindow
 
-            self.window = PreviewWindow()
+            self.window = PreviewWindow(title=f"vhand vision: {config.source}")
         self.seq = 0
         self.detected = 0
         self.frames_seen = 0

@@ -68,6 +68,7 @@ def main() -> None:
                 actions.copy_gesture("bench", "open", 0.0)
                 actions.copy_gesture("bench", "curl", 1.0)
                 per_panel: dict[str, list[float]] = {}
+                cpu: list[float] = []
                 for _ in range(WARMUP_FRAMES):
                     app.frame()
                 for panel in PANELS:
@@ -76,10 +77,11 @@ def main() -> None:
                     for _ in range(FRAMES_PER_PANEL):
                         if not actions.state.animation.playing:
                             actions.play(speed=1.0)
-                        start = time.perf_counter()
+                        start, cpu_start = time.perf_counter(), time.process_time()
                         app.frame()
                         app.ctx.finish()
                         times.append((time.perf_counter() - start) * 1000.0)
+                        cpu.append((time.process_time() - cpu_start) * 1000.0)
                 actions.stop()
                 idle = []
                 for _ in range(FRAMES_PER_PANEL):
@@ -104,6 +106,14 @@ def main() -> None:
                     "target_max": TARGET_MS,
                     "frames": int(every.size),
                 },
+                "frame_cpu_ms": {
+                    "median": round(float(np.median(cpu)), 2),
+                    "p99": round(float(np.percentile(cpu, 99)), 2),
+                    "note": "CPU time of this process's threads (llvmpipe's included) per "
+                    "frame: less sensitive to other load than wall time; the X server's share "
+                    "of the swap is not in it",
+                },
+                "load_average_1min": round(os.getloadavg()[0], 2),
                 "idle_frame_ms": {
                     "median": round(float(np.median(idle)), 2),
                     "p99": round(float(np.percentile(idle, 99)), 2),

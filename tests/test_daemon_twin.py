@@ -2,14 +2,23 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import socket
+import subprocess
+import sys
 import time
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 
+import pytest
 import zmq
 
 from tests.test_daemon import ctx, daemon_config, running
+from vhand_live import wire
+from vhand_live.db import GestureDB
 from vhand_live.recorder import validate_recording
 
 __all__ = ["ctx"]
@@ -64,3 +73,100 @@ def test_recording_finalised_on_close(tmp_path: Path, ctx: zmq.Context) -> None:
             time.sleep(0.05)
     manifest = json.loads((tmp_path / "rec" / "open" / "manifest.json").read_text())
     assert manifest["frames"] and manifest.get("status", "complete") == "complete"
+
+
+@pytest.fixture
+def xvfb_display() -> Iterator[str]:
+    """A private Xvfb server; its display name (e.g. ``:93``)."""
+    for number in range(90, 140):
+        if (
+            not Path(f"/tmp/.X11-unix/X{number}").exists()
+            and not Path(f"/tmp/.X{number}-lock").exists()
+        ):
+            break
+    proc = subprocess.Popen(
+        ["Xvfb", f":{number}", "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 20
+    while not Path(f"/tmp/.X11-unix/X{number}").exists():
+        assert proc.poll() is None and time.monotonic() < deadline, "Xvfb did not start"
+        time.sleep(0.05)
+    try:
+        yield f":{number}"
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def test_twin_opens_a_window_when_a_display_exists(
+    tmp_path: Path, ctx: zmq.Context, xvfb_display: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("DISPLAY", xvfb_display)
+    cfg = daemon_config(tmp_path, spec="playback:asl-letters/B")
+    cfg = replace(
+        cfg, twin=replace(cfg.twin, enabled=True, size=(160, 120), cameras=(0, 1, 2, 5, 6))
+    )
+    with running(cfg, ctx) as r:
+        deadline = time.monotonic() + 60
+        while r.stats()["twin"].get("frames", 0) < 2:
+            assert time.monotonic() < deadline, r.stats()["twin"]
+            time.sleep(0.1)
+        twin = r.stats()["twin"]
+        assert twin["state"] == "window" and twin["window"] is True
+        assert twin["cameras"] == [0, 1, 2, 5, 6]
+
+
+def test_demo_runs_headless_writes_recording_and_take(tmp_path: Path, ctx: zmq.Context) -> None:
+    ports = free_endpoints()
+    env = dict(os.environ, VHAND_DB=str(tmp_path / "demo.sqlite"), PYTHONUNBUFFERED="1")
+    env.pop("DISPLAY", None)
+    sub = ctx.socket(zmq.SUB)
+    sub.setsockopt(zmq.LINGER, 0)
+    sub.setsockopt(zmq.SUBSCRIBE, b"pose")
+    sub.connect(ports["pub"])
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "vhand_live.cli",
+            "demo",
+            "--seconds",
+            "15",
+            *(a for name, ep in ports.items() for a in (f"--{name}", ep)),
+        ],
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    sources = set()
+    deadline = time.monotonic() + 60
+    while proc.poll() is None and time.monotonic() < deadline and len(sources) < 1:
+        if sub.poll(100):
+            msg = wire.decode_pose(sub.recv_multipart())
+            sources.add(msg.source)
+    sub.close(linger=0)
+    out, err = proc.communicate(timeout=90)
+    assert proc.returncode == 0, err
+    assert sources == {"sim:lucidgloves"}
+    assert "twin:            offscreen" in out and "stopped cleanly" in out
+    folder = tmp_path / "vhand-demo" / "recording"
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert [c["id"] for c in manifest["cameras"]] == [0, 3, 5]
+    assert len(manifest["frames"]) >= 1
+    validate_recording(folder)
+    with GestureDB.open(tmp_path / "demo.sqlite") as db:
+        takes = [a for a in db.list_animations("demo") if a.kind == "take"]
+        assert len(takes) == 1 and len(takes[0].keyframes) >= 2
+
+
+def free_endpoints() -> dict[str, str]:
+    out = {}
+    for name in ("pub", "observe", "control"):
+        with contextlib.closing(socket.socket()) as s:
+            s.bind(("127.0.0.1", 0))
+            out[name] = f"tcp://127.0.0.1:{s.getsockname()[1]}"
+    return out

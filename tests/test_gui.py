@@ -21,11 +21,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zmq
+from hypothesis import given
+from hypothesis import strategies as st
 
 from vhand_live.db import GestureDB
 from vhand_live.errors import ConfigError, DatabaseError, PoseError, ProtocolError
 from vhand_live.gui.actions import GuiActions
-from vhand_live.gui.app import Layout
+from vhand_live.gui.app import MENU_HEIGHT_PX, Layout
+from vhand_live.gui.controls import control_for
 from vhand_live.gui.state import PANELS, GuiState
 from vhand_live.model.dofs import DOF_INDEX, FINGERS
 from vhand_live.model.pose import HandPose
@@ -117,6 +120,30 @@ def test_layout_has_one_large_and_four_small_displays_above_the_panels() -> None
             overlap_y = min(a.y + a.h, b.y + b.h) - max(a.y, b.y)
             assert overlap_x <= 0 or overlap_y <= 0
     assert layout.panels.y + layout.panels.h == layout.status.y
+
+
+@given(st.integers(640, 4096), st.integers(480, 4096))
+def test_layout_fills_any_window_without_overlap(width: int, height: int) -> None:
+    layout = Layout.for_window(width, height)
+    rects = (*layout.displays, layout.panels, layout.status)
+    for i, a in enumerate(rects):
+        assert a.w > 0 and a.h > 0
+        assert a.x >= 0 and a.x + a.w <= width and a.y >= 0 and a.y + a.h <= height
+        for b in rects[i + 1 :]:
+            overlap_x = min(a.x + a.w, b.x + b.w) - max(a.x, b.x)
+            overlap_y = min(a.y + a.h, b.y + b.h) - max(a.y, b.y)
+            assert overlap_x <= 0 or overlap_y <= 0
+    covered = sum(r.w * r.h for r in rects)
+    assert covered >= 0.97 * width * (height - MENU_HEIGHT_PX)  # rounding leaves slivers only
+
+
+@given(st.sampled_from(sorted(DOF_INDEX)), st.floats(-1e6, 1e6))
+def test_set_joint_keeps_any_value_within_its_controls_range(dof: str, value: float) -> None:
+    actions = _actions()
+    control = control_for(dof)
+    kept = actions.set_joint(dof, value)
+    assert control.min_deg <= kept <= control.max_deg
+    assert kept == pytest.approx(min(max(value, control.min_deg), control.max_deg))
 
 
 def test_set_joint_keeps_the_value_within_the_controls_range() -> None:
@@ -321,6 +348,19 @@ def test_mouse_drag_on_the_movable_camera_orbits_it(app: object) -> None:
     platform._on_button(None, 0, 0, 0)  # glfw.RELEASE
     _frames(gui, 1)
     assert not np.allclose(actions.rig[0].position_m, start)
+    assert actions.state.viewing.selected_display == 0
+    # a click on a small display area selects it for the Viewing panel
+    small = layout.displays[4]
+    platform._on_cursor(None, small.x + small.w / 2, small.y + small.h / 2)
+    _frames(gui, 1)
+    platform._on_button(None, 0, 1, 0)
+    _frames(gui, 1)
+    platform._on_button(None, 0, 0, 0)
+    _frames(gui, 1)
+    assert actions.state.viewing.selected_display == 4
+    actions.select_display(0)
+    platform._on_cursor(None, x, y)
+    _frames(gui, 1)
     fov = actions.rig[0].fov_y_deg
     platform._on_scroll(None, 0.0, 1.0)
     _frames(gui, 1)

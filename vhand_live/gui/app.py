@@ -372,7 +372,8 @@ class GuiApp:
                 )
 
     def _mouse_on_displays(self, layout: Layout) -> None:
-        """Orbit (left drag) and zoom (wheel) the movable camera on a display showing it."""
+        """A click selects a display area (for the Viewing panel); on one showing the movable
+        camera, a left drag orbits it and the wheel zooms it."""
         io = imgui.get_io()
         wheel, self.platform.scroll_y = self.platform.scroll_y, 0.0
         if io.want_capture_mouse:
@@ -383,6 +384,10 @@ class GuiApp:
             rect.contains(mx, my) and display.camera == 0
             for display, rect in zip(self.state.viewing.displays, layout.displays, strict=True)
         )
+        if imgui.is_mouse_clicked(imgui.MouseButton_.left):
+            for i, rect in enumerate(layout.displays):
+                if rect.contains(mx, my):
+                    self.actions.select_display(i)
         if wheel and over_movable:
             self.actions.attempt(self.actions.zoom_movable, wheel)
         if imgui.is_mouse_down(imgui.MouseButton_.left):

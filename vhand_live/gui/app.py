@@ -195,7 +195,7 @@ class GuiApp:
         return self.frame_ms
 
     def _progress_frame(self, done: int, total: int) -> None:
-        """While recording (the clock is stopped), show the progress over the last frame."""
+        """While recording (the clock is stopped), show the progress over the display areas."""
         glfw.poll_events()
         self.platform.new_frame(time.perf_counter())
         imgui.new_frame()
@@ -207,6 +207,9 @@ class GuiApp:
         imgui.end()
         imgui.render()
         self.ctx.screen.use()
+        self.ctx.clear(0.1, 0.1, 0.1)
+        if self._displays is not None:
+            self._present_displays(self.layout(), self._displays.size)
         self.imgui_renderer.render(imgui.get_draw_data())
         glfw.swap_buffers(self.window)
 

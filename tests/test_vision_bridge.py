@@ -281,3 +281,23 @@ def test_window_shows_the_side_by_side_view(
     for composed, on_screen in shown:
         assert on_screen.shape == (480, 1280, 3)
         np.testing.assert_array_equal(on_screen, composed)
+
+
+def test_cli_sends_the_camera_pose_from_a_file(
+    clip: tuple[Path, Path, list[HandPose], np.ndarray],
+    daemon: DaemonStandIn,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    folder, _, _, world_from_camera = clip
+    pose_file = tmp_path / "camera.json"
+    pose_file.write_text(json.dumps({"world_from_camera": world_from_camera.tolist()}))
+    args = ["vision", str(folder), "--observe", daemon.observe, "--frames", "1", "--fov", "42"]
+    assert main([*args, "--camera-pose", str(pose_file), "--fov-axis", "vertical"]) == 0
+    (obs,) = daemon.observations
+    assert obs.camera is not None and obs.camera.world_from_camera is not None
+    np.testing.assert_allclose(obs.camera.world_from_camera, world_from_camera)
+    np.testing.assert_allclose(obs.camera.K[1, 1], 240.0 / np.tan(np.radians(21.0)))
+    pose_file.write_text("[[1, 0], [0, 1]]")
+    assert main([*args, "--camera-pose", str(pose_file)]) == 2
+    assert "4x4 world_from_camera" in capsys.readouterr().err

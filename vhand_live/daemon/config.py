@@ -119,11 +119,13 @@ class ConstraintConfig:
 
 @dataclass(frozen=True)
 class SmoothingConfig:
-    """One Euro filter (Casiez et al. 2012; glove_protocols.md section 6 gives the defaults)."""
+    """One Euro filter (Casiez et al. 2012, glove_protocols.md section 6): ``min_cutoff_hz`` is
+    the paper's default; ``beta`` (per deg/s) is the smoother's own default, which lets fast
+    finger motion through with little lag where beta 0 would be a plain 1 Hz low-pass."""
 
     enabled: bool = True
     min_cutoff_hz: float = 1.0
-    beta: float = 0.0
+    beta: float = 0.02
     d_cutoff_hz: float = 1.0
 
 

@@ -12,6 +12,7 @@ the control thread answers requests; the twin thread renders; the caller's threa
 
 from __future__ import annotations
 
+import gc
 import logging
 import threading
 import time
@@ -132,6 +133,10 @@ class Daemon:
             self.set_source(self.cfg.source.spec)
             if self.cfg.twin.enabled:
                 self._start_twin()
+            # what start-up allocated lives as long as the daemon: keep it out of the
+            # collector's scans, so that a collection on the hot path stays short
+            gc.collect()
+            gc.freeze()
         except BaseException:
             self.close()
             raise

@@ -1,0 +1,197 @@
+"""Daemon latency: the byte written by a simulated glove -> the pose received by a subscriber.
+
+Three processes, as in use: this one runs the simulated LucidGloves glove behind a real
+pseudo-terminal and the subscriber; ``vhand serve`` reads the pty with the real serial driver
+(calibration -> constraints -> smoothing -> PUB) and renders the live twin offscreen in its own
+process at the same time. For each rate (100 and 1,000 samples/s) the glove streams for a few
+seconds; every received pose is matched to the glove write just before its ``stamp`` (the
+driver's first-byte time), which gives the latency from the write to the receive.
+
+Prints one JSON object: median and p99 latency per rate, samples sent/received/lost, the
+daemon's mean time per pipeline stage, CPU per process, RSS. Targets on a 2-core machine:
+median <= 1 ms, p99 <= 3 ms, no sample lost at 1,000/s, RSS <= 300 MB.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zmq
+
+from vhand_live import wire
+from vhand_live.daemon.control import ControlClient
+from vhand_live.daemon.motion import open_close_motion
+from vhand_live.devices.sim import SimulatedGlove
+
+RATES_HZ = (100, 1000)
+WARMUP_S = 2.0
+MEASURE_S = 6.0
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def free_endpoint() -> str:
+    with contextlib.closing(socket.socket()) as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp://127.0.0.1:{s.getsockname()[1]}"
+
+
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def children(pid: int) -> list[int]:
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        with contextlib.suppress(OSError):
+            out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
+def measure(
+    rate_hz: int, daemon_pid: int, control: ControlClient, sub: zmq.Socket[bytes]
+) -> dict[str, Any]:
+    motion = open_close_motion(period_s=2.0)
+    sim = SimulatedGlove("lucidgloves", pose_source=motion, rate_hz=rate_hz).start()
+    try:
+        reply = control.request("set_source", source=f"lucidgloves:{sim.port_path}")
+        assert reply["ok"], reply
+        deadline = time.monotonic() + WARMUP_S
+        while time.monotonic() < deadline:
+            while sub.poll(10):
+                sub.recv_multipart()
+        procs = [daemon_pid, *children(daemon_pid)]
+        cpu0 = [cpu_s(p) for p in procs]
+        sent0 = sim.samples_sent
+        t_end = time.monotonic() + MEASURE_S
+        received: list[tuple[float, float, int]] = []  # (recv time, stamp, seq)
+        while time.monotonic() < t_end:
+            if sub.poll(50):
+                frames = sub.recv_multipart()
+                t = time.time()
+                msg = wire.decode_pose(frames)
+                received.append((t, msg.stamp, msg.seq))
+        sent1 = sim.samples_sent
+        # the last samples are still in flight: collect them too
+        tail = time.monotonic() + 0.3
+        while time.monotonic() < tail:
+            if sub.poll(10):
+                frames = sub.recv_multipart()
+                t = time.time()
+                msg = wire.decode_pose(frames)
+                received.append((t, msg.stamp, msg.seq))
+        cpu1 = [cpu_s(p) for p in procs]
+        status = control.request("status")
+        writes = np.array(sim.write_times_s)
+        first_index = len(writes) - (sim.samples_sent - sent0)
+        last_index = len(writes) - (sim.samples_sent - sent1)
+    finally:
+        sim.stop()
+    recv = np.array(received)
+    idx = np.searchsorted(writes, recv[:, 1], side="right") - 1
+    in_window = (idx >= first_index) & (idx < last_index)
+    latency_ms = (recv[in_window, 0] - writes[idx[in_window]]) * 1000.0
+    matched = np.unique(idx[in_window])
+    seqs = recv[:, 2].astype(np.int64)
+    sent = last_index - first_index
+    return {
+        "rate_hz": rate_hz,
+        "sent": int(sent),
+        "received": int(matched.size),
+        "lost": int(sent - matched.size),
+        "seq_gaps": int(np.sum(np.diff(seqs) != 1)),
+        "latency_ms": {
+            "median": round(float(np.median(latency_ms)), 3),
+            "p90": round(float(np.percentile(latency_ms, 90)), 3),
+            "p99": round(float(np.percentile(latency_ms, 99)), 3),
+            "max": round(float(latency_ms.max()), 3),
+        },
+        "daemon_latency_ms": status["stats"]["latency_ms"],
+        "stage_us": status["stats"]["stage_us"],
+        "cpu_percent": {
+            ("daemon" if p == daemon_pid else f"child-{p}"): round(100.0 * (c1 - c0) / MEASURE_S, 1)
+            for p, c0, c1 in zip(procs, cpu0, cpu1, strict=True)
+        },
+        "twin_frames": status["twin"].get("frames"),
+        "device": status["source"].get("device", {}),
+    }
+
+
+def main() -> None:
+    endpoints = {name: free_endpoint() for name in ("pub", "observe", "control")}
+    tmp = tempfile.mkdtemp(prefix="vhand-bench-")
+    proc = subprocess.Popen(
+        [
+            sys.executable, "-m", "vhand_live.cli", "serve", "--source", "none", "--headless",
+            "--database", str(Path(tmp) / "bench.sqlite"),
+            *(a for name, ep in endpoints.items() for a in (f"--{name}", ep)),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )  # fmt: skip
+    ctx: zmq.Context[zmq.Socket[bytes]] = zmq.Context()
+    sub = ctx.socket(zmq.SUB)
+    sub.setsockopt(zmq.LINGER, 0)
+    sub.setsockopt(zmq.RCVHWM, 100_000)
+    sub.setsockopt(zmq.SUBSCRIBE, wire.POSE_TOPIC)
+    sub.connect(endpoints["pub"])
+    control = ControlClient(endpoints["control"], context=ctx, timeout_s=2.0)
+    try:
+        deadline = time.monotonic() + 90
+        while True:
+            try:
+                if control.request("status")["ok"]:
+                    break
+            except TimeoutError:
+                if time.monotonic() > deadline or proc.poll() is not None:
+                    raise
+        # the twin process needs a few seconds to build its mesh before it renders
+        while (control.request("status")["twin"] or {}).get("state") not in ("offscreen", "window"):
+            time.sleep(0.2)
+        results = [measure(rate, proc.pid, control, sub) for rate in RATES_HZ]
+        rss = {"daemon": round(rss_mb(proc.pid), 1)}
+        for child in children(proc.pid):
+            rss[f"child-{child}"] = round(rss_mb(child), 1)
+        control.request("shutdown")
+        proc.wait(timeout=10)
+    finally:
+        control.close()
+        sub.close(linger=0)
+        ctx.term()
+        if proc.poll() is None:
+            proc.kill()
+    print(
+        json.dumps(
+            {
+                "bench": "pipeline",
+                "path": "sim glove write -> pty -> lucidgloves driver -> calibration -> "
+                "constraints -> smoothing -> PUB -> SUB in another process; twin rendering",
+                "results": {str(r["rate_hz"]): r for r in results},
+                "rss_mb": rss,
+                "targets": {"median_ms": 1.0, "p99_ms": 3.0, "lost_at_1000": 0, "rss_mb": 300},
+                "note": "the machine is shared; numbers taken while other work runs are noisy",
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -77,8 +77,6 @@ WRIST_CONTROLS: Final = (
 DISPLACEMENT_AXES: Final = ("x", "y", "z")
 DISPLACEMENT_RANGE_MM: Final = (-150.0, 150.0)
 
-FINGER_CHOICES: Final = FINGERS
-
 
 def control_for(dof: str) -> JointControl:
     """The control that drives ``dof`` (every one of the 24 DOFs has exactly one)."""

@@ -81,11 +81,6 @@ class ModernglImguiRenderer:
         platform_io.renderer_texture_max_height = max_size
 
     # ------------------------------------------------------------------ textures
-    def register_texture(self, texture: moderngl.Texture) -> int:
-        """Make a moderngl texture drawable with ``imgui.image``; returns its ImGui id."""
-        self._textures[texture.glo] = texture
-        return int(texture.glo)
-
     def _update_textures(self) -> None:
         for tex in imgui.get_platform_io().textures:
             status = tex.status
@@ -217,8 +212,8 @@ def _key_map() -> dict[int, Any]:
 class GlfwImguiPlatform:
     """Feeds a glfw window's size, time and input to ImGui (the platform half of a backend).
 
-    Callbacks it replaces are chained: ``on_scroll`` and friends of the app can still be set
-    through :attr:`extra_scroll` so that 3D views get the wheel when ImGui does not want it.
+    It owns the window's input callbacks; the wheel motion is also kept in :attr:`scroll_y`
+    so that the 3D views can zoom with it when ImGui does not want the mouse.
     """
 
     def __init__(self, window: Any) -> None:

@@ -93,7 +93,6 @@ class AnimationEditor:
     speed: float = 1.0  # "Speed X"
     playing: bool = False
     play_time_s: float = 0.0
-    fps: float = 20.0  # the paper's default animation speed
 
 
 @dataclass

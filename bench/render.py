@@ -2,7 +2,8 @@
 
 Prints one JSON object: frames/s for the nine-camera rig at 640x480 with RGB readback, with all
 three outputs (RGB, depth, mask), and for a single 640x480 view; the median and the slowest 1%
-of frames. Targets on a 2-core machine: nine views >= 25 frames/s, one view >= 150 frames/s.
+of frames, and the CPU time per frame. Targets on a 2-core machine: nine views >= 25 frames/s,
+one view >= 150 frames/s. Wall-clock rates drop when other processes share the cores.
 """
 
 from __future__ import annotations
@@ -20,14 +21,18 @@ from vhand_live.render import CameraRig, Renderer, RenderStyle
 def rates(step: Callable[[int], object], frames: int) -> dict[str, float]:
     step(0)  # warm up: shader compile, buffers, first allocation
     times = []
+    cpu0 = time.process_time()
     for i in range(frames):
         t0 = time.perf_counter()
         step(i)
         times.append(time.perf_counter() - t0)
+    cpu_ms = (time.process_time() - cpu0) / frames * 1000.0
     fps = 1.0 / np.array(times)
     return {
         "median_fps": round(float(np.median(fps)), 1),
         "p99_fps": round(float(np.percentile(fps, 1)), 1),
+        # CPU time of all threads (llvmpipe rasterises on two): less sensitive to other load
+        "cpu_ms_per_frame": round(cpu_ms, 2),
     }
 
 

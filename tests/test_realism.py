@@ -1,8 +1,9 @@
 """Realism: an off-the-shelf hand detector (MediaPipe Hands) takes the render for a hand.
 
 For the open hand, fist, pointing hand and ASL "V", seen from the movable camera and the eight
-corner cameras of the default rig at 640x480, MediaPipe must find the hand and put its 21
-landmarks where our keypoints project: mean distance within 10% of the diagonal of the
+corner cameras of the default rig at 960x720 (the detector crops the hand from the full image,
+so a little more than VGA keeps its landmark model sharp), MediaPipe must find the hand and put
+its 21 landmarks where our keypoints project: mean distance within 10% of the diagonal of the
 keypoints' bounding box (real photographs score 3-10% on this measure). Required: camera 0
 for every pose and at least six of the eight corners. The legacy MediaPipe API assumes a
 mirrored selfie and reports handedness flipped, so handedness is not checked.
@@ -73,8 +74,8 @@ def detector():
 
 @pytest.fixture(scope="module")
 def renders():
-    rig = CameraRig.default(size=(640, 480))
-    with Renderer.offscreen(size=(640, 480)) as renderer:
+    rig = CameraRig.default(size=(960, 720))
+    with Renderer.offscreen(size=(960, 720)) as renderer:
         yield (
             rig,
             {

@@ -91,7 +91,7 @@ BIND_ANGLES_DEG: Final[dict[str, float]] = {
     "pinky_mcp_abd": 18.0,
 }
 # Sampling step of the skin as a fraction of the hand breadth: about 12k triangles at any size.
-VOXEL_HB: Final = 0.042
+VOXEL_HB: Final = 0.046
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,14 +1,9 @@
 #version 330 core
 // Skin shading (Phong, or base colour with diffuse only) plus the metric depth and the
 // part-label outputs. Lights are fixed to the camera so every view of the rig is lit.
-
-const int NUM_PARTS = 18;
+// Kept lean on purpose: on llvmpipe the fragment stage is most of a frame's cost.
 
 uniform int u_lighting;           // 0 = Phong, 1 = base colour with diffuse only
-uniform int u_use_part_colors;    // 0 = skin colour, 1 = per-part palette
-uniform vec3 u_skin_color;        // linear RGB
-uniform vec3 u_nail_color;        // linear RGB
-uniform vec3 u_part_colors[NUM_PARTS];
 uniform vec3 u_key_dir;           // eye-space directions toward the lights
 uniform vec3 u_fill_dir;
 uniform float u_ambient;
@@ -17,6 +12,7 @@ uniform float u_shininess;
 
 in vec3 v_eye_position;
 in vec3 v_eye_normal;
+in vec3 v_base_color;
 in float v_nail;
 flat in int v_label;
 
@@ -27,25 +23,20 @@ layout(location = 2) out float out_label;
 void main() {
     vec3 n = normalize(v_eye_normal);
     if (!gl_FrontFacing) n = -n;   // wireframe and points show inner sides too
-    vec3 base = u_use_part_colors == 1 ? u_part_colors[v_label] : u_skin_color;
-    float nail = u_use_part_colors == 1 ? 0.0 : v_nail;
-    base = mix(base, u_nail_color, nail);
-
     // wrapped diffuse: light bleeds a little past the terminator, as it does through skin
-    float wrap = 0.35;
-    float key = max((dot(n, u_key_dir) + wrap) / (1.0 + wrap), 0.0);
-    float fill = max((dot(n, u_fill_dir) + wrap) / (1.0 + wrap), 0.0);
+    const float wrap = 0.35;
+    float key = max((dot(n, u_key_dir) + wrap) * (1.0 / (1.0 + wrap)), 0.0);
     vec3 color;
     if (u_lighting == 0) {
-        vec3 view = normalize(-v_eye_position);
-        vec3 h = normalize(u_key_dir + view);
-        float spec = pow(max(dot(n, h), 0.0), mix(u_shininess, 4.0 * u_shininess, nail));
-        float spec_gain = u_specular * (1.0 + 2.0 * nail);
-        color = base * (u_ambient + 0.75 * key + 0.3 * fill) + vec3(spec_gain * spec);
+        float fill = max((dot(n, u_fill_dir) + wrap) * (1.0 / (1.0 + wrap)), 0.0);
+        vec3 h = normalize(u_key_dir + normalize(-v_eye_position));
+        float spec = pow(max(dot(n, h), 0.0), u_shininess * (1.0 + 3.0 * v_nail));
+        color = v_base_color * (u_ambient + 0.75 * key + 0.3 * fill)
+              + vec3(u_specular * (1.0 + 2.0 * v_nail) * spec);
     } else {
-        color = base * (0.15 + 0.85 * key);
+        color = v_base_color * (0.15 + 0.85 * key);
     }
     out_color = vec4(pow(clamp(color, 0.0, 1.0), vec3(1.0 / 2.2)), 1.0);
     out_depth_m = -v_eye_position.z;
-    out_label = float(v_label) / 255.0;
+    out_label = float(v_label) * (1.0 / 255.0);
 }

@@ -8,6 +8,10 @@ uniform vec4 u_dq_dual[NUM_NODES];
 uniform mat4 u_view;        // world -> OpenGL eye (RUB)
 uniform mat4 u_projection;  // eye -> clip, with the readback flip folded in when offscreen
 uniform float u_point_size;
+uniform int u_use_part_colors;    // 0 = skin colour, 1 = per-part palette
+uniform vec3 u_skin_color;        // linear RGB
+uniform vec3 u_nail_color;        // linear RGB
+uniform vec3 u_part_colors[18];
 
 in vec3 in_position;
 in vec3 in_normal;
@@ -18,6 +22,7 @@ in float in_nail;
 
 out vec3 v_eye_position;
 out vec3 v_eye_normal;
+out vec3 v_base_color;
 out float v_nail;
 flat out int v_label;
 
@@ -47,8 +52,11 @@ void main() {
     vec4 eye = u_view * vec4(world, 1.0);
     v_eye_position = eye.xyz;
     v_eye_normal = mat3(u_view) * normal;
-    v_nail = in_nail;
     v_label = int(in_label + 0.5);
+    // colour per vertex: the fragment shader is the renderer's hot spot on a CPU rasteriser
+    v_nail = u_use_part_colors == 1 ? 0.0 : in_nail;
+    vec3 base = u_use_part_colors == 1 ? u_part_colors[v_label] : u_skin_color;
+    v_base_color = mix(base, u_nail_color, v_nail);
     gl_PointSize = u_point_size;
     gl_Position = u_projection * eye;
 }

@@ -236,6 +236,8 @@ def draw_gestures_panel(actions: GuiActions) -> None:
     imgui.begin_child("gesture_list", imgui.ImVec2(320, 0), imgui.ChildFlags_.borders)
     imgui.text("Gesture list view")
     for group, names in browser.tree.items():
+        if browser.selected is not None and browser.selected[0] == group:
+            imgui.set_next_item_open(True, imgui.Cond_.once)  # show where the selection is
         if imgui.tree_node(f"{group} ({len(names)})##group_{group}"):
             for name in names:
                 chosen = browser.selected == (group, name)
@@ -286,6 +288,7 @@ def _delete_confirmation(actions: GuiActions) -> None:
     opened, _ = imgui.begin_popup_modal(title, None, imgui.WindowFlags_.always_auto_resize)
     if opened:
         imgui.text(f"Delete {pending[0]}/{pending[1]} from the database?")
+        imgui.text_disabled("Animations that use it keep a copy of its pose.")
         if imgui.button("Delete##yes"):
             actions.attempt(actions.confirm_delete)
             imgui.close_current_popup()

@@ -12,14 +12,11 @@ The paper's recording panel (vHand section 4.5) and its ground-truth use (sectio
 - :mod:`vhand_live.recorder.export` converts a recording to FreiHAND-style and COCO files.
 """
 
-from vhand_live.recorder.live import LiveRecorder
-from vhand_live.recorder.manifest import (
-    Recording,
-    load_recording,
-    validate_manifest,
-    validate_recording,
-)
-from vhand_live.recorder.offline import frame_times, record_offline
+from __future__ import annotations
+
+from importlib import import_module
+from typing import TYPE_CHECKING, Any
+
 from vhand_live.recorder.storage import (
     FRAME_SCHEMA,
     MANIFEST_NAME,
@@ -28,7 +25,30 @@ from vhand_live.recorder.storage import (
     FrameNames,
     check_prefix,
 )
-from vhand_live.recorder.writer import RecorderStats, RecordingWriter
+
+if TYPE_CHECKING:
+    from vhand_live.recorder.live import LiveRecorder
+    from vhand_live.recorder.manifest import (
+        Recording,
+        load_recording,
+        validate_manifest,
+        validate_recording,
+    )
+    from vhand_live.recorder.offline import frame_times, record_offline
+    from vhand_live.recorder.writer import RecorderStats, RecordingWriter
+
+# Imported on first use: the encoder processes and `vhand --help` need none of the kinematics.
+_LAZY = {
+    "LiveRecorder": "vhand_live.recorder.live",
+    "Recording": "vhand_live.recorder.manifest",
+    "load_recording": "vhand_live.recorder.manifest",
+    "validate_manifest": "vhand_live.recorder.manifest",
+    "validate_recording": "vhand_live.recorder.manifest",
+    "frame_times": "vhand_live.recorder.offline",
+    "record_offline": "vhand_live.recorder.offline",
+    "RecorderStats": "vhand_live.recorder.writer",
+    "RecordingWriter": "vhand_live.recorder.writer",
+}
 
 __all__ = [
     "FRAME_SCHEMA",
@@ -47,3 +67,10 @@ __all__ = [
     "validate_manifest",
     "validate_recording",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'vhand_live.recorder' has no attribute {name!r}")
+    return getattr(import_module(module), name)

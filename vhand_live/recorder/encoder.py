@@ -198,7 +198,10 @@ class ProcessEncoder:
                 view = np.ndarray(
                     array.shape, dtype=array.dtype, buffer=self._block.buf, offset=offset
                 )
-                view[...] = array
+                if kind == "rgb" and array.ndim == 3 and array.shape[2] == 3:
+                    png.copy_rgb(array, view)  # numpy copies RGBA-row views pixel by pixel
+                else:
+                    view[...] = array
                 specs.append([name, kind, offset, list(array.shape), array.dtype.str])
                 offset += _aligned(array.nbytes)
             reply = worker.call({"specs": specs})

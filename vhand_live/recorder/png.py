@@ -11,11 +11,9 @@ A 16-bit depth frame takes about 1.3 ms this way, against about 6 ms through Pil
 from __future__ import annotations
 
 import struct
-import sys
 import zlib
 from typing import Any
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -26,7 +24,6 @@ _COLOUR_TYPE_GREY = 0
 # Depth is stored in millimetres; 0 means "no surface" and 65535 mm is the largest distance.
 DEPTH_SCALE_MM_PER_M = 1000.0
 DEPTH_MAX_MM = 65535
-_LITTLE_ENDIAN = sys.byteorder == "little"
 
 
 def _chunk(kind: bytes, data: bytes) -> bytes:
@@ -43,24 +40,27 @@ def encode_rgb(image: NDArray[np.uint8]) -> bytes:
             f"a colour image must be (H, W, 3|4) uint8, got {image.shape} {image.dtype}"
         )
     if not image.flags.c_contiguous:
-        image = _packed(image)
+        image = copy_rgb(image)
     return bytes(fpng.from_ndarray(image))
 
 
-def _packed(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
-    """A C-contiguous copy of a strided RGB image.
+def copy_rgb(image: NDArray[np.uint8], out: NDArray[np.uint8] | None = None) -> NDArray[np.uint8]:
+    """A C-contiguous copy of a strided RGB image (into ``out`` if given).
 
     The renderer's RGB is a view of RGBA rows (pixel stride 4), which numpy copies pixel by
     pixel (about 2.5 ms a 640x480 frame); seen as its RGBA rows, the kernel below packs it in
     well under 0.1 ms.
     """
     height, width, _ = image.shape
-    out = np.empty((height, width, 3), np.uint8)
+    if out is None:
+        out = np.empty((height, width, 3), np.uint8)
     if image.strides[1:] == (4, 1) and image.strides[0] >= 4 * width and _has_fourth_byte(image):
         rgba = np.lib.stride_tricks.as_strided(
             image, shape=(height, width, 4), strides=(image.strides[0], 4, 1), writeable=False
         )
-        _pack_rgba_pixels(rgba.view(np.uint32)[..., 0], out)
+        from vhand_live.recorder.kernels import pack_rgba_pixels
+
+        pack_rgba_pixels(rgba.view(np.uint32)[..., 0], out)
     else:
         out[...] = image
     return out
@@ -79,23 +79,6 @@ def _has_fourth_byte(image: NDArray[np.uint8]) -> bool:
     start = int(image.__array_interface__["data"][0])
     height, width, _ = image.shape
     return bool(start + (height - 1) * image.strides[0] + 4 * width <= high)
-
-
-@numba.njit(cache=True)
-def _pack_rgba_pixels(pixels: NDArray[np.uint32], out: NDArray[np.uint8]) -> None:
-    # One 32-bit load per pixel; the byte order of R, G, B in it is the machine's.
-    little = _LITTLE_ENDIAN
-    for r in range(pixels.shape[0]):
-        for c in range(pixels.shape[1]):
-            p = pixels[r, c]
-            if little:
-                out[r, c, 0] = p & 0xFF
-                out[r, c, 1] = (p >> 8) & 0xFF
-                out[r, c, 2] = (p >> 16) & 0xFF
-            else:
-                out[r, c, 0] = (p >> 24) & 0xFF
-                out[r, c, 1] = (p >> 16) & 0xFF
-                out[r, c, 2] = (p >> 8) & 0xFF
 
 
 def encode_grey(image: NDArray[np.uint8] | NDArray[np.uint16], level: int = 1) -> bytes:
@@ -129,17 +112,10 @@ def depth_to_mm(depth_m: NDArray[np.floating]) -> NDArray[np.uint16]:
     if depth.ndim != 2:
         raise RecordingError(f"a depth image must be (H, W), got shape {depth.shape}")
     out = np.empty(depth.shape, np.uint16)
-    _depth_to_mm_kernel(np.ascontiguousarray(depth, dtype=np.float32), out)
+    from vhand_live.recorder.kernels import depth_to_mm_kernel
+
+    depth_to_mm_kernel(np.ascontiguousarray(depth, dtype=np.float32), out)
     return out
-
-
-@numba.njit(cache=True)
-def _depth_to_mm_kernel(depth_m: NDArray[np.float32], out: NDArray[np.uint16]) -> None:
-    # One pass instead of numpy's several temporaries: about 10x faster on a 640x480 frame.
-    for r in range(depth_m.shape[0]):
-        for c in range(depth_m.shape[1]):
-            mm = depth_m[r, c] * DEPTH_SCALE_MM_PER_M + 0.5
-            out[r, c] = np.uint16(mm) if 0.5 < mm < DEPTH_MAX_MM + 0.5 else 0
 
 
 def decode(data: bytes) -> NDArray[Any]:

@@ -533,6 +533,18 @@ class RecordingWriter:
     def _write_manifest(self, text: str) -> None:
         self.sink.write(MANIFEST_NAME, text.encode())
 
+    def _listed_indices(self) -> list[int]:
+        """The frames the manifest lists: every written one (live, where drops leave gaps), or
+        on the offline clock the unbroken run from the first, so that a recording stopped or
+        killed while later frames were still being written reads as frames 0..k."""
+        done = sorted(self._entries)
+        if self._live or not done:
+            return done
+        run = 0
+        while run < len(done) and done[run] == done[0] + run:
+            run += 1
+        return done[:run]
+
     def _flush(self, *, final: bool) -> None:
         # A periodic flush skips when another writer is flushing; the final one waits for it.
         if not self._flush_lock.acquire(blocking=final):
@@ -540,7 +552,7 @@ class RecordingWriter:
         try:
             started = time.monotonic()
             with self._lock:
-                entries = [self._entries[i] for i in sorted(self._entries)]
+                entries = [self._entries[i] for i in self._listed_indices()]
                 self._last_flush = started
                 text = self._header_with_frames(entries)
             try:
@@ -583,7 +595,7 @@ class RecordingWriter:
         with self._lock:
             self.stats.bytes_written = self.sink.bytes_written + self._image_bytes
         if self._error is not None:
-            written = self.stats.written
+            written = len(self._listed_indices())
             raise RecordingError(
                 f"{self._error}; {written} earlier frame(s) are intact in {self.folder}"
             ) from self._error

@@ -1,0 +1,40 @@
+"""numba kernels of the recorder's image paths, kept apart so that the encoder processes
+(which only encode packed arrays) start without importing numba."""
+
+from __future__ import annotations
+
+import sys
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from vhand_live.recorder.png import DEPTH_MAX_MM, DEPTH_SCALE_MM_PER_M
+
+_LITTLE_ENDIAN = sys.byteorder == "little"
+
+
+@numba.njit(cache=True)
+def pack_rgba_pixels(pixels: NDArray[np.uint32], out: NDArray[np.uint8]) -> None:
+    # One 32-bit load per pixel; the byte order of R, G, B in it is the machine's.
+    little = _LITTLE_ENDIAN
+    for r in range(pixels.shape[0]):
+        for c in range(pixels.shape[1]):
+            p = pixels[r, c]
+            if little:
+                out[r, c, 0] = p & 0xFF
+                out[r, c, 1] = (p >> 8) & 0xFF
+                out[r, c, 2] = (p >> 16) & 0xFF
+            else:
+                out[r, c, 0] = (p >> 24) & 0xFF
+                out[r, c, 1] = (p >> 16) & 0xFF
+                out[r, c, 2] = (p >> 8) & 0xFF
+
+
+@numba.njit(cache=True)
+def depth_to_mm_kernel(depth_m: NDArray[np.float32], out: NDArray[np.uint16]) -> None:
+    # One pass instead of numpy's several temporaries: about 10x faster on a 640x480 frame.
+    for r in range(depth_m.shape[0]):
+        for c in range(depth_m.shape[1]):
+            mm = depth_m[r, c] * DEPTH_SCALE_MM_PER_M + 0.5
+            out[r, c] = np.uint16(mm) if 0.5 < mm < DEPTH_MAX_MM + 0.5 else 0

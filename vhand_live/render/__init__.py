@@ -19,6 +19,8 @@ _LAZY = {
     "RenderStyle": "vhand_live.render.renderer",
     "RenderOutput": "vhand_live.render.renderer",
     "Viewport": "vhand_live.render.renderer",
+    "default_layout": "vhand_live.render.renderer",
+    "keypoint_visibility": "vhand_live.render.renderer",
     "HandMesh": "vhand_live.render.mesh",
     "build_hand_mesh": "vhand_live.render.mesh",
     "PART_NAMES": "vhand_live.render.mesh",
@@ -34,6 +36,8 @@ __all__ = [
     "Renderer",
     "Viewport",
     "build_hand_mesh",
+    "default_layout",
+    "keypoint_visibility",
 ]
 
 

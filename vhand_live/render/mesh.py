@@ -12,7 +12,9 @@ that deform near the joints with weights by closeness and position):
    projected onto the exact zero set and normals taken from the field's gradient.
 3. Skinning weights: a vertex belongs to the part whose primitive it lies on; near a joint it is
    shared with the kinematically adjacent part by a soft-min of the two primitives' distances
-   (closeness), which falls off with the position along the bone. Up to four nodes per vertex.
+   (closeness), which falls off with the position along the bone. Up to four nodes per vertex,
+   blended as dual quaternions (:mod:`vhand_live.render.skinning`). Part labels are smoothed
+   over each vertex's neighbours so masks have clean borders.
 
 All sizes are fractions of the hand length (HL) and breadth (HB) of the skeleton, so every
 preset gets its own proportions. The numbers marked *shape* are modelling choices that make the
@@ -90,7 +92,7 @@ BIND_ANGLES_DEG: Final[dict[str, float]] = {
     "ring_mcp_abd": 9.0,
     "pinky_mcp_abd": 18.0,
 }
-# Sampling step of the skin as a fraction of the hand breadth: about 12k triangles at any size.
+# Sampling step of the skin as a fraction of the hand breadth: about 8k triangles at any size.
 VOXEL_HB: Final = 0.046
 
 
@@ -519,8 +521,8 @@ def build_hand_mesh(
     ----------
     skeleton : a :class:`HandSkeleton`, a :class:`HandSize`, a preset name, or None (default).
     hand : ``"right"`` or ``"left"`` (the left is the mirror image).
-    voxel_m : sampling step of the surface, metres; triangles grow as ``1 / voxel_m**2``
-        default: 3.6 % of the hand breadth, about 12k triangles at any size.
+    voxel_m : sampling step of the surface, metres; triangles grow as ``1 / voxel_m**2``;
+        default: 4.6 % of the hand breadth, about 8k triangles at any size.
     nails : shade fingernails.
     """
     size = (

@@ -134,7 +134,7 @@ def test_corrections_are_constrained_minus_unconstrained() -> None:
     assert fit.unconstrained_pose.angle("index_dip_flex")[0] == pytest.approx(0.0, abs=1e-3)
     assert "index_dip_flex" in fit.changed() and "index_pip_flex" in fit.changed()
     assert np.all(engine.is_feasible(fit.pose, tol_deg=1e-9))
-    assert fit.residual_m > 1e-3  # the hard coupling cannot match a straight DIP
+    assert fit.residual_m > 1e-4  # the hard coupling cannot match a straight DIP
 
 
 @pytest.mark.parametrize(

@@ -276,6 +276,7 @@ def _world_cost(
     abd_sign: FloatArray,
     prior_w: FloatArray,
     ratio: float,
+    scale: float,
     pos: FloatArray,
     jac: FloatArray,
     world: FloatArray,
@@ -284,10 +285,10 @@ def _world_cost(
     local_fk_jacobian(ang, base_offset, base_pre, base_post, seg, abd_sign, pos, jac, False)
     R = np.empty((3, 3))
     _quat_to_matrix(quat, R)
-    sx = -1.0 if mirror else 1.0
+    sx = -scale if mirror else scale
     cost = 0.0
     for k in range(21):
-        px, py, pz = sx * pos[k, 0], pos[k, 1], pos[k, 2]
+        px, py, pz = sx * pos[k, 0], scale * pos[k, 1], scale * pos[k, 2]
         for i in range(3):
             world[k, i] = t[i] + R[i, 0] * px + R[i, 1] * py + R[i, 2] * pz
             e = world[k, i] - y[k, i]
@@ -355,50 +356,62 @@ def levenberg_marquardt(
     weights: FloatArray,
     max_iter: int,
     step_tol: float,
+    scale: FloatArray,
+    fit_scale: bool,
+    cost_out: FloatArray,
 ) -> int:
     """Minimise the weighted keypoint error over (angles, root) in place; returns iterations.
 
-    With ``constrain`` every trial step is projected onto the constraint set (static limits
-    and dynamic constraints, :func:`project_one`), so the iterate stays feasible.
+    With ``constrain`` the start and every trial step are projected onto the constraint set
+    (static limits and dynamic constraints, :func:`project_one`) in the metric of the
+    current ``J^T J`` diagonal (``weights`` only for the wrist), so the iterate stays
+    feasible. ``scale`` (1,) multiplies the skeleton; with ``fit_scale`` it is a 28th
+    parameter (hand size estimation), else it is held. The final cost goes to ``cost_out``.
     """
+    npar = NUM_PARAMS + 1 if fit_scale else NUM_PARAMS
     pos = np.empty((21, 3))
     jac = np.empty((21, 3, 21))
     world = np.empty((21, 3))
     R = np.empty((3, 3))
-    H = np.empty((NUM_PARAMS, NUM_PARAMS))
-    g = np.empty(NUM_PARAMS)
-    delta = np.empty(NUM_PARAMS)
-    Jk = np.empty((3, NUM_PARAMS))
+    H = np.empty((npar, npar))
+    g = np.empty(npar)
+    delta = np.empty(npar)
+    Jk = np.zeros((3, npar))
     full = np.zeros(24)
     proj = np.empty(24)
     trial_ang = np.empty(21)
     trial_q = np.empty(4)
     trial_t = np.empty(3)
-    sx = -1.0 if mirror else 1.0
     cost = _world_cost(
         ang, quat, t, y, wk, mirror, base_offset, base_pre, base_post, seg, abd_sign,
-        prior_w, ratio, pos, jac, world,
+        prior_w, ratio, scale[0], pos, jac, world,
     )  # fmt: skip
     mu = 1e-3
     it = 0
+    metric = weights.copy()
+    started = not constrain
     while it < max_iter:
         it += 1
         local_fk_jacobian(ang, base_offset, base_pre, base_post, seg, abd_sign, pos, jac, True)
         _quat_to_matrix(quat, R)
         H[:, :] = 0.0
         g[:] = 0.0
+        sc = scale[0]
+        sx = -sc if mirror else sc
         for k in range(21):
             if wk[k] <= 0:
                 continue
-            px, py, pz = sx * pos[k, 0], pos[k, 1], pos[k, 2]
+            px, py, pz = sx * pos[k, 0], sc * pos[k, 1], sc * pos[k, 2]
             v0 = R[0, 0] * px + R[0, 1] * py + R[0, 2] * pz
             v1 = R[1, 0] * px + R[1, 1] * py + R[1, 2] * pz
             v2 = R[2, 0] * px + R[2, 1] * py + R[2, 2] * pz
-            # angles: R M d(local)
+            # angles: s R M d(local)
             for c in range(21):
-                jx, jy, jz = sx * jac[k, 0, c], jac[k, 1, c], jac[k, 2, c]
+                jx, jy, jz = sx * jac[k, 0, c], sc * jac[k, 1, c], sc * jac[k, 2, c]
                 for i in range(3):
                     Jk[i, c] = R[i, 0] * jx + R[i, 1] * jy + R[i, 2] * jz
+            if fit_scale:
+                Jk[0, 27], Jk[1, 27], Jk[2, 27] = v0 / sc, v1 / sc, v2 / sc
             # rotation increment: d(exp([d]) v) = d x v = -[v]x d
             Jk[0, 21], Jk[0, 22], Jk[0, 23] = 0.0, v2, -v1
             Jk[1, 21], Jk[1, 22], Jk[1, 23] = -v2, 0.0, v0
@@ -410,12 +423,12 @@ def levenberg_marquardt(
             e1 = t[1] + v1 - y[k, 1]
             e2 = t[2] + v2 - y[k, 2]
             w = wk[k]
-            for a in range(NUM_PARAMS):
+            for a in range(npar):
                 ja0, ja1, ja2 = Jk[0, a], Jk[1, a], Jk[2, a]
                 if ja0 == 0.0 and ja1 == 0.0 and ja2 == 0.0:
                     continue
                 g[a] += w * (ja0 * e0 + ja1 * e1 + ja2 * e2)
-                for b in range(a, NUM_PARAMS):
+                for b in range(a, npar):
                     H[a, b] += w * (ja0 * Jk[0, b] + ja1 * Jk[1, b] + ja2 * Jk[2, b])
         for f in range(4):
             if prior_w[f] > 0:
@@ -428,14 +441,35 @@ def levenberg_marquardt(
                 H[kd, kd] += pw
                 H[kp, kp] += pw * ratio * ratio
                 H[kp, kd] += -pw * ratio
-        for a in range(NUM_PARAMS):
+        for a in range(npar):
             for b in range(a):
                 H[a, b] = H[b, a]
+        if constrain:
+            # Project in the fit's own metric (the diagonal of J^T J): a correction goes to
+            # the angles the keypoints say least about, e.g. DIP before PIP.
+            hmax = 0.0
+            for c in range(21):
+                hmax = max(hmax, H[c, c])
+            for c in range(21):
+                metric[c] = H[c, c] + 1e-6 * hmax + 1e-300
+        if not started:
+            # start from the projection of the unconstrained fit
+            started = True
+            for c in range(21):
+                full[c] = ang[c]
+            project_one(full, -1, lim, ratio, tol, inter, bounds, infl, mid_max, gap, metric, proj)
+            for c in range(21):
+                ang[c] = proj[c]
+            cost = _world_cost(
+                ang, quat, t, y, wk, mirror, base_offset, base_pre, base_post, seg, abd_sign,
+                prior_w, ratio, scale[0], pos, jac, world,
+            )  # fmt: skip
+            continue
         improved = False
         converged = False
         for _attempt in range(8):
             Hd = H.copy()
-            for a in range(NUM_PARAMS):
+            for a in range(npar):
                 # Marquardt scaling, plus a floor so unobserved DOFs (no keypoint) stay put
                 Hd[a, a] += mu * H[a, a] + 1e-12
             if not _cholesky_solve(Hd, g, delta):
@@ -447,16 +481,17 @@ def levenberg_marquardt(
                 for c in range(21):
                     full[c] = trial_ang[c]
                 project_one(
-                    full, -1, lim, ratio, tol, inter, bounds, infl, mid_max, gap, weights, proj
+                    full, -1, lim, ratio, tol, inter, bounds, infl, mid_max, gap, metric, proj
                 )
                 for c in range(21):
                     trial_ang[c] = proj[c]
             _rotate_quat(quat, -delta[21:24], trial_q)
             for i in range(3):
                 trial_t[i] = t[i] - delta[24 + i]
+            trial_s = scale[0] - delta[27] if fit_scale else scale[0]
             trial_cost = _world_cost(
                 trial_ang, trial_q, trial_t, y, wk, mirror, base_offset, base_pre, base_post,
-                seg, abd_sign, prior_w, ratio, pos, jac, world,
+                seg, abd_sign, prior_w, ratio, trial_s, pos, jac, world,
             )  # fmt: skip
             if trial_cost <= cost:
                 step = 0.0
@@ -467,6 +502,7 @@ def levenberg_marquardt(
                     quat[i] = trial_q[i]
                 for i in range(3):
                     t[i] = trial_t[i]
+                scale[0] = trial_s
                 converged = cost - trial_cost <= 1e-14 + 1e-9 * cost or step < step_tol
                 cost = trial_cost
                 mu = max(mu / 3.0, 1e-9)
@@ -475,6 +511,7 @@ def levenberg_marquardt(
             mu *= 4.0
         if not improved or converged:
             break
+    cost_out[0] = cost
     return it
 
 
@@ -497,6 +534,6 @@ def world_keypoints(
     wk = np.zeros(21)
     _world_cost(
         ang, quat, t, np.zeros((21, 3)), wk, mirror, base_offset, base_pre, base_post, seg,
-        abd_sign, np.zeros(4), 0.0, pos, jac, world,
+        abd_sign, np.zeros(4), 0.0, 1.0, pos, jac, world,
     )  # fmt: skip
     return world

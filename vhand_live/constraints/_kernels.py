@@ -8,17 +8,18 @@ The constraint set splits into independent blocks of joint-space variables:
 - every other DOF on its own (a box, plus the middle finger's abduction bound).
 
 The weighted nearest point of a product of sets is the product of the blocks' nearest points,
-so each block is solved on its own. A block with linear inequalities is a tiny strictly convex
-QP (diagonal Hessian), solved exactly by the Goldfarb-Idnani dual active-set method (finite,
-no tolerance-driven iteration: the result satisfies the active constraints to round-off).
+so each block is solved on its own. A two-variable block (a box and a band) has a closed-form
+nearest point (:func:`_band_pair`). The MCP cells are tiny strictly convex QPs (diagonal
+Hessian), solved exactly by the Goldfarb-Idnani dual active-set method (finite, no
+tolerance-driven iteration: the result satisfies the active constraints to round-off).
 
 The MCP block (symmetric rule, used when no joint is active: every finger acts on every
 other, ``|mcp_p - mcp_a| <= factor[a, p, subrange(mcp_a)]`` for all ordered pairs) is not
 convex: each finger's influence factor depends on which subrange its own flexion is in.
 The feasible set is the union of 81 closed convex cells (one subrange per finger, boundaries
 closed on both sides, a boundary value taking the looser lower subrange when the pose is
-tested). The exact nearest point is the best of the cells' nearest points; cells whose box
-distance alone exceeds the best so far are skipped, which leaves a handful in practice.
+tested). The exact nearest point is the best of the cells' nearest points; cells whose lower bound
+exceeds the best so far are skipped (see :func:`_project_mcp`).
 """
 
 from __future__ import annotations
@@ -41,33 +42,50 @@ _PINKY_ABD = 18
 _NUM_CELLS = 81
 
 
+_QP_MAX_N = 4
+_QP_MAX_M = 20
+
+
 @numba.njit(cache=True)
-def _solve_small(M: FloatArray, rhs: FloatArray, n: int, out: FloatArray) -> bool:
-    """Solve the leading ``n x n`` system ``M out = rhs`` by Gaussian elimination (pivoting)."""
-    a = M[:n, :n].copy()
-    v = rhs[:n].copy()
+def _solve_small(
+    M: FloatArray, rhs: FloatArray, n: int, scratch: FloatArray, out: FloatArray
+) -> bool:
+    """Solve ``M out = rhs`` for the leading ``n x n`` of a flat row-major ``M`` (stride 4),
+    Gaussian elimination with partial pivoting in ``scratch`` (>= 20 floats)."""
+    a = scratch[:16]
+    v = scratch[16:20]
+    for i in range(n):
+        v[i] = rhs[i]
+        for k in range(n):
+            a[4 * i + k] = M[4 * i + k]
     for c in range(n):
         piv = c
         for r in range(c + 1, n):
-            if abs(a[r, c]) > abs(a[piv, c]):
+            if abs(a[4 * r + c]) > abs(a[4 * piv + c]):
                 piv = r
-        if abs(a[piv, c]) < 1e-300:
+        if abs(a[4 * piv + c]) < 1e-300:
             return False
         if piv != c:
             for k in range(n):
-                a[c, k], a[piv, k] = a[piv, k], a[c, k]
+                a[4 * c + k], a[4 * piv + k] = a[4 * piv + k], a[4 * c + k]
             v[c], v[piv] = v[piv], v[c]
         for r in range(c + 1, n):
-            f = a[r, c] / a[c, c]
+            f = a[4 * r + c] / a[4 * c + c]
             for k in range(c, n):
-                a[r, k] -= f * a[c, k]
+                a[4 * r + k] -= f * a[4 * c + k]
             v[r] -= f * v[c]
     for c in range(n - 1, -1, -1):
-        s = v[c]
+        acc = v[c]
         for k in range(c + 1, n):
-            s -= a[c, k] * out[k]
-        out[c] = s / a[c, c]
+            acc -= a[4 * c + k] * out[k]
+        out[c] = acc / a[4 * c + c]
     return True
+
+
+@numba.njit(cache=True)
+def qp_workspace() -> tuple[FloatArray, NDArray[np.int64]]:
+    """Scratch arrays for :func:`qp_diag_ws` (allocate once, reuse for many solves)."""
+    return np.empty(_QP_MAX_M + 64), np.empty(_QP_MAX_M + _QP_MAX_N + 1, dtype=np.int64)
 
 
 @numba.njit(cache=True)
@@ -76,20 +94,42 @@ def qp_diag(
 ) -> bool:
     """Minimise ``sum_j w_j (x_j - x0_j)^2`` subject to ``A[:m] x <= b[:m]``.
 
-    Goldfarb-Idnani dual active-set method for a diagonal Hessian. Returns False when the
-    constraints are infeasible (``x`` is then meaningless). ``n = len(x0) <= 4``.
+    Goldfarb-Idnani dual active-set method for a diagonal Hessian (``n = len(x0) <= 4``,
+    ``m <= 20``). Returns False when the constraints are infeasible (``x`` is then
+    meaningless).
     """
+    fws, iws = qp_workspace()
+    return qp_diag_ws(x0, w, A, b, m, x, fws, iws)
+
+
+@numba.njit(cache=True)
+def qp_diag_ws(
+    x0: FloatArray,
+    w: FloatArray,
+    A: FloatArray,
+    b: FloatArray,
+    m: int,
+    x: FloatArray,
+    fws: FloatArray,
+    iws: NDArray[np.int64],
+) -> bool:
+    """:func:`qp_diag` with caller-provided scratch from :func:`qp_workspace`."""
     n = x0.shape[0]
+    u = fws[:m]
+    M = fws[_QP_MAX_M : _QP_MAX_M + 16]
+    rhs = fws[_QP_MAX_M + 16 : _QP_MAX_M + 20]
+    r = fws[_QP_MAX_M + 20 : _QP_MAX_M + 24]
+    z = fws[_QP_MAX_M + 24 : _QP_MAX_M + 28]
+    winv = fws[_QP_MAX_M + 28 : _QP_MAX_M + 32]
+    scratch = fws[_QP_MAX_M + 32 : _QP_MAX_M + 52]
+    act = iws[: _QP_MAX_N + 1]
+    is_act = iws[_QP_MAX_N + 1 : _QP_MAX_N + 1 + m]
     for j in range(n):
         x[j] = x0[j]
-    winv = 1.0 / w
-    act = np.empty(n + 1, dtype=np.int64)
-    is_act = np.zeros(m, dtype=np.bool_)
-    u = np.zeros(m)
-    M = np.empty((n, n))
-    rhs = np.empty(n)
-    r = np.zeros(n)
-    z = np.empty(n)
+        winv[j] = 1.0 / w[j]
+    for i in range(m):
+        u[i] = 0.0
+        is_act[i] = 0
     na = 0
     for _outer in range(8 * m + 8):
         p = -1
@@ -113,6 +153,7 @@ def qp_diag(
         up = 0.0
         added = False
         for _inner in range(8 * m + 8):
+            # r = (N W^-1 N^T)^-1 N W^-1 a_p and z = W^-1 (a_p - N^T r) for the active rows N
             for k in range(na):
                 ik = act[k]
                 acc = 0.0
@@ -124,8 +165,8 @@ def qp_diag(
                     acc = 0.0
                     for j in range(n):
                         acc += A[ik, j] * winv[j] * A[il, j]
-                    M[k, ll] = acc
-            if na > 0 and not _solve_small(M, rhs, na, r):
+                    M[4 * k + ll] = acc
+            if na > 0 and not _solve_small(M, rhs, na, scratch, r):
                 return False
             for j in range(n):
                 acc = A[p, j]
@@ -137,10 +178,10 @@ def qp_diag(
             for j in range(n):
                 az += A[p, j] * z[j]
                 s += A[p, j] * x[j]
-            t2 = np.inf
+            t2 = np.inf  # full step: row p becomes active
             if az > 1e-12 * norm_p:
                 t2 = max(s, 0.0) / az
-            t1 = np.inf
+            t1 = np.inf  # partial step: an active row's multiplier reaches zero
             kdrop = -1
             for k in range(na):
                 if r[k] > 1e-12:
@@ -160,12 +201,12 @@ def qp_diag(
             if t2 <= t1:
                 act[na] = p
                 na += 1
-                is_act[p] = True
+                is_act[p] = 1
                 u[p] = up
                 added = True
                 break
             dropped = act[kdrop]
-            is_act[dropped] = False
+            is_act[dropped] = 0
             u[dropped] = 0.0
             for k in range(kdrop, na - 1):
                 act[k] = act[k + 1]
@@ -208,6 +249,135 @@ def _cell_interval(lo: float, hi: float, s: int, bounds: FloatArray) -> tuple[fl
 
 
 @numba.njit(cache=True)
+def _band_pair(
+    x0a: float,
+    x0b: float,
+    wa: float,
+    wb: float,
+    alo: float,
+    ahi: float,
+    blo: float,
+    bhi: float,
+    slope: float,
+    clo: float,
+    chi: float,
+    hold: int,
+    out: FloatArray,
+) -> bool:
+    """Exact weighted nearest point of ``{a in [alo, ahi], b in [blo, bhi],
+    clo <= b - slope * a <= chi}`` (``slope > 0``) to ``(x0a, x0b)``, closed form.
+
+    ``hold`` = 0 or 1 keeps that coordinate (False if no point of the set has it).
+    Why it is exact: if the box's nearest point (the clipped input) violates one side of the
+    band, the optimum lies on that side's line (else a point between them would be closer), and
+    on a line the problem is a one-dimensional convex quadratic on an interval.
+    """
+    if hold == 0:
+        lo = max(blo, slope * x0a + clo)
+        hi = min(bhi, slope * x0a + chi)
+        if lo > hi:
+            return False
+        out[0] = x0a
+        out[1] = min(max(x0b, lo), hi)
+        return True
+    if hold == 1:
+        lo = max(alo, (x0b - chi) / slope)
+        hi = min(ahi, (x0b - clo) / slope)
+        if lo > hi:
+            return False
+        out[0] = min(max(x0a, lo), hi)
+        out[1] = x0b
+        return True
+    a = min(max(x0a, alo), ahi)
+    b = min(max(x0b, blo), bhi)
+    gap = b - slope * a
+    if clo - VIOLATION_TOL <= gap <= chi + VIOLATION_TOL:
+        out[0] = a
+        out[1] = b
+        return True
+    c = chi if gap > chi else clo
+    # on the line b = slope * a + c, with both coordinates in their boxes
+    lo = max(alo, (blo - c) / slope)
+    hi = min(ahi, (bhi - c) / slope)
+    if lo > hi:
+        return False
+    a = (wa * x0a + wb * slope * (x0b - c)) / (wa + wb * slope * slope)
+    a = min(max(a, lo), hi)
+    out[0] = a
+    out[1] = min(max(slope * a + c, blo), bhi)
+    return True
+
+
+@numba.njit(cache=True)
+def _pair_lower_bound(
+    x0i: float,
+    x0j: float,
+    wi: float,
+    wj: float,
+    li: float,
+    hi: float,
+    lj: float,
+    hj: float,
+    bound: float,
+    tmp: FloatArray,
+) -> float:
+    """Cost of the nearest point of ``{x_i in [li, hi], x_j in [lj, hj], |x_i - x_j| <= bound}``
+    (``inf`` when empty): a lower bound on those two fingers' share of a cell's cost."""
+    if li > hi or lj > hj:
+        return np.inf
+    if not _band_pair(x0i, x0j, wi, wj, li, hi, lj, hj, 1.0, -bound, bound, -1, tmp):
+        return np.inf
+    return wi * (tmp[0] - x0i) ** 2 + wj * (tmp[1] - x0j) ** 2
+
+
+# Finger pairs (i < j) and the three ways to split four fingers into two disjoint pairs.
+_PAIRS = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]], dtype=np.int64)
+_MATCHINGS = np.array([[0, 5], [1, 4], [2, 3]], dtype=np.int64)  # rows index _PAIRS
+
+
+@numba.njit(cache=True)
+def _solve_cell(
+    x0: FloatArray,
+    w: FloatArray,
+    sub: NDArray[np.int64],
+    cell_lo: FloatArray,
+    cell_hi: FloatArray,
+    infl: FloatArray,
+    A: FloatArray,
+    b: FloatArray,
+    fws: FloatArray,
+    iws: NDArray[np.int64],
+    x: FloatArray,
+) -> float:
+    """Nearest point ``x`` of one subrange cell; returns its cost (``inf`` if empty)."""
+    A[:, :] = 0.0
+    m = 0
+    for k in range(4):
+        A[m, k] = 1.0
+        b[m] = cell_hi[k, sub[k]]
+        A[m + 1, k] = -1.0
+        b[m + 1] = -cell_lo[k, sub[k]]
+        m += 2
+    for i in range(4):
+        for j in range(i + 1, 4):
+            bound = min(infl[i, j, sub[i]], infl[j, i, sub[j]])
+            if bound == np.inf:
+                continue
+            A[m, j], A[m, i], b[m] = 1.0, -1.0, bound
+            A[m + 1, j], A[m + 1, i], b[m + 1] = -1.0, 1.0, bound
+            m += 2
+    if not qp_diag_ws(x0, w, A, b, m, x, fws, iws):
+        return np.inf
+    cost = 0.0
+    for k in range(4):
+        # Round-off may leave x a hair outside its cell, where the pose test would use
+        # another subrange: clip it in.
+        x[k] = min(max(x[k], cell_lo[k, sub[k]]), cell_hi[k, sub[k]])
+        cost += w[k] * (x[k] - x0[k]) ** 2
+    return cost
+
+
+@numba.njit(cache=True)
 def _project_mcp(
     x0: FloatArray,
     w: FloatArray,
@@ -217,110 +387,128 @@ def _project_mcp(
     infl: FloatArray,
     out: FloatArray,
 ) -> bool:
-    """Exact weighted nearest point of the four MCP flexions under the symmetric rule."""
+    """Exact weighted nearest point of the four MCP flexions under the symmetric rule.
+
+    Branch and bound over the 81 subrange cells: an incumbent cell is solved first (below);
+    every other cell gets a lower bound, the larger of its box distance and, over the three
+    splits of the fingers into two pairs, the sum of the two pairs' own nearest-point costs
+    (memoised per pair and pair of subranges; computed only for cells whose box distance is
+    below the best cost). Cells are then solved (QP) in order of their bound while it is below
+    the best cost: one or two QPs per infeasible pose in practice.
+    """
     # The box holds every cell, so its nearest point (the clipped input), when feasible, is
     # the answer: the common case for streams, and for every input inside the limits.
     for k in range(4):
         out[k] = min(max(x0[k], lo[k]), hi[k])
     if _mcp_violation(out, bounds, infl) <= VIOLATION_TOL:
         return True
-    A = np.zeros((20, 4))
-    b = np.zeros(20)
-    x = np.empty(4)
-    cell_lo = np.empty(4)
-    cell_hi = np.empty(4)
-    best = np.inf
-    found = False
-    sub = np.empty(4, dtype=np.int64)
-    first = 0
-    scale = 1
+    table = np.empty((3, 4, 3))  # cell_lo, cell_hi, box_lb per finger and subrange
+    cell_lo, cell_hi, box_lb = table[0], table[1], table[2]
+    own = -1
     for k in range(4):
-        first += _subrange(out[k], bounds) * scale
-        scale *= 3
-    for step in range(_NUM_CELLS):
-        # Visit the clipped input's own cell first: it is usually the best, and its cost then
-        # prunes most other cells by their box distance alone.
-        cell = first if step == 0 else (step - 1 if step - 1 < first else step)
+        for s in range(3):
+            clo, chi = _cell_interval(lo[k], hi[k], s, bounds)
+            cell_lo[k, s] = clo
+            cell_hi[k, s] = chi
+            if clo > chi:
+                box_lb[k, s] = np.inf
+            elif x0[k] < clo:
+                box_lb[k, s] = w[k] * (clo - x0[k]) ** 2
+            elif x0[k] > chi:
+                box_lb[k, s] = w[k] * (x0[k] - chi) ** 2
+            else:
+                box_lb[k, s] = 0.0
+    sub = np.empty(4, dtype=np.int64)
+    A = np.empty((_QP_MAX_M, 4))
+    b = np.empty(_QP_MAX_M)
+    vec = np.empty(6)
+    x, tmp = vec[:4], vec[4:]
+    fws, iws = qp_workspace()
+    # Incumbent: shrink the clipped input toward the fingers' common value (all fingers at one
+    # value is always feasible) until it is feasible, then solve the cell it lands in. That
+    # cell usually holds the optimum, and its cost prunes most other cells outright.
+    common_lo, common_hi = lo[0], hi[0]
+    num = 0.0
+    den = 0.0
+    for k in range(4):
+        common_lo = max(common_lo, lo[k])
+        common_hi = min(common_hi, hi[k])
+        num += w[k] * x0[k]
+        den += w[k]
+    best = np.inf
+    if common_lo <= common_hi:
+        centre = min(max(num / den, common_lo), common_hi)
+        feasible_t, infeasible_t = 0.0, 1.0
+        for _ in range(12):
+            t = 0.5 * (feasible_t + infeasible_t)
+            for k in range(4):
+                x[k] = centre + t * (out[k] - centre)
+            if _mcp_violation(x, bounds, infl) <= VIOLATION_TOL:
+                feasible_t = t
+            else:
+                infeasible_t = t
+        best = 0.0
+        own = 0
+        scale = 1
+        for k in range(4):
+            out[k] = centre + feasible_t * (out[k] - centre)
+            best += w[k] * (out[k] - x0[k]) ** 2
+            sub[k] = _subrange(out[k], bounds)
+            own += sub[k] * scale
+            scale *= 3
+        cost = _solve_cell(x0, w, sub, cell_lo, cell_hi, infl, A, b, fws, iws, x)
+        if cost < best:
+            best = cost
+            for k in range(4):
+                out[k] = x[k]
+    cell_lb = np.full(_NUM_CELLS, np.inf)
+    pair_lb = np.full((6, 3, 3), -1.0)  # -1: not computed yet
+    for cell in range(_NUM_CELLS):
+        if cell == own:
+            continue
         code = cell
-        lower_bound = 0.0
-        empty = False
+        lb = 0.0
         for k in range(4):
             sub[k] = code % 3
             code //= 3
-            clo, chi = _cell_interval(lo[k], hi[k], sub[k], bounds)
-            if clo > chi:
-                empty = True
-                break
-            cell_lo[k] = clo
-            cell_hi[k] = chi
-            if x0[k] < clo:
-                lower_bound += w[k] * (clo - x0[k]) ** 2
-            elif x0[k] > chi:
-                lower_bound += w[k] * (x0[k] - chi) ** 2
-        if empty or lower_bound >= best:
+            lb += box_lb[k, sub[k]]
+        if lb >= best:
             continue
-        A[:, :] = 0.0
-        m = 0
+        for mm in range(3):
+            v = 0.0
+            for h in range(2):
+                p = _MATCHINGS[mm, h]
+                i, j = _PAIRS[p, 0], _PAIRS[p, 1]
+                si, sj = sub[i], sub[j]
+                if pair_lb[p, si, sj] < 0.0:
+                    pair_lb[p, si, sj] = _pair_lower_bound(
+                        x0[i], x0[j], w[i], w[j], cell_lo[i, si], cell_hi[i, si],
+                        cell_lo[j, sj], cell_hi[j, sj], min(infl[i, j, si], infl[j, i, sj]),
+                        tmp,
+                    )  # fmt: skip
+                v += pair_lb[p, si, sj]
+            lb = max(lb, v)
+        cell_lb[cell] = lb
+    while True:
+        cell = -1
+        least = best
+        for c in range(_NUM_CELLS):
+            if cell_lb[c] < least:
+                least = cell_lb[c]
+                cell = c
+        if cell < 0:
+            break
+        cell_lb[cell] = np.inf
+        code = cell
         for k in range(4):
-            A[m, k] = 1.0
-            b[m] = cell_hi[k]
-            A[m + 1, k] = -1.0
-            b[m + 1] = -cell_lo[k]
-            m += 2
-        for i in range(4):
-            for j in range(i + 1, 4):
-                bound = min(infl[i, j, sub[i]], infl[j, i, sub[j]])
-                if bound == np.inf:
-                    continue
-                A[m, j], A[m, i], b[m] = 1.0, -1.0, bound
-                A[m + 1, j], A[m + 1, i], b[m + 1] = -1.0, 1.0, bound
-                m += 2
-        if not qp_diag(x0, w, A, b, m, x):
-            continue
-        cost = 0.0
-        for k in range(4):
-            # Round-off may leave x a hair outside its cell, where the pose test would use
-            # another subrange: clip it in.
-            x[k] = min(max(x[k], cell_lo[k]), cell_hi[k])
-            cost += w[k] * (x[k] - x0[k]) ** 2
+            sub[k] = code % 3
+            code //= 3
+        cost = _solve_cell(x0, w, sub, cell_lo, cell_hi, infl, A, b, fws, iws, x)
         if cost < best:
             best = cost
-            found = True
             for k in range(4):
                 out[k] = x[k]
-    return found
-
-
-@numba.njit(cache=True)
-def _project_pair(
-    x0a: float,
-    x0b: float,
-    wa: float,
-    wb: float,
-    A: FloatArray,
-    b: FloatArray,
-    m: int,
-    pinned: int,
-    out: FloatArray,
-) -> bool:
-    """Nearest point of a two-variable block ``A[:m] (xa, xb) <= b``; ``pinned`` = 0, 1 or -1."""
-    x0 = np.array([x0a, x0b])
-    w = np.array([wa, wb])
-    if pinned < 0:
-        # Nearest point of the box first: when it also satisfies the coupling it is the answer.
-        out[0] = min(max(x0a, -b[1]), b[0])
-        out[1] = min(max(x0b, -b[3]), b[2])
-        feasible = True
-        for row in range(4, m):
-            if A[row, 0] * out[0] + A[row, 1] * out[1] - b[row] > VIOLATION_TOL:
-                feasible = False
-        if feasible:
-            return True
-    else:
-        for row in range(m):
-            b[row] -= A[row, pinned] * x0[pinned]
-            A[row, pinned] = 0.0
-    return qp_diag(x0, w, A, b, m, out)
+    return best < np.inf
 
 
 @numba.njit(cache=True)
@@ -392,46 +580,37 @@ def project_one(
     mhi = min(lim[_MIDDLE_ABD, 1], mid_max)
     out[_MIDDLE_ABD] = min(max(src[_MIDDLE_ABD], mlo), mhi)
     pair = np.empty(2)
-    A = np.zeros((6, 2))
-    b = np.zeros(6)
-    # PIP/DIP bands
+    # PIP/DIP bands: |dip - ratio * pip| <= t
     for k in range(4):
         t = tol[k]
         if t == np.inf:
             continue
         p, d = _PIP[k], _DIP[k]
         hold = 0 if pinned == p else (1 if pinned == d else -1)
-        for attempt in range(2):
-            A[:, :] = 0.0
-            A[0, 0], b[0] = 1.0, lim[p, 1]
-            A[1, 0], b[1] = -1.0, -lim[p, 0]
-            A[2, 1], b[2] = 1.0, lim[d, 1]
-            A[3, 1], b[3] = -1.0, -lim[d, 0]
-            A[4, 0], A[4, 1], b[4] = -ratio, 1.0, t
-            A[5, 0], A[5, 1], b[5] = ratio, -1.0, t
-            h = hold if attempt == 0 else -1
-            if _project_pair(src[p], src[d], w[p], w[d], A, b, 6, h, pair):
-                # round-off may leave a hair outside the box; clipping keeps reruns exact
-                out[p] = min(max(pair[0], lim[p, 0]), lim[p, 1])
-                out[d] = min(max(pair[1], lim[d, 0]), lim[d, 1])
-                break
-    # ring follows pinky in abduction
+        ok = _band_pair(
+            src[p], src[d], w[p], w[d], lim[p, 0], lim[p, 1], lim[d, 0], lim[d, 1],
+            ratio, -t, t, hold, pair,
+        )  # fmt: skip
+        if not ok:
+            _band_pair(
+                src[p], src[d], w[p], w[d], lim[p, 0], lim[p, 1], lim[d, 0], lim[d, 1],
+                ratio, -t, t, -1, pair,
+            )  # fmt: skip
+        out[p], out[d] = pair[0], pair[1]
+    # ring follows pinky in abduction: pinky - ring <= gap
     if gap != np.inf:
-        hold = 0 if pinned == _RING_ABD else (1 if pinned == _PINKY_ABD else -1)
-        for attempt in range(2):
-            A[:, :] = 0.0
-            A[0, 0], b[0] = 1.0, lim[_RING_ABD, 1]
-            A[1, 0], b[1] = -1.0, -lim[_RING_ABD, 0]
-            A[2, 1], b[2] = 1.0, lim[_PINKY_ABD, 1]
-            A[3, 1], b[3] = -1.0, -lim[_PINKY_ABD, 0]
-            A[4, 0], A[4, 1], b[4] = -1.0, 1.0, gap
-            h = hold if attempt == 0 else -1
-            if _project_pair(
-                src[_RING_ABD], src[_PINKY_ABD], w[_RING_ABD], w[_PINKY_ABD], A, b, 5, h, pair
-            ):
-                out[_RING_ABD] = min(max(pair[0], lim[_RING_ABD, 0]), lim[_RING_ABD, 1])
-                out[_PINKY_ABD] = min(max(pair[1], lim[_PINKY_ABD, 0]), lim[_PINKY_ABD, 1])
-                break
+        r, q = _RING_ABD, _PINKY_ABD
+        hold = 0 if pinned == r else (1 if pinned == q else -1)
+        ok = _band_pair(
+            src[r], src[q], w[r], w[q], lim[r, 0], lim[r, 1], lim[q, 0], lim[q, 1],
+            1.0, -np.inf, gap, hold, pair,
+        )  # fmt: skip
+        if not ok:
+            _band_pair(
+                src[r], src[q], w[r], w[q], lim[r, 0], lim[r, 1], lim[q, 0], lim[q, 1],
+                1.0, -np.inf, gap, -1, pair,
+            )  # fmt: skip
+        out[r], out[q] = pair[0], pair[1]
     # inter-finger MCP flexion
     if inter:
         held = -1

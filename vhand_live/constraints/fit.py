@@ -19,9 +19,11 @@ to what the keypoints alone say. The wrist angles are folded into the root (keyp
 forearm cannot separate them), so the fitted pose has zero wrist angles and its root is
 ``world_from_wrist``.
 
-The hand size is estimated from the bone lengths (segments scale with hand length, the
-wrist-to-knuckle distances with length and breadth; ``HandSkeleton``) over the first
-``size_frames`` frames of a stream, as a running median, then frozen until :meth:`reset`.
+The hand size is estimated over the first ``size_frames`` frames of a stream, then frozen
+until :meth:`reset`: each frame's stage 1 also fits a scale of the skeleton (hand length), the
+bone lengths give the breadth and the keypoint noise level (:func:`size_sample`), and the
+frames' mean is combined with the ANSUR II population prior by inverse variance
+(:func:`combine_size_samples`): exact for noise-free keypoints, steady for noisy ones.
 """
 
 from __future__ import annotations
@@ -149,7 +151,7 @@ class KeypointFitter:
         coupling_prior_m_per_deg: float = 2e-4,
         max_iter_cold: int = 30,
         max_iter_warm: int = 8,
-        max_iter_constrained: int = 6,
+        max_iter_constrained: int = 25,
     ) -> None:
         self.engine = engine if engine is not None else ConstraintEngine()
         self._fixed_size = None if size is None else hand_size(size)
@@ -158,7 +160,7 @@ class KeypointFitter:
         self.coupling_prior = float(coupling_prior_m_per_deg) ** 2
         self.max_iter_cold = int(max_iter_cold)
         self.max_iter_warm = int(max_iter_warm)
-        self.max_iter_constrained = int(max_iter_constrained)
+        self.max_iter_constrained = int(max_iter_constrained) + 1
         c = self.engine.config
         self._project_args = (
             np.ascontiguousarray(c.effective_limits_deg()),
@@ -177,7 +179,7 @@ class KeypointFitter:
     def reset(self) -> None:
         """Forget the warm start (and the size estimate, when it is estimated)."""
         self._state: _State | None = None
-        self._size_samples: list[tuple[float, float]] = []
+        self._size_samples: list[tuple[float, float, float]] = []
         size = self._fixed_size or HAND_SIZE_PRESETS[DEFAULT_HAND_SIZE]
         self._model = _Model(size)
 
@@ -205,36 +207,50 @@ class KeypointFitter:
         if hand not in ("right", "left", "auto"):
             raise FitError(f"hand must be 'right', 'left' or 'auto', got {hand!r}")
         y = np.where(np.isfinite(y), y, 0.0)
-        self._update_size(y, w)
+        estimating = self._fixed_size is None and len(self._size_samples) < self.size_frames
+        bones = size_sample(y, w) if estimating else None
+        if bones is not None and not self._size_samples:
+            self._set_size(combine_size_samples([bones]))  # a first guess to start from
+        fit_scale = bones is not None
         state = self._state
         warm = state is not None and (hand == "auto" or state.left == (hand == "left"))
         if warm:
             assert state is not None
-            result = self._fit_from(y, w, state, self.max_iter_warm)
-            if result[0] > 4 * self._cold_threshold(w):
+            cost, stage1, scale, it1 = self._stage1(y, w, state, self.max_iter_warm, fit_scale)
+            if cost > 4 * self._cold_threshold(w):
                 # lost track (a jump, a new hand): a cold start may do better
-                cold = self._fit_cold(y, w, "left" if state.left else "right")
-                if cold[0] < result[0]:
-                    result = cold
+                cold = self._stage1_cold(y, w, state.left, fit_scale)
+                if cold[0] < cost:
+                    cost, stage1, scale, it1 = cold
+        elif hand == "auto":
+            as_right = self._stage1_cold(y, w, False, fit_scale)
+            as_left = self._stage1_cold(y, w, True, fit_scale)
+            cost, stage1, scale, it1 = as_right if as_right[0] <= as_left[0] else as_left
         else:
-            if hand == "auto":
-                as_right = self._fit_cold(y, w, "right")
-                as_left = self._fit_cold(y, w, "left")
-                result = as_right if as_right[0] <= as_left[0] else as_left
-            else:
-                result = self._fit_cold(y, w, hand)
-        _, stage1, stage2, iters, left = result
-        self._state = _State(stage2.angles.copy(), stage2.quat.copy(), stage2.pos.copy(), left)
-        return self._result(y, w, stage1, stage2, iters, left, warm)
+            cost, stage1, scale, it1 = self._stage1_cold(y, w, hand == "left", fit_scale)
+        if bones is not None:
+            # the frame's hand length from the fitted scale (all 21 keypoints, unbiased by
+            # noise), its breadth and noise level from the bone lengths
+            size = self._model.size
+            self._size_samples.append((size.length_mm * scale, bones[1], bones[2]))
+            self._set_size(combine_size_samples(self._size_samples))
+        stage2, it2 = self._stage2(y, w, stage1)
+        self._state = _State(
+            stage2.angles.copy(), stage2.quat.copy(), stage2.pos.copy(), stage2.left
+        )
+        return self._result(y, w, stage1, stage2, it1 + it2, stage2.left, warm)
+
+    def _set_size(self, size: HandSize) -> None:
+        if size != self._model.size:
+            self._model = _Model(size)
 
     def _cold_threshold(self, w: FloatArray) -> float:
         # mean weighted squared error of a 10 mm miss per used keypoint
         return float(np.sum(w)) * 1e-4
 
-    def _fit_cold(
-        self, y: FloatArray, w: FloatArray, hand: str
-    ) -> tuple[float, _State, _State, int, bool]:
-        left = hand == "left"
+    def _stage1_cold(
+        self, y: FloatArray, w: FloatArray, left: bool, fit_scale: bool
+    ) -> tuple[float, _State, float, int]:
         quat, pos = self._palm_alignment(y, w, left)
         R = _quat_matrix(quat)
         local = (y - pos) @ R
@@ -246,36 +262,37 @@ class KeypointFitter:
             local, w, base_pre, base_post, abd_sign, np.zeros(fk.NUM_FIT_ANGLES), angles
         )
         start = _State(angles, quat, pos, left)
-        return self._fit_from(y, w, start, self.max_iter_cold)
+        return self._stage1(y, w, start, self.max_iter_cold, fit_scale)
 
-    def _fit_from(
-        self, y: FloatArray, w: FloatArray, start: _State, max_iter: int
-    ) -> tuple[float, _State, _State, int, bool]:
-        margs = self._model.args
+    def _stage1(
+        self, y: FloatArray, w: FloatArray, start: _State, max_iter: int, fit_scale: bool
+    ) -> tuple[float, _State, float, int]:
+        """Unconstrained LM (optionally with the skeleton's scale): (cost, state, scale, its)."""
         lim, tol, inter, bounds, infl, mid_max, gap, weights = self._project_args
-        ratio = self._ratio
         s1 = _State(start.angles.copy(), start.quat.copy(), start.pos.copy(), start.left)
-        no_prior = np.zeros(4)
-        it1 = fk.levenberg_marquardt(
-            s1.angles, s1.quat, s1.pos, y, w, s1.left, *margs, no_prior, ratio,
-            False, lim, tol, inter, bounds, infl, mid_max, gap, weights, max_iter, 1e-5,
+        scale = np.ones(1)
+        cost = np.zeros(1)
+        it = fk.levenberg_marquardt(
+            s1.angles, s1.quat, s1.pos, y, w, s1.left, *self._model.args, np.zeros(4),
+            self._ratio, False, lim, tol, inter, bounds, infl, mid_max, gap, weights, max_iter,
+            1e-5, scale, fit_scale, cost,
         )  # fmt: skip
-        full = np.zeros(NUM_DOFS)
-        full[: fk.NUM_FIT_ANGLES] = s1.angles
-        projected = self.engine.project_angles(full)
-        s2 = _State(projected[: fk.NUM_FIT_ANGLES].copy(), s1.quat.copy(), s1.pos.copy(), s1.left)
+        return float(cost[0]), s1, float(scale[0]), it
+
+    def _stage2(self, y: FloatArray, w: FloatArray, stage1: _State) -> tuple[_State, int]:
+        """Constrained LM from the projection of stage 1 (one extra iteration projects)."""
+        lim, tol, inter, bounds, infl, mid_max, gap, weights = self._project_args
+        s2 = _State(stage1.angles.copy(), stage1.quat.copy(), stage1.pos.copy(), stage1.left)
         # the coupling prior speaks where the DIP and tip keypoints do not
         certainty = np.min(w[_DIP_OBSERVERS], axis=1)
         prior = self.coupling_prior * (1.0 - np.clip(certainty, 0.0, 1.0))
         prior = np.where(np.isinf(tol), 0.0, prior)
-        it2 = fk.levenberg_marquardt(
-            s2.angles, s2.quat, s2.pos, y, w, s2.left, *margs, prior, ratio,
+        it = fk.levenberg_marquardt(
+            s2.angles, s2.quat, s2.pos, y, w, s2.left, *self._model.args, prior, self._ratio,
             True, lim, tol, inter, bounds, infl, mid_max, gap, weights,
-            self.max_iter_constrained, 1e-5,
+            self.max_iter_constrained, 1e-5, np.ones(1), False, np.zeros(1),
         )  # fmt: skip
-        kp = fk.world_keypoints(s2.angles, s2.quat, s2.pos, s2.left, *margs)
-        cost = float(np.sum(w * np.sum((kp - y) ** 2, axis=1)))
-        return cost, s1, s2, it1 + it2, s1.left
+        return s2, it
 
     def _result(
         self,
@@ -366,17 +383,45 @@ class KeypointFitter:
         R = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
         return _matrix_quat(R), oc - R @ mc
 
-    def _update_size(self, y: FloatArray, w: FloatArray) -> None:
-        if self._fixed_size is not None or len(self._size_samples) >= self.size_frames:
-            return
-        sample = estimate_hand_size(y, w)
-        if sample is None:
-            return
-        self._size_samples.append((sample.length_mm, sample.breadth_mm))
-        length, breadth = np.median(np.array(self._size_samples), axis=0)
-        size = HandSize(float(length), float(breadth))
-        if size != self._model.size:
-            self._model = _Model(size)
+
+# Population prior for the size estimate (ANSUR II, hand_reference.yaml): hand length between
+# the female (181.1, sd 10.1) and male (193.3, sd 9.9) means; breadth / length between the
+# female (0.432) and male (0.457) ratios, with the within-sex breadth sd (3.8-4.4 mm) widened
+# for the ratio's spread.
+PRIOR_LENGTH_MM = (187.0, 11.5)
+PRIOR_BREADTH_RATIO = 0.445
+PRIOR_BREADTH_SD_MM = 4.5
+# Variance of one frame's estimate per unit keypoint noise variance (both mm^2), measured on
+# simulated frames (random feasible poses and sizes, 2 and 5 mm noise): length from the fitted
+# scale 1.0, breadth from the palm distances 7.5.
+_LENGTH_VAR_PER_NOISE = 1.0
+_BREADTH_VAR_PER_NOISE = 7.5
+
+
+def combine_size_samples(samples: list[tuple[float, float, float]]) -> HandSize:
+    """The hand size from per-frame ``(length_mm, breadth_mm, noise_var_mm2)`` samples.
+
+    The frames' mean is combined with the population prior, each weighted by its inverse
+    variance (the frames' from their measured keypoint noise): noise-free keypoints give
+    their own size exactly, noisy first frames lean on the prior until frames accumulate.
+    """
+    arr = np.array(samples)
+    n = arr.shape[0]
+    length, breadth, noise = (
+        float(arr[:, 0].mean()),
+        float(arr[:, 1].mean()),
+        float(arr[:, 2].mean()),
+    )
+    var_length = _LENGTH_VAR_PER_NOISE * noise / n
+    mu, sd = PRIOR_LENGTH_MM
+    if var_length > 0:
+        length = (length / var_length + mu / sd**2) / (1.0 / var_length + 1.0 / sd**2)
+    var_breadth = _BREADTH_VAR_PER_NOISE * noise / n
+    if var_breadth > 0:
+        prior = PRIOR_BREADTH_RATIO * length
+        sd_b = PRIOR_BREADTH_SD_MM
+        breadth = (breadth / var_breadth + prior / sd_b**2) / (1.0 / var_breadth + 1.0 / sd_b**2)
+    return HandSize(min(max(length, 100.0), 300.0), min(max(breadth, 40.0), 150.0))
 
 
 def _palm_points_m(length_mm: float, breadth_mm: FloatArray) -> FloatArray:
@@ -405,13 +450,24 @@ _PALM_PAIRS = np.array([(i, j) for i in range(6) for j in range(i + 1, 6)])
 def estimate_hand_size(keypoints_m: FloatArray, weights: FloatArray) -> HandSize | None:
     """Hand length and breadth from one frame's bone lengths (None if too few bones seen).
 
+    See :func:`size_sample`; a stream combines frames with :func:`combine_size_samples`.
+    """
+    sample = size_sample(keypoints_m, weights)
+    if sample is None:
+        return None
+    return HandSize(min(max(sample[0], 100.0), 300.0), min(max(sample[1], 40.0), 150.0))
+
+
+def size_sample(keypoints_m: FloatArray, weights: FloatArray) -> tuple[float, float, float] | None:
+    """One frame's ``(length_mm, breadth_mm, noise_var_mm2)``, None if too few bones are seen.
+
     The 15 digit segments scale with hand length alone (Buchholz et al. 1992 ratios). Keypoint
     noise lengthens every distance on average (``E|b + n|^2 = |b|^2 + 6 var`` for independent
     per-axis noise of variance ``var`` at both ends), so the squared segment lengths are
     regressed on the reference skeleton's, ``|b|^2 = s^2 |b_ref|^2 + c``: the slope gives the
-    length, the intercept the noise term. The breadth is then the best fit (0.25 mm grid) of
-    the 15 pairwise distances between the palm's rigid points, less the same noise term.
-    Exact on noise-free keypoints.
+    length, the intercept the noise. The breadth is then the best fit (0.25 mm grid) of the
+    15 pairwise distances between the palm's rigid points, less the same noise term. Exact on
+    noise-free keypoints. Raises :class:`FitError` when the bones are not a hand in metres.
     """
     ref = HAND_SIZE_PRESETS[DEFAULT_HAND_SIZE]
     ref_bones = HandSkeleton.from_size(ref).bone_lengths_m()
@@ -420,30 +476,30 @@ def estimate_hand_size(keypoints_m: FloatArray, weights: FloatArray) -> HandSize
     seg = _SEGMENT_BONES[seen[_SEGMENT_BONES]]
     if len(seg) < 4:
         return None
-    design = np.stack([ref_bones[seg] ** 2, np.ones(len(seg))], axis=1)
-    (slope, noise), *_ = np.linalg.lstsq(design, squared[seg], rcond=None)
-    if slope <= 0:
-        slope, noise = float(squared[seg] @ ref_bones[seg] ** 2 / np.sum(ref_bones[seg] ** 4)), 0.0
-    noise = max(float(noise), 0.0)
-    length_mm = ref.length_mm * math.sqrt(slope)
-    if not 100.0 <= length_mm <= 300.0:
+    ref_sq = ref_bones[seg] ** 2
+    plain_scale = math.sqrt(float(squared[seg] @ ref_sq / (ref_sq @ ref_sq)))
+    if not 0.3 <= plain_scale <= 3.0:
         raise FitError(
-            f"the bone lengths imply a hand length of {length_mm:.0f} mm; keypoints_m must be "
-            "a human hand in metres"
+            f"the bone lengths imply a hand length of {ref.length_mm * plain_scale:.0f} mm; "
+            "keypoints_m must be a human hand in metres"
         )
+    design = np.stack([ref_sq, np.ones(len(seg))], axis=1)
+    (slope, noise), *_ = np.linalg.lstsq(design, squared[seg], rcond=None)
+    if slope <= 0 or noise < 0:
+        slope, noise = plain_scale**2, 0.0
+    length_mm = ref.length_mm * math.sqrt(float(slope))
     breadth_mm = ref.breadth_mm * length_mm / ref.length_mm
     palm = np.array(PALM_KEYPOINTS)
-    pairs = _PALM_PAIRS[
-        (weights[palm][_PALM_PAIRS[:, 0]] > 0) & (weights[palm][_PALM_PAIRS[:, 1]] > 0)
-    ]
+    palm_seen = weights[palm] > 0
+    pairs = _PALM_PAIRS[palm_seen[_PALM_PAIRS[:, 0]] & palm_seen[_PALM_PAIRS[:, 1]]]
     if len(pairs) >= 3:
         obs = keypoints_m[palm]
         obs_sq = np.sum((obs[pairs[:, 0]] - obs[pairs[:, 1]]) ** 2, axis=1) - noise
-        model = _palm_points_m(length_mm, _BREADTH_GRID_MM)
+        model = _palm_points_m(min(max(length_mm, 100.0), 300.0), _BREADTH_GRID_MM)
         model_sq = np.sum((model[:, pairs[:, 0]] - model[:, pairs[:, 1]]) ** 2, axis=2)
         err = np.sum((model_sq - obs_sq) ** 2, axis=1)
         breadth_mm = float(_BREADTH_GRID_MM[int(np.argmin(err))])
-    return HandSize(float(length_mm), breadth_mm)
+    return float(length_mm), breadth_mm, float(noise) / 6.0 * 1e6
 
 
 def _quat_matrix(q: FloatArray) -> FloatArray:

@@ -4,8 +4,8 @@ Prints one JSON object: sustained frames/s (median and p1-low over sliding windo
 after a warm-up) for colour only and for colour + 16-bit depth + part-label masks, with PNG
 encoding in the writer threads (the default) and in two worker processes. Target on a 2-core
 machine: >= 15 frames/s for colour only. Wall-clock numbers are noisy when other jobs share the
-CPU; ``cpu_ms_per_frame`` (all threads and encoder processes) is the steadier figure, and
-``cpu_bound_fps_on_2_idle_cores`` the rate it allows when nothing else runs.
+CPU; ``cpu_ms_per_frame`` (all threads, llvmpipe's included, and the encoder processes with
+their start-up) is the steadier figure.
 """
 
 from __future__ import annotations
@@ -76,7 +76,6 @@ def run_case(renderer: Renderer, rig: CameraRig, poses: HandPose, out: Path, **k
         "window_fps_p1_low": round(float(np.percentile(rates, 1)), 2),
         "end_to_end_fps": round(stats.written / total_s, 2),
         "cpu_ms_per_frame": round(1000.0 * cpu_s / stats.written, 1),
-        "cpu_bound_fps_on_2_idle_cores": round(2.0 * stats.written / cpu_s, 1),
         "frames": stats.written,
         "mb_per_frame": round(stats.bytes_written / stats.written / 1e6, 2),
     }

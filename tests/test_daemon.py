@@ -534,7 +534,7 @@ def test_fake_vision_keypoints_are_fitted_and_constrained(tmp_path: Path, ctx: z
                 wire.encode_observation(seq=1, stamp=time.time(), keypoints_m=keypoints)
             )
 
-        msg = r.wait_pose(lambda m: m.pose.angle("ring_pip_flex")[0] > 20, send=send)
+        msg = r.wait_pose(lambda m: m.pose.angle("ring_pip_flex")[0] > 20, send=send, timeout_s=30)
         # the fit reproduces the keypoints and the angles that made them (they are feasible)
         assert msg.keypoints_m is not None
         err_m = np.linalg.norm(msg.keypoints_m - keypoints, axis=1)

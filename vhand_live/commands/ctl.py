@@ -8,6 +8,15 @@ import sys
 from typing import Any
 
 
+def add_curve_arguments(p: Any) -> None:
+    p.add_argument(
+        "--server-key", default=None, help="the daemon's CURVE certificate (public key file)"
+    )
+    p.add_argument(
+        "--client-cert", default=None, help="this client's CURVE certificate with secret key"
+    )
+
+
 def register(sub: Any) -> None:
     p = sub.add_parser(
         "ctl",
@@ -21,6 +30,7 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--control", default=None, help="control endpoint (tcp://127.0.0.1:5558)")
     p.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the reply")
+    add_curve_arguments(p)
     p.add_argument(
         "cmd",
         help="status, set_source, play, snapshot, take_start, take_stop, "
@@ -62,11 +72,13 @@ def parse_fields(tokens: list[str]) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from vhand_live.daemon.control import ControlClient
+    from vhand_live.daemon.control import ControlClient, curve_keys
     from vhand_live.wire import DEFAULT_CONTROL
 
     fields = parse_fields(args.fields)
-    with ControlClient(args.control or DEFAULT_CONTROL, timeout_s=args.timeout) as client:
+    with ControlClient(
+        args.control or DEFAULT_CONTROL, timeout_s=args.timeout, **curve_keys(args)
+    ) as client:
         reply = client.request(args.cmd, **fields)
     print(json.dumps(reply, indent=2, sort_keys=True))
     if not reply.get("ok"):

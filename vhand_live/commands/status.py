@@ -8,6 +8,8 @@ from typing import Any
 
 
 def register(sub: Any) -> None:
+    from vhand_live.commands.ctl import add_curve_arguments
+
     p = sub.add_parser(
         "status",
         help="print the running daemon's rates, latency, drops and device state",
@@ -15,6 +17,7 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--control", default=None, help="control endpoint (tcp://127.0.0.1:5558)")
     p.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the reply")
+    add_curve_arguments(p)
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=run)
 
@@ -60,11 +63,13 @@ def format_status(st: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from vhand_live.daemon.control import ControlClient
+    from vhand_live.daemon.control import ControlClient, curve_keys
     from vhand_live.errors import ProtocolError
     from vhand_live.wire import DEFAULT_CONTROL
 
-    with ControlClient(args.control or DEFAULT_CONTROL, timeout_s=args.timeout) as client:
+    with ControlClient(
+        args.control or DEFAULT_CONTROL, timeout_s=args.timeout, **curve_keys(args)
+    ) as client:
         reply = client.request("status")
     if not reply.get("ok"):
         raise ProtocolError(f"the daemon refused status: {reply.get('error')}")

@@ -16,7 +16,7 @@ import zmq
 
 from vhand_live.daemon.sockets import SocketFactory
 from vhand_live.daemon.status import DaemonStats, RateLimitedLog
-from vhand_live.errors import DeviceTimeout, VHandError
+from vhand_live.errors import ConfigError, DeviceTimeout, VHandError
 from vhand_live.wire import (
     DEFAULT_CONTROL,
     WireError,
@@ -153,3 +153,26 @@ class ControlClient:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def curve_keys(args: Any) -> dict[str, Any]:
+    """``ControlClient`` keyword arguments from ``--server-key`` / ``--client-cert`` files."""
+    server_file = getattr(args, "server_key", None)
+    client_file = getattr(args, "client_cert", None)
+    if not server_file and not client_file:
+        return {}
+    if not (server_file and client_file):
+        raise ConfigError("--server-key and --client-cert go together (CURVE)")
+    import zmq.auth
+
+    try:
+        server_public, _ = zmq.auth.load_certificate(server_file)
+        client_public, client_secret = zmq.auth.load_certificate(client_file)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"cannot read a CURVE certificate: {exc}") from None
+    if client_secret is None:
+        raise ConfigError(f"--client-cert: {client_file} has no secret key")
+    return {
+        "curve_server_key": server_public,
+        "curve_client_keys": (client_public, client_secret),
+    }

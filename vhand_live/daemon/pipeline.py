@@ -122,6 +122,15 @@ class Pipeline:
         sm = self.cfg.smoothing
         return smoother_cls(min_cutoff=sm.min_cutoff_hz, beta=sm.beta, d_cutoff=sm.d_cutoff_hz)
 
+    def warm_up_fitter(self) -> None:
+        """Fit the rest pose's keypoints once (JIT compilation), then forget that warm start."""
+        fitter = self._get_fitter()
+        if fitter is None:
+            return
+        rest = HandPose.rest(hand=self.hand)
+        fitter.fit(self.kinematics.keypoints(rest)[0], hand=self.hand)
+        fitter.reset()
+
     def _get_fitter(self) -> Any | None:
         if not self._fitter_tried:
             self._fitter_tried = True

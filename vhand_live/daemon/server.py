@@ -210,9 +210,14 @@ class Daemon:
     def _start_twin(self, display: bool = True) -> None:
         from vhand_live.daemon.twin import LiveTwin
 
-        assert self.publisher is not None
+        assert self.publisher is not None and self.factory is not None
+        server_key, client = self.factory.server_public_key, self.factory.internal_client
         self.twin = LiveTwin(
-            self.cfg.twin, self.publisher.endpoint, hand_size=self.cfg.model.size, display=display
+            self.cfg.twin,
+            self.publisher.endpoint,
+            hand_size=self.cfg.model.size,
+            display=display,
+            curve=None if server_key is None or client is None else (server_key, *client),
         )
         self.twin.start()
 

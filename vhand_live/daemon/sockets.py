@@ -20,6 +20,16 @@ from vhand_live.wire import POSE_TOPIC
 log = logging.getLogger(__name__)
 
 
+def _is_loopback(url: str) -> bool:
+    from vhand_live.daemon.config import check_endpoint
+
+    try:
+        check_endpoint(url, "", allow_remote=False)
+    except ConfigError:
+        return False
+    return True
+
+
 class SocketFactory:
     """Creates and binds the daemon's sockets on one context, applying CURVE when configured.
 
@@ -33,8 +43,19 @@ class SocketFactory:
         self.context = zmq.Context()
         self._auth: object | None = None
         self._curve: tuple[bytes, bytes] | None = None
+        self._allowed: set[bytes] = set()
+        self.internal_client: tuple[bytes, bytes] | None = None
         if endpoints.curve_server_secret_file:
             self._setup_curve(endpoints)
+
+    @property
+    def server_public_key(self) -> bytes | None:
+        """The CURVE public key clients must know (None without CURVE)."""
+        return None if self._curve is None else self._curve[0]
+
+    def callback(self, domain: str, client_key: bytes) -> bool:
+        """The authenticator's question: may this client (z85 public key) connect?"""
+        return client_key in self._allowed
 
     def _setup_curve(self, ep: EndpointConfig) -> None:
         import zmq.auth
@@ -55,9 +76,18 @@ class SocketFactory:
             )
         if not Path(ep.curve_clients_dir).is_dir():
             raise ConfigError(f"endpoints.curve_clients_dir: not a folder: {ep.curve_clients_dir}")
+        self._allowed = set(zmq.auth.load_certificates(ep.curve_clients_dir))
+        if not self._allowed:
+            raise ConfigError(
+                f"endpoints.curve_clients_dir: no public key files in {ep.curve_clients_dir}"
+            )
+        # the daemon's own twin process connects with a key made for this run only
+        twin_public, twin_secret = zmq.curve_keypair()
+        self._allowed.add(twin_public)
+        self.internal_client = (twin_public, twin_secret)
         auth = ThreadAuthenticator(self.context)
         auth.start()
-        auth.configure_curve(domain="*", location=ep.curve_clients_dir)
+        auth.configure_curve_callback(domain="*", credentials_provider=self)
         self._auth = auth
         self._curve = (public, secret)
 
@@ -69,9 +99,15 @@ class SocketFactory:
             sock.curve_publickey, sock.curve_secretkey = self._curve
         return sock
 
-    @staticmethod
-    def bind(sock: zmq.Socket[bytes], url: str, key: str) -> str:
+    def bind(self, sock: zmq.Socket[bytes], url: str, key: str) -> str:
         """Bind ``sock`` to ``url``; returns the endpoint actually bound (``:*`` resolved)."""
+        if self._curve is None and not _is_loopback(url):
+            log.warning(
+                "%s: %s accepts any client on the network; set endpoints.curve_* to admit only "
+                "known clients",
+                key,
+                url,
+            )
         try:
             sock.bind(url)
         except zmq.ZMQError as exc:

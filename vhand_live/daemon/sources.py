@@ -94,6 +94,8 @@ class ObservationSource(Source):
         self._sock: zmq.Socket[bytes] | None = None
 
     def start(self, pipeline: Pipeline) -> None:
+        # vision systems send keypoints: compile the fitter now, not on the first frame
+        pipeline.warm_up_fitter()
         sock = self.factory.socket(zmq.SUB)
         # A hard cap far above the checked limit: libzmq refuses giant frames before allocating
         # them (it drops the connection), while moderately oversized ones reach us to be counted.

@@ -59,6 +59,7 @@ class LiveTwin:
         *,
         hand_size: str,
         display: bool = True,
+        curve: tuple[bytes, bytes, bytes] | None = None,
     ) -> None:
         self.cfg = cfg
         self.pub_endpoint = pub_endpoint
@@ -69,7 +70,7 @@ class LiveTwin:
         self._lock = threading.Lock()
         self._process = ctx.Process(
             target=twin_main,
-            args=(asdict(cfg), pub_endpoint, hand_size, display, child),
+            args=(asdict(cfg), pub_endpoint, hand_size, display, child, curve),
             name="vhand-twin",
             daemon=True,
         )
@@ -189,7 +190,13 @@ class _TwinProcess:
     """What runs inside the twin process (see the module docstring)."""
 
     def __init__(
-        self, cfg: dict[str, Any], pub: str, hand_size: str, display: bool, conn: Connection
+        self,
+        cfg: dict[str, Any],
+        pub: str,
+        hand_size: str,
+        display: bool,
+        conn: Connection,
+        curve: tuple[bytes, bytes, bytes] | None = None,
     ) -> None:
         import zmq
 
@@ -208,6 +215,8 @@ class _TwinProcess:
         self.sub.setsockopt(zmq.LINGER, 0)
         self.sub.setsockopt(zmq.RCVHWM, 100)
         self.sub.setsockopt(zmq.SUBSCRIBE, b"pose")
+        if curve is not None:
+            self.sub.curve_serverkey, self.sub.curve_publickey, self.sub.curve_secretkey = curve
         self.sub.connect(pub)
         self.renderer: Any = None
         self.window = False
@@ -474,7 +483,12 @@ class _TwinProcess:
 
 
 def twin_main(
-    cfg: dict[str, Any], pub: str, hand_size: str, display: bool, conn: Connection
+    cfg: dict[str, Any],
+    pub: str,
+    hand_size: str,
+    display: bool,
+    conn: Connection,
+    curve: tuple[bytes, bytes, bytes] | None = None,
 ) -> None:
     """Entry point of the twin process."""
     import signal
@@ -482,7 +496,7 @@ def twin_main(
     # the daemon handles Ctrl-C and tells the twin to stop; the twin must not die first
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s twin: %(message)s")
-    proc = _TwinProcess(cfg, pub, hand_size, display, conn)
+    proc = _TwinProcess(cfg, pub, hand_size, display, conn, curve)
     try:
         proc.run()
     finally:

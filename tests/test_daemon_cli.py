@@ -1,0 +1,116 @@
+"""``vhand ctl`` / ``vhand status`` against a running daemon, and CURVE-protected endpoints."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import zmq
+import zmq.auth
+
+from tests.test_daemon import ctx, daemon_config, running
+from vhand_live import cli, wire
+from vhand_live.commands.ctl import parse_fields
+from vhand_live.daemon import ControlClient
+from vhand_live.errors import ConfigError
+
+__all__ = ["ctx"]
+
+
+def test_parse_fields() -> None:
+    assert parse_fields(["--group", "g", "--loop", "false", "--force", "--speed=1.5"]) == {
+        "group": "g",
+        "loop": False,
+        "force": True,
+        "speed": 1.5,
+    }
+    assert parse_fields(["--cameras", "[0, 3]", "--position-m", "[0, 0.1, 0.4]"]) == {
+        "cameras": [0, 3],
+        "position_m": [0, 0.1, 0.4],
+    }
+    with pytest.raises(ConfigError, match="--field"):
+        parse_fields(["stray"])
+
+
+def test_ctl_and_status_commands(
+    tmp_path: Path, ctx: zmq.Context, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cfg = daemon_config(tmp_path)
+    with running(cfg, ctx) as r:
+        ep = r.daemon.endpoints["control"]
+        assert cli.main(["ctl", "--control", ep, "play", "--name", "asl-letters/C"]) == 0
+        reply = json.loads(capsys.readouterr().out)
+        assert reply["ok"] and reply["source"] == "playback:asl-letters/C"
+        r.wait_pose(lambda m: m.source == "playback:asl-letters/C")
+        assert cli.main(["status", "--control", ep]) == 0
+        text = capsys.readouterr().out
+        assert "playback:asl-letters/C" in text and "latency" in text and "drops" in text
+        assert cli.main(["status", "--control", ep, "--json"]) == 0
+        st = json.loads(capsys.readouterr().out)
+        assert st["stats"]["published"] > 0
+        assert cli.main(["ctl", "--control", ep, "snapshot", "--group", "mine"]) == 1
+        captured = capsys.readouterr()
+        assert "vhand ctl: error:" in captured.err
+    # nothing listening: a one-line error and exit 2
+    assert cli.main(["status", "--control", ep, "--timeout", "0.2"]) == 2
+    assert "no reply from the daemon" in capsys.readouterr().err
+
+
+def _certs(tmp_path: Path) -> tuple[Path, Path, Path, Path]:
+    server_dir, clients, others = tmp_path / "server", tmp_path / "clients", tmp_path / "others"
+    for d in (server_dir, clients, others):
+        d.mkdir()
+    _, server_secret = zmq.auth.create_certificates(server_dir, "server")
+    _, client_secret = zmq.auth.create_certificates(clients, "client")
+    _, stranger_secret = zmq.auth.create_certificates(others, "stranger")
+    # the clients folder holds only public keys
+    Path(client_secret).rename(tmp_path / "client.key_secret")
+    return Path(server_secret), clients, tmp_path / "client.key_secret", Path(stranger_secret)
+
+
+def test_curve_admits_only_known_clients(tmp_path: Path, ctx: zmq.Context) -> None:
+    server_secret, clients, client_secret, stranger_secret = _certs(tmp_path)
+    cfg = daemon_config(tmp_path, spec="playback:asl-letters/D")
+    cfg = replace(
+        cfg,
+        endpoints=replace(
+            cfg.endpoints,
+            allow_remote=True,
+            curve_server_secret_file=str(server_secret),
+            curve_clients_dir=str(clients),
+        ),
+    ).validate()
+    server_public, _ = zmq.auth.load_certificate(server_secret)
+
+    def subscriber(cert: Path, endpoint: str) -> zmq.Socket[bytes]:
+        public, secret = zmq.auth.load_certificate(cert)
+        s = ctx.socket(zmq.SUB)
+        s.setsockopt(zmq.LINGER, 0)
+        s.curve_serverkey, s.curve_publickey, s.curve_secretkey = server_public, public, secret
+        s.setsockopt(zmq.SUBSCRIBE, b"pose")
+        s.connect(endpoint)
+        return s
+
+    with running(cfg, ctx) as r:
+        pub = r.daemon.endpoints["pub"]
+        known = subscriber(client_secret, pub)
+        stranger = subscriber(stranger_secret, pub)
+        plain = r.sub  # no CURVE at all
+        assert known.poll(10_000), "the known client got nothing"
+        msg = wire.decode_pose(known.recv_multipart())
+        assert msg.source == "playback:asl-letters/D"
+        time.sleep(0.5)
+        assert not stranger.poll(200) and not plain.poll(0)
+        public, secret = zmq.auth.load_certificate(client_secret)
+        with ControlClient(
+            r.daemon.endpoints["control"],
+            context=ctx,
+            curve_server_key=server_public,
+            curve_client_keys=(public, secret),
+        ) as client:
+            assert client.request("status")["ok"]
+        known.close(linger=0)
+        stranger.close(linger=0)

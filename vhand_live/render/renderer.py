@@ -3,6 +3,8 @@
 Offscreen, every requested camera is drawn into its own tile of one framebuffer, and each output
 (RGB, metric depth, part-label mask) is read back with a single ``glReadPixels`` straight into a
 numpy array; the tiles are drawn upside down so the rows come back top-down without a copy.
+(A pixel-buffer-object path was measured too: on llvmpipe it only adds a copy, 0.9 ms against
+0.4 ms for nine RGBA views; the time a read waits is the rasterisation itself.)
 
 Outputs (:class:`RenderOutput`), per camera, OpenCV pixel layout (row 0 = image top):
 
@@ -19,7 +21,6 @@ and draw its own widgets over them with :attr:`Renderer.ctx`.
 
 from __future__ import annotations
 
-import logging
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -36,8 +37,6 @@ from vhand_live.model.pose import Hand, HandPose
 from vhand_live.model.skeleton import HandSize, HandSkeleton
 from vhand_live.render.camera import Camera, CameraRig
 from vhand_live.render.mesh import NUM_PARTS, HandMesh, build_hand_mesh
-
-log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
 Drawing = Literal["solid", "lines", "points"]

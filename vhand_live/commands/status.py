@@ -28,6 +28,7 @@ def format_status(st: dict[str, Any]) -> str:
     rates = stats.get("rates_hz", {})
     lat = stats.get("latency_ms", {})
     src = st.get("source", {})
+    twin = st.get("twin", {})
     lines = [
         f"source      {src.get('name')}  state {src.get('state')}"
         + ("  STALE (holding the last pose)" if st.get("stale") else ""),
@@ -43,7 +44,7 @@ def format_status(st: dict[str, Any]) -> str:
         f"   smoothing {'on' if st.get('smoothing') else 'off'}",
         f"rates       input {rates.get('input', 0):.1f}/s"
         f"  published {rates.get('publish', 0):.1f}/s"
-        f"  corrections {rates.get('corrections', 0):.1f}/s  render {rates.get('render', 0):.1f}/s",
+        f"  corrections {rates.get('corrections', 0):.1f}/s",
         f"latency     p50 {lat.get('p50')} ms  p90 {lat.get('p90')} ms  p99 {lat.get('p99')} ms"
         f"  (last {lat.get('n', 0)} poses)",
         f"totals      received {stats.get('received', 0)}  published {stats.get('published', 0)}"
@@ -51,7 +52,7 @@ def format_status(st: dict[str, Any]) -> str:
         f"{stats.get('stale_events', 0)}",
         f"drops       {stats.get('dropped_total', 0)}"
         + "".join(f"  {k} {v}" for k, v in sorted(stats.get("dropped", {}).items())),
-        f"twin        {st.get('twin', {}).get('state')}",
+        f"twin        {twin.get('state')}, {twin.get('frames', 0)} frames rendered",
     ]
     if st.get("take"):
         lines.append(f"take        {st['take']['name']}: {st['take']['frames']} frames")

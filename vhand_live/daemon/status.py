@@ -108,12 +108,9 @@ class DaemonStats:
         self.corrected_poses = 0
         self.corrected_dofs = 0
         self.stale_events = 0
-        self.rendered = 0
-        self.recorded_frames = 0
         self.input_rate = RateMeter()
         self.publish_rate = RateMeter()
         self.correction_rate = RateMeter()
-        self.render_rate = RateMeter()
         self.latency = LatencyWindow()
         # seconds of hot-path work per stage (sum) and calls, for "CPU per stage"
         self.stage_s: dict[str, float] = defaultdict(float)
@@ -138,13 +135,10 @@ class DaemonStats:
             "corrected_poses": self.corrected_poses,
             "corrected_dofs": self.corrected_dofs,
             "stale_events": self.stale_events,
-            "rendered": self.rendered,
-            "recorded_frames": self.recorded_frames,
             "rates_hz": {
                 "input": self.input_rate.rate(now),
                 "publish": self.publish_rate.rate(now),
                 "corrections": self.correction_rate.rate(now),
-                "render": self.render_rate.rate(now),
             },
             "latency_ms": self.latency.percentiles_ms(),
             "stage_us": {

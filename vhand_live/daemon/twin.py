@@ -434,6 +434,9 @@ class _TwinProcess:
                 reply = {"ok": True, **self.handle(cmd, fields)}
             except (VHandError, ValueError, KeyError, TypeError) as exc:
                 reply = {"ok": False, "error": str(exc)}
+            except Exception as exc:  # a bug in one request must not end the twin
+                log.exception("twin request %r failed", cmd)
+                reply = {"ok": False, "error": f"internal error in {cmd}: {exc!r}"}
             self.conn.send((request_id, reply))
 
     def run(self) -> None:

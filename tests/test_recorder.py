@@ -266,7 +266,10 @@ def test_missing_camera_output_is_refused(tmp_path: Path) -> None:
 
 
 class FullDiskSink(FileSink):
-    """A sink whose write boundary has ``free_bytes`` of room, then fails with ENOSPC."""
+    """A disk with ``free_bytes`` of room at the file-write boundary, then ENOSPC.
+
+    Like a real filesystem it gives the room of a replaced or removed file back.
+    """
 
     def __init__(self, folder: Path, free_bytes: int) -> None:
         super().__init__(folder)
@@ -281,36 +284,44 @@ class FullDiskSink(FileSink):
         self.free_bytes -= len(data)
         super()._write_all(fd, data)
 
+    def _size(self, name: str) -> int:
+        path = self.folder / name
+        return path.stat().st_size if path.is_file() else 0
+
+    def write(self, name: str, data: bytes) -> None:
+        replaced = self._size(name)
+        super().write(name, data)
+        self.free_bytes += replaced
+
+    def remove(self, name: str) -> None:
+        freed = self._size(name)
+        super().remove(name)
+        self.free_bytes += freed
+
 
 def test_full_disk_stops_with_a_clear_error_and_keeps_earlier_frames(tmp_path: Path) -> None:
     rig = small_rig()
     folder = tmp_path / "rec"
     folder.mkdir()
-    # Enough room for the initial manifest and a few frames, then the disk is full.
-    sink = FullDiskSink(folder, free_bytes=60_000)
+    # Room for the manifest, its reserve and some frames, then the disk is full.
+    sink = FullDiskSink(folder, free_bytes=420_000)
     w = RecordingWriter(
-        folder, [rig[0], rig[2]], prefix="f", depth=True, flush_interval_s=0.0, sink=sink, workers=1
+        folder, [rig[0], rig[2]], prefix="f", depth=True, flush_interval_s=0.2, sink=sink, workers=1
     )
     with pytest.raises(RecordingError, match="disk full"):
-        for i in range(200):
+        for i in range(2000):
             w.add_frame(i, i / 20.0, HandPose.rest(), synthetic_outputs([0, 2], i))
-        w.close()
-    with pytest.raises(RecordingError, match="disk full"):
+    with pytest.raises(RecordingError, match=r"disk full.*earlier frame\(s\) are intact"):
         w.close()
     rec = validate_recording(folder)  # every listed file exists and decodes
-    assert 0 < len(rec.frames) < 200
-    assert [f["index"] for f in rec.frames] == list(range(len(rec.frames)))
-    # The manifest on disk is the final one ("failed") or, if even that write found the disk
-    # full, the last periodic one: both list only complete frames.
-    assert rec.manifest["status"] in ("failed", "recording")
-    # The failed frame's files are removed; no temp file is left behind. Frames completed after
-    # the last manifest flush may remain on disk, complete, but unlisted.
-    complete = {p.name for p in folder.iterdir()}
-    assert not any(name.endswith(".tmp") for name in complete)
+    assert rec.manifest["status"] == "failed" and "disk full" in rec.manifest["error"]
+    # Every frame completed before the disk filled is listed, thanks to the space the writer
+    # held back for the final manifest; the failed frame's files are gone, no temp file stays.
     last = max(int(p.name.split("_")[1].split(".")[0]) for p in folder.glob("f_*.json"))
-    for cam in (0, 2):
-        for kind in ("", "_depth"):
-            assert f"f_{last:06d}_cam{cam}{kind}.png" in complete
+    assert [f["index"] for f in rec.frames] == list(range(last + 1))
+    assert last >= 3
+    names = {p.name for p in folder.iterdir()}
+    assert not any(n.endswith(".tmp") for n in names) and ".manifest-reserve" not in names
     assert not list(folder.glob(f"f_{last + 1:06d}*"))
 
 

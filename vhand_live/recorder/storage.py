@@ -20,6 +20,8 @@ from pathlib import Path
 from vhand_live.errors import RecordingError
 
 MANIFEST_NAME = "manifest.json"
+# Disk space held back so that the final manifest can still be written when the disk fills up.
+RESERVE_NAME = ".manifest-reserve"
 RECORDING_SCHEMA = "vhand.recording/1"
 FRAME_SCHEMA = "vhand.frame/1"
 _PREFIX_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
@@ -120,6 +122,29 @@ class FileSink:
             ) from exc
         self.bytes_written += len(data)
 
+    def reserve(self, name: str, nbytes: int) -> None:
+        """Grow file ``name`` to at least ``nbytes`` of zeros: disk space held back for later.
+
+        The writes pass the same boundary as every other file, so a full disk shows here too
+        (as :class:`RecordingError`).
+        """
+        path = self.path_for(name)
+        try:
+            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+            try:
+                have = os.fstat(fd).st_size
+                os.lseek(fd, have, os.SEEK_SET)
+                chunk = bytes(min(max(nbytes - have, 0), 1 << 20))
+                while have < nbytes:
+                    piece = chunk[: nbytes - have]
+                    self._write_all(fd, piece)
+                    have += len(piece)
+            finally:
+                os.close(fd)
+        except OSError as exc:
+            kind = "disk full" if exc.errno == errno.ENOSPC else "cannot reserve space"
+            raise RecordingError(f"{kind} while reserving {path.name} in {self.folder}") from exc
+
     def remove(self, name: str) -> None:
         """Delete file ``name`` if it is a file (the rest of a frame that failed); best effort."""
         path = self.path_for(name)
@@ -154,7 +179,9 @@ def prepare_folder(out_dir: str | os.PathLike[str], *, force: bool = False) -> P
                 f"cannot create output folder {str(folder)!r}: {exc.strerror}"
             ) from exc
         return folder.resolve()
-    entries = [p for p in folder.iterdir() if not p.name.endswith(_TMP_SUFFIX)]
+    entries = [
+        p for p in folder.iterdir() if not p.name.endswith(_TMP_SUFFIX) and p.name != RESERVE_NAME
+    ]
     if not entries:
         return folder.resolve()
     manifest = folder / MANIFEST_NAME
@@ -194,8 +221,9 @@ def _remove_recording(folder: Path, manifest: Path) -> None:
         path = folder / name
         if path.parent == folder and path.is_file():
             path.unlink()
-    for stray in folder.glob(f".*{_TMP_SUFFIX}"):
-        stray.unlink()
+    for stray in [*folder.glob(f".*{_TMP_SUFFIX}"), folder / RESERVE_NAME]:
+        if stray.is_file():
+            stray.unlink()
 
 
 def listed_files(manifest: dict[str, object]) -> list[str]:

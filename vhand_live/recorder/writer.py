@@ -50,6 +50,7 @@ from vhand_live.recorder.storage import (
     FRAME_SCHEMA,
     MANIFEST_NAME,
     RECORDING_SCHEMA,
+    RESERVE_NAME,
     FileSink,
     FrameNames,
     prepare_folder,
@@ -140,6 +141,8 @@ class _Job:
 
 
 _STOP = object()
+_RESERVE_FACTOR = 1.5
+_RESERVE_MARGIN_BYTES = 256 * 1024
 # Manifest field -> key of the same file in the per-frame text file's camera view.
 _VIEW_FIELD = {"depth": "depth", "masks": "mask", "fingers": "fingers"}
 
@@ -267,8 +270,10 @@ class RecordingWriter:
         self._queue: queue.Queue[_Job | object] = queue.Queue(maxsize=queue_size)
         self._flush_interval_s = flush_interval_s
         self._next_flush_after_s = flush_interval_s
-        self._write_manifest(self._header_with_frames([]))
         self._image_bytes = 0
+        self._reserved_bytes = 0
+        self._reserve_released = False
+        self._write_manifest(self._header_with_frames([]))
         self._encoder: InlineEncoder | ProcessEncoder
         if encoder_processes > 0:
             per_pixel = 3 + 2 * depth + masks + 3 * fingers
@@ -531,7 +536,18 @@ class RecordingWriter:
         return head[:-2] + ',\n "frames": [\n' + ",\n".join(entries) + "\n ]\n}\n"
 
     def _write_manifest(self, text: str) -> None:
-        self.sink.write(MANIFEST_NAME, text.encode())
+        data = text.encode()
+        self.sink.write(MANIFEST_NAME, data)
+        # Hold back room for a final manifest larger than this one (frames written since), so
+        # that a full disk still ends in a manifest that lists them.
+        want = int(len(data) * _RESERVE_FACTOR) + _RESERVE_MARGIN_BYTES
+        if want > self._reserved_bytes and not self._reserve_released:
+            self.sink.reserve(RESERVE_NAME, want)
+            self._reserved_bytes = want
+
+    def _release_reserve(self) -> None:
+        self._reserve_released = True
+        self.sink.remove(RESERVE_NAME)
 
     def _listed_indices(self) -> list[int]:
         """The frames the manifest lists: every written one (live, where drops leave gaps), or
@@ -588,10 +604,13 @@ class RecordingWriter:
         self._encoder.close()
         self._header["status"] = "failed" if self._error is not None else "complete"
         self._header["finished"] = _utc_now()
+        if self._error is not None:
+            self._release_reserve()  # the disk may be full: the final manifest takes its room
         try:
             self._flush(final=True)
         except RecordingError:
             log.error("recording %s: the final manifest could not be written", self.folder)
+        self._release_reserve()
         with self._lock:
             self.stats.bytes_written = self.sink.bytes_written + self._image_bytes
         if self._error is not None:

@@ -15,6 +15,8 @@ convention or a wrong camera push the error past them (``test_a_mirrored_view_is
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -156,3 +158,22 @@ def test_the_placed_twin_lands_on_the_hand_in_the_image(fitted: list[ViewResult]
     overlay = np.array([r.overlay_error_pct for r in fitted if r.fitted])
     assert np.median(overlay) < 10.0, overlay
     assert overlay.max() < 25.0, overlay
+
+
+def test_closed_loop_from_the_command_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import json
+
+    from vhand_live.cli import main
+
+    args = ["vision", "--closed-loop", "--local-fit", "--hand-size", "male-p50", "--json"]
+    db = str(tmp_path / "gestures.sqlite")
+    assert main([*args, "--gestures", "basic/open", "--cameras", "0", "--database", db]) == 0
+    out = json.loads(capsys.readouterr().out)
+    (view,) = out["views"]
+    assert view["gesture"] == "basic/open" and view["camera"] == 0 and view["detected"]
+    assert view["fitted"] and view["overlay_error_pct"] < 10.0
+    assert out["summary"]["detection_rate"] == 1.0
+    assert main(["vision"]) == 2
+    assert "expected INPUT" in capsys.readouterr().err

@@ -25,7 +25,11 @@ def register(sub: Any) -> None:
         description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("input", help="video file, image folder, image file, or camera index (0, 1...)")
+    p.add_argument(
+        "input",
+        nargs="?",
+        help="video file, image folder, image file, or camera index (0, 1...)",
+    )
     p.add_argument(
         "--observe", default=None, help="daemon observation endpoint (default tcp://127.0.0.1:5556)"
     )
@@ -136,6 +140,22 @@ def register(sub: Any) -> None:
     p.add_argument("--frames", type=int, default=None, help="stop after N frames")
     p.add_argument("--hand-size", default=None, help="hand size preset of the fitted model")
     p.add_argument("--json", action="store_true", help="one JSON line per frame, then a summary")
+    loop = p.add_argument_group(
+        "closed loop",
+        "render known gestures from the rig, run MediaPipe on them, send the observations "
+        "through the daemon (or --local-fit) and compare with the known poses",
+    )
+    loop.add_argument(
+        "--closed-loop", action="store_true", help="run the closed loop instead of reading INPUT"
+    )
+    loop.add_argument(
+        "--gestures",
+        default="basic/open,basic/fist,basic/point,asl-letters/V",
+        help="comma-separated GROUP/NAME of the gesture database",
+    )
+    loop.add_argument("--cameras", default="0,3,6", help="comma-separated rig camera ids")
+    loop.add_argument("--database", default=None, help="SQLite gesture database file")
+    loop.add_argument("--control", default=None, help="daemon control endpoint, to count drops")
     p.set_defaults(func=run)
 
 
@@ -161,8 +181,75 @@ def _camera_pose(path: Path) -> Any:
     return m
 
 
+def run_closed_loop(args: argparse.Namespace) -> int:
+    from vhand_live.db import GestureDB
+    from vhand_live.errors import ConfigError
+    from vhand_live.vision.detector import MediaPipeHands
+    from vhand_live.vision.evaluation import (
+        DaemonLink,
+        LocalFitLink,
+        PoseLink,
+        evaluate_views,
+        gesture_poses,
+        markdown_table,
+        render_views,
+        summarise,
+    )
+    from vhand_live.wire import DEFAULT_OBSERVE, DEFAULT_PUB
+
+    names = [n.strip() for n in args.gestures.split(",") if n.strip()]
+    try:
+        cameras = [int(c) for c in args.cameras.split(",")]
+    except ValueError:
+        raise ConfigError(f"--cameras must be comma-separated ids, got {args.cameras!r}") from None
+    with GestureDB.open(args.database) as db:
+        poses = gesture_poses(names, db)
+    views = render_views(poses, cameras)
+    link: PoseLink
+    if args.local_fit:
+        from vhand_live.constraints.fit import KeypointFitter
+
+        link = LocalFitLink(KeypointFitter(size=args.hand_size))
+    else:
+        daemon = DaemonLink(
+            args.observe or DEFAULT_OBSERVE,
+            args.poses or DEFAULT_PUB,
+            control=args.control,
+            timeout_s=max(args.wait, 0.1),
+        )
+        if not daemon.wait_ready(10.0):
+            daemon.close()
+            raise ConfigError(
+                f"no daemon subscribed at {args.observe or DEFAULT_OBSERVE}; start "
+                "`vhand serve --source observation` (or use --local-fit)"
+            )
+        link = daemon
+    try:
+        with MediaPipeHands(
+            static_images=True,
+            model_complexity=args.model_complexity,
+            min_detection_confidence=args.min_detection,
+        ) as detector:
+            results = evaluate_views(views, link, detector=detector)
+    finally:
+        if isinstance(link, DaemonLink):
+            link.close()
+    if args.json:
+        print(json.dumps({"views": [r.to_dict() for r in results], "summary": summarise(results)}))
+    else:
+        print(markdown_table(results))
+        print(json.dumps(summarise(results)))
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    from vhand_live.errors import ConfigError
     from vhand_live.vision.bridge import BridgeConfig, VisionBridge
+
+    if args.closed_loop:
+        return run_closed_loop(args)
+    if args.input is None:
+        raise ConfigError("expected INPUT (a video, an image folder, an image or a camera index)")
     from vhand_live.vision.intrinsics import DEFAULT_HFOV_DEG
     from vhand_live.wire import DEFAULT_OBSERVE, DEFAULT_PUB
 

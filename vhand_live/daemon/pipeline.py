@@ -27,6 +27,7 @@ from vhand_live.daemon.config import DaemonConfig
 from vhand_live.daemon.sockets import PosePublisher
 from vhand_live.daemon.status import DaemonStats, RateLimitedLog
 from vhand_live.errors import VHandError
+from vhand_live.model.dofs import DOF_NAMES
 from vhand_live.model.kinematics import HandKinematics, kinematics_for
 from vhand_live.model.pose import Hand, HandPose
 from vhand_live.wire import KIND_WRONG_HAND, Observation, pose_payload
@@ -58,6 +59,17 @@ class PublishedPose:
 
 
 CaptureSink = Callable[[PublishedPose], None]
+# a constraint change smaller than this is numerical noise, not a correction
+CHANGE_EPS_DEG = 1e-9
+
+
+def changed_dofs(change_deg: FloatArray) -> dict[str, float]:
+    """DOF name -> change for the entries of a (24,) change vector that moved (the wire's
+    ``corrections_deg``)."""
+    return {
+        DOF_NAMES[j]: float(change_deg[j])
+        for j in np.flatnonzero(np.abs(change_deg) > CHANGE_EPS_DEG)
+    }
 
 
 def _optional(module: str, name: str) -> Any | None:
@@ -198,12 +210,21 @@ class Pipeline:
                 if root_quaternion_wxyz is None
                 else root_quaternion_wxyz
             )
+            angles = angles_deg[None, :]
+            corrections = None
+            if self.engine is not None:
+                # project the raw array first: one HandPose is built instead of two
+                t0 = time.perf_counter()
+                projected = self.engine.project_angles(angles)
+                corrections = changed_dofs(projected[0] - angles[0])
+                angles = projected
+                self.stats.stage("constraints", time.perf_counter() - t0)
             try:
-                pose = HandPose(angles_deg[None, :], pos[None, :], quat[None, :], self.hand)
+                pose = HandPose(angles, pos[None, :], quat[None, :], self.hand)
             except VHandError as exc:
                 self._drop("field", f"pose from {source} rejected: {exc}")
                 return False
-            return self._process(pose, stamp, t_in, source)
+            return self._process(pose, stamp, t_in, source, corrections=corrections, projected=True)
 
     def submit_pose(
         self, stamp: float, pose: HandPose, source: str, received: float | None = None
@@ -303,11 +324,12 @@ class Pipeline:
         *,
         kinematics: HandKinematics | None = None,
         corrections: dict[str, float] | None = None,
+        projected: bool = False,
     ) -> bool:
-        """Project, smooth, publish; the caller holds the lock.
+        """Project (unless ``projected``), smooth, publish; the caller holds the lock.
 
         ``kinematics`` gives the keypoints of a fitted pose at the fit's hand size (default the
-        configured one); ``corrections`` are changes a fit already made.
+        configured one); ``corrections`` are changes already made (by a fit or a projection).
         """
         stats = self.stats
         stats.received += 1
@@ -315,7 +337,7 @@ class Pipeline:
         self._last_input = time.monotonic()
         corrections = dict(corrections or {})
         t0 = time.perf_counter()
-        if self.engine is not None:
+        if self.engine is not None and not projected:
             try:
                 res = self.engine.project(pose)
             except VHandError as exc:
@@ -342,7 +364,8 @@ class Pipeline:
         self._latest = published
         self._publish(published)
         t4 = time.perf_counter()
-        stats.stage("constraints", t1 - t0)
+        if not projected:
+            stats.stage("constraints", t1 - t0)
         stats.stage("smoothing", t2 - t1)
         stats.stage("keypoints", t3 - t2)
         stats.stage("publish", t4 - t3)

@@ -1,5 +1,8 @@
 """numba kernels of the recorder's image paths, kept apart so that the encoder processes
-(which only encode packed arrays) start without importing numba."""
+(which only encode packed arrays) start without importing numba.
+
+They release the GIL (``nogil``): the writer threads run them while the GL thread renders.
+"""
 
 from __future__ import annotations
 
@@ -14,7 +17,7 @@ from vhand_live.recorder.png import DEPTH_MAX_MM, DEPTH_SCALE_MM_PER_M
 _LITTLE_ENDIAN = sys.byteorder == "little"
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def pack_rgba_pixels(pixels: NDArray[np.uint32], out: NDArray[np.uint8]) -> None:
     # One 32-bit load per pixel; the byte order of R, G, B in it is the machine's.
     little = _LITTLE_ENDIAN
@@ -31,7 +34,7 @@ def pack_rgba_pixels(pixels: NDArray[np.uint32], out: NDArray[np.uint8]) -> None
                 out[r, c, 2] = (p >> 8) & 0xFF
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def depth_to_mm_kernel(depth_m: NDArray[np.float32], out: NDArray[np.uint16]) -> None:
     # One pass instead of numpy's several temporaries: about 10x faster on a 640x480 frame.
     for r in range(depth_m.shape[0]):

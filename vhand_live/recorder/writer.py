@@ -45,7 +45,12 @@ from vhand_live.model.pose import HandPose
 from vhand_live.model.skeleton import HandSize, HandSkeleton
 from vhand_live.recorder import png
 from vhand_live.recorder.encoder import Image, InlineEncoder, ProcessEncoder
-from vhand_live.recorder.groundtruth import keypoint_tolerance_m, project_opencv, visibility
+from vhand_live.recorder.groundtruth import (
+    VISIBILITY_MARGIN_M,
+    keypoint_tolerance_m,
+    project_opencv,
+    visibility,
+)
 from vhand_live.recorder.storage import (
     FRAME_SCHEMA,
     MANIFEST_NAME,
@@ -255,6 +260,8 @@ class RecordingWriter:
                 "rule": "inside the image, in front of the camera, and the rendered depth at the "
                 "nearest pixel is background or at most tolerance_m in front of the keypoint",
                 "tolerance_m": _round(self._tolerance_m, 4),
+                "tolerance_from": "thickness of the keypoint's bone (HandSkeleton.thickness_m) "
+                f"plus {VISIBILITY_MARGIN_M * 1000:g} mm",
             },
             "cameras": [c.to_dict() for c in cameras],
         }

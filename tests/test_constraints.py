@@ -41,9 +41,8 @@ def test_project_result_satisfies_every_constraint(
     assert np.all(engine.violation_deg(res.pose) <= FEASIBLE_TOL)
     assert np.all(engine.is_feasible(res.pose, tol_deg=FEASIBLE_TOL))
     np.testing.assert_array_equal(res.corrections_deg, res.pose.angles_deg - pose.angles_deg)
-    # the root passes through (HandPose re-normalises the quaternion: round-off only)
     np.testing.assert_array_equal(res.pose.root_position_m, pose.root_position_m)
-    np.testing.assert_allclose(res.pose.root_quaternion_wxyz, pose.root_quaternion_wxyz, atol=1e-15)
+    np.testing.assert_array_equal(res.pose.root_quaternion_wxyz, pose.root_quaternion_wxyz)
     assert res.pose.hand == pose.hand
 
 
@@ -275,8 +274,10 @@ def test_config_rejects_unsatisfiable_limits() -> None:
 def test_limits_and_changed_api() -> None:
     assert STREAMING.limits_deg.shape == (24, 2)
     assert STREAMING.limits_deg[DOF_INDEX["index_mcp_flex"]].tolist() == [-30.0, 90.0]
-    res = STREAMING.project(HandPose.from_angles({"wrist_rot": 100.0}))
+    pose = HandPose.from_angles({"wrist_rot": 100.0})
+    res = STREAMING.project(pose)
     assert res.changed(0) == {"wrist_rot": -20.0}
+    assert not np.shares_memory(res.pose.root_quaternion_wxyz, pose.root_quaternion_wxyz)
     assert res.corrections_deg.shape == (1, 24)
     with pytest.raises(PoseError, match="unknown DOF"):
         STREAMING.apply(HandPose.rest(), active="index_mcp")

@@ -15,7 +15,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from vhand_live.constraints._kernels import project_one
+from vhand_live.constraints._kernels import project_one_ws, workspace
 
 FloatArray = NDArray[np.float64]
 
@@ -363,7 +363,7 @@ def levenberg_marquardt(
     """Minimise the weighted keypoint error over (angles, root) in place; returns iterations.
 
     With ``constrain`` the start and every trial step are projected onto the constraint set
-    (static limits and dynamic constraints, :func:`project_one`) in the metric of the
+    (static limits and dynamic constraints, ``_kernels.project_one_ws``) in the metric of the
     current ``J^T J`` diagonal (``weights`` only for the wrist), so the iterate stays
     feasible. ``scale`` (1,) multiplies the skeleton; with ``fit_scale`` it is a 28th
     parameter (hand size estimation), else it is held. The final cost goes to ``cost_out``.
@@ -389,6 +389,7 @@ def levenberg_marquardt(
     mu = 1e-3
     it = 0
     metric = weights.copy()
+    pws, piw = workspace()
     started = not constrain
     while it < max_iter:
         it += 1
@@ -457,7 +458,10 @@ def levenberg_marquardt(
             started = True
             for c in range(21):
                 full[c] = ang[c]
-            project_one(full, -1, lim, ratio, tol, inter, bounds, infl, mid_max, gap, metric, proj)
+            project_one_ws(
+                full, -1, lim, ratio, tol, inter, bounds, infl, mid_max, gap, metric, proj,
+                pws, piw,
+            )  # fmt: skip
             for c in range(21):
                 ang[c] = proj[c]
             cost = _world_cost(
@@ -480,9 +484,10 @@ def levenberg_marquardt(
             if constrain:
                 for c in range(21):
                     full[c] = trial_ang[c]
-                project_one(
-                    full, -1, lim, ratio, tol, inter, bounds, infl, mid_max, gap, metric, proj
-                )
+                project_one_ws(
+                    full, -1, lim, ratio, tol, inter, bounds, infl, mid_max, gap, metric, proj,
+                    pws, piw,
+                )  # fmt: skip
                 for c in range(21):
                     trial_ang[c] = proj[c]
             _rotate_quat(quat, -delta[21:24], trial_q)

@@ -44,6 +44,9 @@ _NUM_CELLS = 81
 
 _QP_MAX_N = 4
 _QP_MAX_M = 20
+# Per-pose scratch (see the carving in _project_mcp and project_one_ws).
+_WS_FLOATS = 407
+_WS_INTS = 29
 
 
 @numba.njit(cache=True)
@@ -386,6 +389,8 @@ def _project_mcp(
     bounds: FloatArray,
     infl: FloatArray,
     out: FloatArray,
+    ws: FloatArray,
+    iw: NDArray[np.int64],
 ) -> bool:
     """Exact weighted nearest point of the four MCP flexions under the symmetric rule.
 
@@ -402,7 +407,8 @@ def _project_mcp(
         out[k] = min(max(x0[k], lo[k]), hi[k])
     if _mcp_violation(out, bounds, infl) <= VIOLATION_TOL:
         return True
-    table = np.empty((3, 4, 3))  # cell_lo, cell_hi, box_lb per finger and subrange
+    # scratch carved from the caller's workspace (no allocation per pose)
+    table = ws[0:36].reshape((3, 4, 3))  # cell_lo, cell_hi, box_lb per finger and subrange
     cell_lo, cell_hi, box_lb = table[0], table[1], table[2]
     own = -1
     for k in range(4):
@@ -418,12 +424,12 @@ def _project_mcp(
                 box_lb[k, s] = w[k] * (x0[k] - chi) ** 2
             else:
                 box_lb[k, s] = 0.0
-    sub = np.empty(4, dtype=np.int64)
-    A = np.empty((_QP_MAX_M, 4))
-    b = np.empty(_QP_MAX_M)
-    vec = np.empty(6)
-    x, tmp = vec[:4], vec[4:]
-    fws, iws = qp_workspace()
+    sub = iw[0:4]
+    A = ws[36:116].reshape((_QP_MAX_M, 4))
+    b = ws[116:136]
+    x, tmp = ws[136:140], ws[140:142]
+    fws = ws[142:226]
+    iws = iw[4:29]
     # Incumbent: shrink the clipped input toward the fingers' common value (all fingers at one
     # value is always feasible) until it is feasible, then solve the cell it lands in. That
     # cell usually holds the optimum, and its cost prunes most other cells outright.
@@ -461,8 +467,10 @@ def _project_mcp(
             best = cost
             for k in range(4):
                 out[k] = x[k]
-    cell_lb = np.full(_NUM_CELLS, np.inf)
-    pair_lb = np.full((6, 3, 3), -1.0)  # -1: not computed yet
+    cell_lb = ws[226:307]
+    cell_lb[:] = np.inf
+    pair_lb = ws[307:361].reshape((6, 3, 3))
+    pair_lb[:, :, :] = -1.0  # -1: not computed yet
     for cell in range(_NUM_CELLS):
         if cell == own:
             continue
@@ -559,6 +567,34 @@ def project_one(
     w: FloatArray,
     out: FloatArray,
 ) -> None:
+    """:func:`project_one_ws` with its own workspace."""
+    ws, iw = workspace()
+    project_one_ws(ang, pinned, lim, ratio, tol, inter, bounds, infl, mid_max, gap, w, out, ws, iw)
+
+
+@numba.njit(cache=True)
+def workspace() -> tuple[FloatArray, NDArray[np.int64]]:
+    """Scratch for :func:`project_one_ws`: allocate once, reuse for many poses."""
+    return np.empty(_WS_FLOATS), np.empty(_WS_INTS, dtype=np.int64)
+
+
+@numba.njit(cache=True)
+def project_one_ws(
+    ang: FloatArray,
+    pinned: int,
+    lim: FloatArray,
+    ratio: float,
+    tol: FloatArray,
+    inter: bool,
+    bounds: FloatArray,
+    infl: FloatArray,
+    mid_max: float,
+    gap: float,
+    w: FloatArray,
+    out: FloatArray,
+    ws: FloatArray,
+    iw: NDArray[np.int64],
+) -> None:
     """Nearest feasible angles (weighted) to ``ang``; DOF ``pinned`` (or -1) is held fixed.
 
     With ``pinned = -1`` every finger exerts its influence on every other (the symmetric
@@ -567,7 +603,9 @@ def project_one(
     and kept; if it is an MCP flexion, each passive finger is moved into ``held +- factor``
     (paper section 3), otherwise the MCP flexions only keep their limits.
     """
-    src = ang.copy()
+    src = ws[361:385]
+    for j in range(24):
+        src[j] = ang[j]
     if pinned >= 0:
         plo, phi = pinned_range(pinned, lim, ratio, tol, mid_max, gap)
         src[pinned] = min(max(src[pinned], plo), phi)
@@ -579,7 +617,7 @@ def project_one(
     mlo = max(lim[_MIDDLE_ABD, 0], -mid_max)
     mhi = min(lim[_MIDDLE_ABD, 1], mid_max)
     out[_MIDDLE_ABD] = min(max(src[_MIDDLE_ABD], mlo), mhi)
-    pair = np.empty(2)
+    pair = ws[385:387]
     # PIP/DIP bands: |dip - ratio * pip| <= t
     for k in range(4):
         t = tol[k]
@@ -618,18 +656,16 @@ def project_one(
             if pinned == _MCP[k]:
                 held = k
         if pinned < 0:
-            x0 = np.empty(4)
-            wm = np.empty(4)
-            lo = np.empty(4)
-            hi = np.empty(4)
+            x0, wm = ws[387:391], ws[391:395]
+            lo, hi = ws[395:399], ws[399:403]
             for k in range(4):
                 j = _MCP[k]
                 x0[k] = src[j]
                 wm[k] = w[j]
                 lo[k] = lim[j, 0]
                 hi[k] = lim[j, 1]
-            res = np.empty(4)
-            _project_mcp(x0, wm, lo, hi, bounds, infl, res)
+            res = ws[403:407]
+            _project_mcp(x0, wm, lo, hi, bounds, infl, res, ws, iw)
             for k in range(4):
                 out[_MCP[k]] = res[k]
         elif held >= 0:
@@ -692,6 +728,10 @@ def violation_one(
     return worst
 
 
+# Poses per workspace in the parallel kernel: enough to amortise the allocation.
+_CHUNK = 512
+
+
 @numba.njit(cache=True, parallel=True)
 def _project_parallel(
     ang: FloatArray,
@@ -707,8 +747,15 @@ def _project_parallel(
     w: FloatArray,
     out: FloatArray,
 ) -> None:
-    for i in numba.prange(ang.shape[0]):
-        project_one(ang[i], pinned, lim, ratio, tol, inter, bounds, infl, mid_max, gap, w, out[i])
+    n = ang.shape[0]
+    chunks = (n + _CHUNK - 1) // _CHUNK
+    for c in numba.prange(chunks):
+        ws, iw = workspace()
+        for i in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
+            project_one_ws(
+                ang[i], pinned, lim, ratio, tol, inter, bounds, infl, mid_max, gap, w, out[i],
+                ws, iw,
+            )  # fmt: skip
 
 
 @numba.njit(cache=True)
@@ -726,8 +773,11 @@ def _project_serial(
     w: FloatArray,
     out: FloatArray,
 ) -> None:
+    ws, iw = workspace()
     for i in range(ang.shape[0]):
-        project_one(ang[i], pinned, lim, ratio, tol, inter, bounds, infl, mid_max, gap, w, out[i])
+        project_one_ws(
+            ang[i], pinned, lim, ratio, tol, inter, bounds, infl, mid_max, gap, w, out[i], ws, iw
+        )
 
 
 @numba.njit(cache=True)

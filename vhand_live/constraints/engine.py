@@ -95,12 +95,12 @@ class ConstraintEngine:
     def project(self, pose: HandPose) -> Correction:
         """The nearest feasible pose to each pose of the batch (see the module docstring)."""
         out = self.project_angles(pose.angles_deg)
-        return Correction(pose.replace(angles_deg=out), out - pose.angles_deg)
+        return Correction(_with_angles(pose, out), out - pose.angles_deg)
 
     def apply(self, pose: HandPose, active: str) -> Correction:
         """The paper's interactive rule: DOF ``active`` keeps its value, the others follow."""
         out = self.project_angles(pose.angles_deg, active=active)
-        return Correction(pose.replace(angles_deg=out), out - pose.angles_deg)
+        return Correction(_with_angles(pose, out), out - pose.angles_deg)
 
     def project_angles(self, angles_deg: FloatArray, active: str | int | None = None) -> FloatArray:
         """Array form of :meth:`project` / :meth:`apply` for hot loops: ``(N, 24)`` in and out.
@@ -142,3 +142,19 @@ class ConstraintEngine:
         """(N,) True where every enabled constraint holds to ``tol_deg`` (see
         :meth:`violation_deg` for ``active``)."""
         return np.asarray(self.violation_deg(pose, active) <= tol_deg)
+
+
+def _with_angles(pose: HandPose, angles_deg: FloatArray) -> HandPose:
+    """``pose`` with new angles, without re-validating.
+
+    The input pose was validated when it was built and the kernels return finite (N, 24)
+    float64 angles; ``HandPose.replace`` would check and re-normalise everything again, which
+    costs more than the projection itself in the single-pose live loop (~18 us of a 50 us
+    budget). The root arrays are copied, not shared.
+    """
+    out = object.__new__(HandPose)
+    object.__setattr__(out, "angles_deg", angles_deg)
+    object.__setattr__(out, "root_position_m", pose.root_position_m.copy())
+    object.__setattr__(out, "root_quaternion_wxyz", pose.root_quaternion_wxyz.copy())
+    object.__setattr__(out, "hand", pose.hand)
+    return out

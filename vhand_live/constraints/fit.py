@@ -188,6 +188,11 @@ class KeypointFitter:
         """The hand size in use."""
         return self._model.size
 
+    @property
+    def size_settled(self) -> bool:
+        """True once the size is fixed (given, or estimated over ``size_frames`` frames)."""
+        return self._fixed_size is not None or len(self._size_samples) >= self.size_frames
+
     # ------------------------------------------------------------------ fitting
     def fit(
         self,

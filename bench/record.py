@@ -81,6 +81,22 @@ def run_case(renderer: Renderer, rig: CameraRig, poses: HandPose, out: Path, **k
     }
 
 
+def render_only(
+    renderer: Renderer, rig: CameraRig, poses: HandPose, outputs: tuple[str, ...]
+) -> dict:
+    """The renderer alone (what the recorder asks of it per frame), for comparison."""
+    cpu0 = os.times()
+    t0 = time.perf_counter()
+    for i in range(len(poses)):
+        renderer.render(poses[i], rig, cameras=range(9), outputs=outputs)
+    wall_s = time.perf_counter() - t0
+    cpu_s = sum(b - a for a, b in zip(cpu0[:4], os.times()[:4], strict=True))
+    return {
+        "fps": round(len(poses) / wall_s, 2),
+        "cpu_ms_per_frame": round(1000.0 * cpu_s / len(poses), 1),
+    }
+
+
 def main() -> None:
     frames = int(sys.argv[1]) if len(sys.argv) > 1 else FRAMES
     rig = CameraRig.default(size=SIZE)
@@ -90,6 +106,10 @@ def main() -> None:
     try:
         with Renderer.offscreen(size=SIZE) as renderer:
             renderer.render(poses[0], rig, cameras=range(9), outputs=("rgb", "depth", "mask"))
+            results["render_only_rgb_depth"] = render_only(renderer, rig, poses, ("rgb", "depth"))
+            results["render_only_rgb_depth_mask"] = render_only(
+                renderer, rig, poses, ("rgb", "depth", "mask")
+            )
             for encoder, processes in (("threads", 0), ("processes", 2)):
                 for label, extra in (("rgb", False), ("rgb_depth_masks", True)):
                     results[f"{label}_{encoder}"] = run_case(

@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -78,7 +78,6 @@ class BridgeConfig:
     limit: int | None = None
     hand_size: str | None = None
     connect_timeout_s: float = 2.0
-    extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.overlay is not None and self.overlay not in OVERLAY_STYLES:

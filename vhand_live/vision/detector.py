@@ -58,12 +58,6 @@ class HandDetection:
     keypoints_m: FloatArray
     confidence: FloatArray
 
-    def bbox_px(self) -> tuple[float, float, float, float]:
-        """(x_min, y_min, x_max, y_max) of the image keypoints."""
-        lo = self.keypoints_px.min(axis=0)
-        hi = self.keypoints_px.max(axis=0)
-        return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
-
 
 class MediaPipeHands:
     """MediaPipe Hands on BGR frames (OpenCV's channel order) from an ordinary camera.

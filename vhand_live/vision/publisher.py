@@ -97,12 +97,6 @@ class ObservationPublisher:
             self._drain_subscriptions(min(left_ms, 100))
         return self._subscribed
 
-    @property
-    def has_subscriber(self) -> bool:
-        """True once a peer has subscribed (checked without blocking)."""
-        self._drain_subscriptions(0)
-        return self._subscribed
-
     def send(self, frames: Sequence[bytes]) -> None:
         """Send one ``[topic, payload]`` message; never blocks (a full queue drops it)."""
         try:

@@ -497,3 +497,19 @@ def test_simulator_rejects_bad_requests() -> None:
             sim.inject("explode")
     finally:
         sim.stop()
+
+
+def test_rfc2217_url_transport(running: list[Any]) -> None:
+    from tests.fakes.rfc2217_bridge import Rfc2217Bridge
+
+    sim = SimulatedGlove("cyberglove", KNOWN_POSES[0], rate_hz=200).start()
+    running.append(sim)
+    bridge = Rfc2217Bridge(sim.port_path).start()
+    running.append(bridge)
+    dev = open_device("cyberglove", bridge.url).start()
+    running.append(dev)
+    s = dev.read_sample(5.0)
+    cal = Calibration.default_for("cyberglove")
+    angles, mask = cal.to_angles(s.channels)
+    expected = HandPose.from_angles(KNOWN_POSES[0]).angles_deg[0]
+    assert (np.abs(angles - expected)[mask] <= tolerance(cal, 1 / 254)[mask]).all()

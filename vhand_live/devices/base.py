@@ -27,6 +27,7 @@ import logging
 import queue
 import threading
 import time
+import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -325,9 +326,9 @@ class Device(ABC):
             self._set_state("connecting")
             try:
                 self._open_link()
-            except (OSError, DeviceError, ValueError) as exc:
-                self.last_error = str(exc)
-                self._rlog.warning("open", "cannot open %s: %s", self.url, exc)
+            except Exception as exc:  # the reader thread must survive any transport's failure
+                self.last_error = f"{type(exc).__name__}: {exc}"
+                self._rlog.warning("open", "cannot open %s: %s", self.url, self.last_error)
                 self._set_state("disconnected")
                 if not self.reconnect:
                     break
@@ -347,6 +348,10 @@ class Device(ABC):
                 self._counts["link_errors"] += 1
                 self.last_error = str(exc)
                 self._rlog.warning("link", "%s link lost: %s", self.url, exc)
+            except Exception:  # a driver bug: log it, count it, reopen rather than die
+                self._counts["link_errors"] += 1
+                self.last_error = "internal error (see log)"
+                log.exception("%s: reader failed", self.url)
             finally:
                 with self._write_lock:
                     self._close_link()
@@ -428,10 +433,16 @@ class SerialDevice(Device):
     def _open_link(self) -> None:
         import serial
 
+        # A write must not block the reader forever on a wedged port; rfc2217:// cannot
+        # bound writes (pyserial raises NotImplementedError), so it goes without.
+        options: dict[str, Any] = {"baudrate": self.baudrate, "timeout": self.read_timeout_s}
+        if not self.url.startswith("rfc2217://"):
+            options["write_timeout"] = 1.0
         try:
-            self._serial = serial.serial_for_url(
-                self.url, baudrate=self.baudrate, timeout=self.read_timeout_s, write_timeout=1.0
-            )
+            with warnings.catch_warnings():
+                # pyserial's rfc2217 client still calls Thread.setDaemon() and setName().
+                warnings.filterwarnings("ignore", "set(Daemon|Name)", DeprecationWarning)
+                self._serial = serial.serial_for_url(self.url, **options)
         except serial.SerialException as exc:
             raise DeviceError(str(exc)) from None
 

@@ -271,10 +271,12 @@ def test_stale_when_stream_goes_silent(tmp_path: Path, ctx: zmq.Context) -> None
         assert stale.pose.angle("index_mcp_flex")[0] == pytest.approx(12.0)
         st = r.stats()
         assert st["stale"] is True and st["stats"]["stale_events"] == 1
+        assert st["source"]["state"] == "disconnected"
         send_angles(obs, {"index_mcp_flex": 13.0})
         fresh = r.wait_pose(lambda m: not m.stale)
         assert fresh.pose.angle("index_mcp_flex")[0] == pytest.approx(13.0)
-        assert r.stats()["stale"] is False
+        st = r.stats()
+        assert st["stale"] is False and st["source"]["state"] == "connected"
 
 
 # ---------------------------------------------------------------------------------- playback

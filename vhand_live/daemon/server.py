@@ -156,6 +156,9 @@ class Daemon:
                 and pipeline.seconds_since_input > stale_after
                 and pipeline.mark_stale()
             ):
+                if isinstance(self.source, ObservationSource):
+                    # a silent stream is as good as an unplugged glove
+                    self.source.state = "disconnected"
                 log.warning(
                     "%s: no data for %.1f s; holding the last pose (stale)",
                     self.source.label,

@@ -148,8 +148,8 @@ class ObservationSource(Source):
             self.stats.drop(exc.kind)
             self.rlog.warning(exc.kind, f"observation dropped: {exc}")
             return
-        if pipeline.submit_observation(obs, received):
-            self.state = "connected"
+        self.state = "connected"  # a well-formed message: the stream is alive
+        pipeline.submit_observation(obs, received)
 
 
 # ------------------------------------------------------------------------------------ gloves

@@ -439,9 +439,12 @@ class SerialDevice(Device):
         if not self.url.startswith("rfc2217://"):
             options["write_timeout"] = 1.0
         try:
-            with warnings.catch_warnings():
-                # pyserial's rfc2217 client still calls Thread.setDaemon() and setName().
-                warnings.filterwarnings("ignore", "set(Daemon|Name)", DeprecationWarning)
+            if options.get("write_timeout") is None:
+                with warnings.catch_warnings():
+                    # pyserial's rfc2217 client still calls Thread.setDaemon() and setName().
+                    warnings.filterwarnings("ignore", "set(Daemon|Name)", DeprecationWarning)
+                    self._serial = serial.serial_for_url(self.url, **options)
+            else:
                 self._serial = serial.serial_for_url(self.url, **options)
         except serial.SerialException as exc:
             raise DeviceError(str(exc)) from None

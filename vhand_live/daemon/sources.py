@@ -190,13 +190,14 @@ class DeviceSource(Source):
         return calibration.Calibration.default_for(self.driver)
 
     def start(self, pipeline: Pipeline) -> None:
-        calibration = self._calibration()
+        # the driver first: an unknown driver name is the clearer error
         device = _part("vhand_live.devices").open_device(
             self.driver,
             self.url,
             backoff_initial_s=self._backoff[0],
             backoff_max_s=self._backoff[1],
         )
+        calibration = self._calibration()
         to_angles: Callable[[FloatArray], tuple[FloatArray, Any]] = calibration.to_angles
         label = self.label
         stats, rlog = self.stats, self.rlog

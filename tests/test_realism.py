@@ -1,9 +1,8 @@
 """Realism: an off-the-shelf hand detector (MediaPipe Hands) takes the render for a hand.
 
 For the open hand, fist, pointing hand and ASL "V", seen from the movable camera and the eight
-corner cameras of the default rig at 960x720 (the detector crops the hand from the full image,
-so a little more than VGA keeps its landmark model sharp), MediaPipe must find the hand and put
-its 21 landmarks where our keypoints project: mean distance within 10% of the diagonal of the
+corner cameras of the default rig at 640x480, MediaPipe must find the hand and put its 21
+landmarks where our keypoints project: mean distance within 10% of the diagonal of the
 keypoints' bounding box (real photographs score 3-10% on this measure). Required: camera 0
 for every pose and at least six of the eight corners. The legacy MediaPipe API assumes a
 mirrored selfie and reports handedness flipped, so handedness is not checked.
@@ -30,7 +29,7 @@ def curled(*fingers: str) -> dict[str, float]:
     }
 
 
-# The thumb folded over the curled fingers (fist) or resting on the middle finger (point, V).
+# The thumb folded over the curled fingers (fist, V) or resting on the middle finger (point).
 THUMB_OVER = {
     "thumb_cmc_flex": 5.0,
     "thumb_cmc_abd": 40.0,
@@ -38,10 +37,10 @@ THUMB_OVER = {
     "thumb_ip_flex": 30.0,
 }
 THUMB_ON_MIDDLE = {
-    "thumb_cmc_flex": 20.0,
-    "thumb_cmc_abd": 25.0,
+    "thumb_cmc_flex": 15.0,
+    "thumb_cmc_abd": 35.0,
     "thumb_mcp_flex": 30.0,
-    "thumb_ip_flex": 20.0,
+    "thumb_ip_flex": 25.0,
 }
 POSES = {
     "open": {
@@ -57,7 +56,7 @@ POSES = {
         "index_mcp_abd": 12.0,
         "middle_mcp_abd": -12.0,
         **curled("ring", "pinky"),
-        **THUMB_ON_MIDDLE,
+        **THUMB_OVER,
     },
 }
 MAX_ERROR = 0.10
@@ -74,8 +73,8 @@ def detector():
 
 @pytest.fixture(scope="module")
 def renders():
-    rig = CameraRig.default(size=(960, 720))
-    with Renderer.offscreen(size=(960, 720)) as renderer:
+    rig = CameraRig.default(size=(640, 480))
+    with Renderer.offscreen(size=(640, 480)) as renderer:
         yield (
             rig,
             {

@@ -394,9 +394,9 @@ class BoxGeometry:
     extent_m: tuple[float, float, float]
 
 
-# The hand's palm centre in a flat rest pose (wrist at the origin, fingers along +y): what the
-# cameras face by default.
-DEFAULT_LOOK_AT_M: Final = (0.0, 0.07, 0.0)
+# The middle of a flat hand in the rest pose (wrist at the origin, fingertips at about y = 0.19):
+# what the cameras face by default.
+DEFAULT_LOOK_AT_M: Final = (0.0, 0.09, 0.0)
 # Box extents (x, y, z): lower than wide, so the corner cameras look at the hand from about 24
 # degrees above or below, where the hand is still seen well. The field of view shows the hand
 # with some room around it (about half the image height), which hand detectors handle best.

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tests.strategies import poses
@@ -287,3 +289,77 @@ def test_every_finger_constraint_columns_are_the_dofs_module_ones() -> None:
     assert [DOF_NAMES[i] for i in MCP_FLEX] == [f"{f}_mcp_flex" for f in FINGERS]
     assert [DOF_NAMES[i] for i in PIP_FLEX] == [f"{f}_pip_flex" for f in FINGERS]
     assert [DOF_NAMES[i] for i in DIP_FLEX] == [f"{f}_dip_flex" for f in FINGERS]
+
+
+# ---------------------------------------------------------------------------- command line
+def test_cli_show_and_project(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from vhand_live.cli import main
+
+    assert main(["constraints", "show", "--preset", "interactive", "--json"]) == 0
+    tables = json.loads(capsys.readouterr().out)
+    assert tables["inter_finger"]["factors_deg"]["index"]["middle"] == [30.0, 20.0, 15.0]
+    assert tables["dip_pip"]["index"] == "hard"
+    folder = tmp_path
+    pose_file = folder / "pose.json"
+    pose_file.write_text(json.dumps({"angles_deg": {"index_mcp_flex": 45.0}}))
+    argv = ["constraints", "project", str(pose_file), "--preset", "interactive"]
+    assert main([*argv, "--active", "index_mcp_flex", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["corrections_deg"] == pytest.approx({"middle_mcp_flex": 25.0, "ring_mcp_flex": 10.0})
+    config = folder / "vhand.toml"
+    config.write_text(
+        '[constraints]\npreset = "interactive"\n[constraints.inter_finger]\nenabled = false\n'
+    )
+    assert main(["constraints", "project", str(pose_file), "--config", str(config), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["corrections_deg"] == {}
+    config.write_text("[constraints]\nlimits_deg = { index_mcp_flex = [1] }\n")
+    assert main(["constraints", "show", "--config", str(config)]) == 2
+    assert "limits_deg.index_mcp_flex" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------- exactness
+@given(
+    st.floats(-30, 140),
+    st.floats(-30, 120),
+    st.floats(0.1, 10),
+    st.floats(0.1, 10),
+    st.sampled_from([0.0, 5.0, 15.0]),
+)
+def test_dip_pip_block_is_the_exact_weighted_nearest_point(
+    pip0: float, dip0: float, w_pip: float, w_dip: float, tol: float
+) -> None:
+    """Against brute force: for every PIP on a 0.01 deg grid the best DIP is a clip."""
+    weights = np.ones(24)
+    weights[DOF_INDEX["index_pip_flex"]] = w_pip
+    weights[DOF_INDEX["index_dip_flex"]] = w_dip
+    engine = ConstraintEngine(
+        ConstraintConfig.interactive().replace(
+            weights=weights, dip_pip_tolerance_deg=np.full(4, tol)
+        )
+    )
+    res = engine.project(HandPose.from_angles({"index_pip_flex": pip0, "index_dip_flex": dip0}))
+    p, d = res.pose.angle("index_pip_flex")[0], res.pose.angle("index_dip_flex")[0]
+    cost = w_pip * (p - pip0) ** 2 + w_dip * (d - dip0) ** 2
+    grid = np.linspace(0.0, 110.0, 11001)
+    dd = np.clip(dip0, np.maximum(-10.0, 2 / 3 * grid - tol), np.minimum(90.0, 2 / 3 * grid + tol))
+    ok = np.maximum(-10.0, 2 / 3 * grid - tol) <= np.minimum(90.0, 2 / 3 * grid + tol)
+    brute = np.min((w_pip * (grid - pip0) ** 2 + w_dip * (dd - dip0) ** 2)[ok])
+    assert cost <= brute + 1e-9
+
+
+@settings(max_examples=25)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["interactive", "streaming"]))
+def test_mcp_block_beats_every_sampled_feasible_pose(seed: int, preset: str) -> None:
+    """The MCP search is exact: no feasible pose among 60,000 random ones (spread over the
+    whole range, so over all subrange cells) is nearer than the projection."""
+    rng = np.random.default_rng(seed)
+    engine = INTERACTIVE if preset == "interactive" else STREAMING
+    x0 = np.zeros(24)
+    x0[list(MCP_FLEX)] = rng.uniform(-50, 110, 4)
+    res = engine.project_angles(x0)
+    best = np.sum((res - x0) ** 2)
+    cand = np.zeros((60_000, 24))
+    cand[:, list(MCP_FLEX)] = rng.uniform(-30, 90, (60_000, 4))
+    cand = cand[engine.is_feasible(cand, tol_deg=0.0)]
+    assert len(cand) > 100
+    assert np.all(np.sum((cand - x0) ** 2, axis=1) >= best - 1e-9)

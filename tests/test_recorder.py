@@ -40,9 +40,13 @@ SIZE = (64, 48)
 
 
 def synthetic_outputs(cameras: list[int], value: int = 0) -> dict[int, Any]:
-    """Render outputs with a hand-shaped blob: rgb, depth (0.5 m) and a label mask."""
-    rgb = np.zeros((SIZE[1], SIZE[0], 3), np.uint8)
-    rgb[10:30, 20:40] = (200, 150, 120 + value % 100)
+    """Render outputs with a hand-shaped blob: rgb, depth (0.5 m) and a label mask.
+
+    Like the renderer's, the colour image is a view of RGBA rows.
+    """
+    rgba = np.zeros((SIZE[1], SIZE[0], 4), np.uint8)
+    rgba[10:30, 20:40] = (200, 150, 120 + value % 100, 255)
+    rgb = rgba[..., :3]
     depth = np.zeros((SIZE[1], SIZE[0]), np.float32)
     depth[10:30, 20:40] = 0.5
     mask = np.zeros((SIZE[1], SIZE[0]), np.uint8)
@@ -415,6 +419,10 @@ def test_live_recorder_with_encoder_process(tmp_path: Path) -> None:
     assert stats.written + stats.dropped == 6 and stats.written >= 1
     loaded = validate_recording(tmp_path / "live")
     assert all(f["seq"] == f["index"] for f in loaded.frames)
+    first = loaded.frames[0]
+    sent = synthetic_outputs([2, 6], first["index"])[6]
+    assert np.array_equal(decode(loaded.path(first["images"]["6"]).read_bytes()), sent.rgb)
+    assert np.array_equal(decode(loaded.path(first["masks"]["6"]).read_bytes()), sent.mask)
     assert loaded.manifest["stats"]["written"] == stats.written
     assert (
         stats.bytes_written > sum(p.stat().st_size for p in (tmp_path / "live").glob("*.png")) // 2

@@ -82,22 +82,20 @@ def measure(
         cpu0 = [cpu_s(p) for p in procs]
         sent0 = sim.samples_sent
         t_end = time.monotonic() + MEASURE_S
-        received: list[tuple[float, float, int]] = []  # (recv time, stamp, seq)
+        # (receive time, frames): decoding waits until the end, so that this process (which
+        # also runs the simulated glove) does as little as possible while it measures
+        raw: list[tuple[float, list[bytes]]] = []
         while time.monotonic() < t_end:
             if sub.poll(50):
                 frames = sub.recv_multipart()
-                t = time.time()
-                msg = wire.decode_pose(frames)
-                received.append((t, msg.stamp, msg.seq))
+                raw.append((time.time(), frames))
         sent1 = sim.samples_sent
         # the last samples are still in flight: collect them too
         tail = time.monotonic() + 0.3
         while time.monotonic() < tail:
             if sub.poll(10):
                 frames = sub.recv_multipart()
-                t = time.time()
-                msg = wire.decode_pose(frames)
-                received.append((t, msg.stamp, msg.seq))
+                raw.append((time.time(), frames))
         cpu1 = [cpu_s(p) for p in procs]
         status = control.request("status")
         writes = np.array(sim.write_times_s)
@@ -105,7 +103,8 @@ def measure(
         last_index = len(writes) - (sim.samples_sent - sent1)
     finally:
         sim.stop()
-    recv = np.array(received)
+    decoded = [(t, wire.decode_pose(frames)) for t, frames in raw]
+    recv = np.array([(t, m.stamp, m.seq) for t, m in decoded])
     idx = np.searchsorted(writes, recv[:, 1], side="right") - 1
     in_window = (idx >= first_index) & (idx < last_index)
     latency_ms = (recv[in_window, 0] - writes[idx[in_window]]) * 1000.0

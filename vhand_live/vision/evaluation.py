@@ -138,6 +138,7 @@ class ViewResult:
     corrections_deg: dict[str, float] = field(default_factory=dict)
     placement_error_mm: float = math.nan
     overlay_error_pct: float = math.nan
+    published_error_mm: float = math.nan
     reprojection_px: float = math.nan
     seconds: dict[str, float] = field(default_factory=dict)
 
@@ -160,6 +161,7 @@ class ViewResult:
             "corrections_deg": {k: round(v, 1) for k, v in self.corrections_deg.items()},
             "placement_error_mm": r(self.placement_error_mm),
             "overlay_error_pct": r(self.overlay_error_pct),
+            "published_error_mm": r(self.published_error_mm),
             "reprojection_px": r(self.reprojection_px),
         }
 
@@ -259,6 +261,10 @@ def evaluate_views(
             res.angle_rms_deg, res.angle_rms_all_deg = angle_errors(fitted, view.pose)
             res.corrections_deg = dict(msg.corrections_deg)
             kp = getattr(msg, "keypoints_m", None)
+            if kp is not None and getattr(link, "places_hands", False):
+                res.published_error_mm = 1000.0 * float(
+                    np.linalg.norm(kp - view.keypoints_world_m, axis=1).mean()
+                )
             model = root_keypoints(fitted) if kp is None else keypoints_in_root_frame(fitted, kp)
             try:
                 camera_from_hand, res.reprojection_px = place_hand(
@@ -285,7 +291,11 @@ class DaemonLink:
 
     With the daemon's ``control`` endpoint, an observation the daemon dropped (a failed fit,
     the other hand) is recognised from its ``status`` counters at once instead of by timeout.
+    The daemon places the hand in the world from ``keypoints_px`` (``places_hands``), so the
+    keypoints it publishes are compared with the true ones too (``published_error_mm``).
     """
+
+    places_hands = True
 
     def __init__(
         self, observe: str, poses: str, *, control: str | None = None, timeout_s: float = 5.0
@@ -391,6 +401,7 @@ def summarise(results: Sequence[ViewResult]) -> dict[str, Any]:
         "angle_rms_all_deg": stats([r.angle_rms_all_deg for r in fit]),
         "placement_error_mm": stats([r.placement_error_mm for r in fit]),
         "overlay_error_pct": stats([r.overlay_error_pct for r in fit]),
+        "published_error_mm": stats([r.published_error_mm for r in fit]),
     }
 
 

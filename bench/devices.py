@@ -10,7 +10,6 @@ Numbers are noisy on a shared 2-core machine.
 from __future__ import annotations
 
 import json
-import threading
 import time
 from collections.abc import Callable
 
@@ -84,11 +83,10 @@ def throughput() -> dict[str, float]:
 
 
 def latency(driver: str, rate_hz: float, seconds: float, **options: object) -> dict[str, float]:
-    received: list[tuple[int, float]] = []
-    done = threading.Event()
+    received: list[tuple[float, float]] = []  # (callback time, sample first-byte time)
 
     def on_sample(s: GloveSample) -> None:
-        received.append((s.seq, time.time()))
+        received.append((time.time(), s.t_s))
 
     sim = SimulatedGlove(driver, rate_hz=rate_hz, **options).start()
     dev = open_device(driver, sim.port_path, **options)
@@ -96,26 +94,25 @@ def latency(driver: str, rate_hz: float, seconds: float, **options: object) -> d
         dev.start(on_sample=on_sample)
         dev.wait_state("connected", 5.0)
         time.sleep(0.3)  # let the stream settle (first line after connect)
-        sim.write_times_s.clear()
         received.clear()
-        first_written = sim.samples_sent
-        done.wait(seconds)
-        sent = sim.samples_sent - first_written
-        writes = list(sim.write_times_s)
-        recv = list(received)
+        sent0 = sim.samples_sent
+        time.sleep(seconds)
+        sent = sim.samples_sent - sent0
+        recv = np.array(received)
+        writes = np.array(sim.write_times_s)
     finally:
         dev.stop()
         sim.stop()
-    # Match by order: the k-th write after the reset is the k-th sample after the reset.
-    k = min(len(writes), len(recv))
-    lat_ms = (np.array([t for _, t in recv[:k]]) - np.array(writes[:k])) * 1000.0
-    lat_ms = lat_ms[lat_ms >= 0]
+    # Each sample belongs to the last write at or before its first byte arrived.
+    idx = np.searchsorted(writes, recv[:, 1], side="right") - 1
+    valid = idx >= 0
+    lat_ms = (recv[valid, 0] - writes[idx[valid]]) * 1000.0
     return {
         "rate_hz_asked": rate_hz,
         "lines_per_s": round(sent / seconds, 1),
         "median_ms": round(float(np.median(lat_ms)), 3),
         "p99_ms": round(float(np.percentile(lat_ms, 99)), 3),
-        "samples": int(k),
+        "samples": len(lat_ms),
         "bad_frames": dev.counters["bad_frames"],
     }
 

@@ -105,7 +105,7 @@ def _range_term(dof: str, channel: str, lo_hi: tuple[float, float]) -> tuple[str
 def _lucidgloves(analog_max: int = 4095, auto_range: bool = False, **_: Any) -> Calibration:
     """``auto_range=True``: running min/max per channel, as the firmware's own calibration
     does (glove_protocols.md section 1); angles read 0 until each sensor has moved."""
-    from vhand_live.devices.lucidgloves import CHANNEL_NAMES, CURL_CHANNELS, SPLAY_CHANNELS
+    from vhand_live.devices.lucidgloves import CHANNEL_NAMES, SPLAY_CHANNELS
 
     if auto_range:
         nan = float("nan")
@@ -124,7 +124,8 @@ def _lucidgloves(analog_max: int = 4095, auto_range: bool = False, **_: Any) -> 
     abd = ("thumb_cmc_abd", *(f"{f}_mcp_abd" for f in FINGERS))
     for dof, ch in zip(abd, SPLAY_CHANNELS, strict=True):
         dofs.update([_range_term(dof, ch, ABD_RANGES_DEG[dof])])
-    del CURL_CHANNELS  # whole-finger curls are folded into the joint channels by the driver
+    # The whole-finger curls map to nothing: the driver folds them into the joint channels
+    # (a joint the glove does not send reads its finger's curl).
     return Calibration("lucidgloves", CHANNEL_NAMES, channels, dofs)
 
 

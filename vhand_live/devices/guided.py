@@ -78,8 +78,7 @@ def expected_normalised(base: Calibration, step: Step) -> FloatArray:
     gain = np.zeros((len(mapped), len(names)))
     offset = np.zeros(len(mapped))
     col = {n: i for i, n in enumerate(names)}
-    for row, (dof, m) in enumerate(base.dofs.items()):
-        del dof
+    for row, m in enumerate(base.dofs.values()):
         offset[row] = m.offset_deg
         for ch, g in m.terms.items():
             gain[row, col[ch]] = g

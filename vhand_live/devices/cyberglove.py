@@ -43,13 +43,8 @@ def format_frame(
     header: bytes, sensor_bytes: bytes, *, timestamp: bytes | None = None, status: int | None = None
 ) -> bytes:
     """One frame: header, sensors, [timestamp], [status], terminator."""
-    return (
-        header
-        + sensor_bytes
-        + (timestamp or b"")
-        + (bytes([status]) if status is not None else b"")
-        + b"\x00"
-    )
+    status_byte = bytes([status]) if status is not None else b""
+    return header + sensor_bytes + (timestamp or b"") + status_byte + b"\x00"
 
 
 def _is_error_reply(unit: bytes) -> bool:

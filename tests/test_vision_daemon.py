@@ -5,11 +5,13 @@ constraints and pose stream -> compared with the known poses; and a real photogr
 photo that ships inside imgui-bundle, a dependency of the ``gui`` extra) through ``vhand vision``
 into the daemon.
 
-Measured with the daemon's fitter as it stands (it estimates the hand size from the observed
-bones): of the 12 views, 4 come back as poses; 7 are dropped by the fitter ("the bone lengths
-imply a hand length of 53-91 mm": MediaPipe draws curled and foreshortened fingers short) and
-1 as the wrong hand (a back view MediaPipe reads as a left hand). The tests hold the daemon to
-accounting for every observation and to the quality of what it does return.
+Measured on the 12 views (4 built-in gestures x cameras 0, 3, 6): 11 come back as poses, 1 is
+dropped as the wrong hand (a back view MediaPipe reads as a left hand); joint-angle RMS median
+16 deg (max 56), the twin drawn 7 % of the hand's bounding box from the true keypoints (median;
+max 20 %), and the keypoints the daemon publishes, placed by PnP from ``keypoints_px`` with the
+camera's ``world_from_camera``, 50 mm from the true ones (median; max 94: depth is a single
+view's weak axis). Earlier fitter versions dropped most MediaPipe frames on the hand-size
+estimate; the accounting test below catches that kind of regression.
 """
 
 from __future__ import annotations
@@ -117,12 +119,15 @@ def test_closed_loop_through_the_daemon(daemon: Daemon, tmp_path: Path) -> None:
         dropped,
     )
     assert dropped.get("wrong_hand", 0) == sum(1 for r in results if r.hand == "left")
-    assert summary["fitted"] >= 3, (summary, dropped)
+    assert summary["fitted"] >= 9, (summary, dropped)
     fitted = [r for r in results if r.fitted]
     overlay = np.array([r.overlay_error_pct for r in fitted])
     angles = np.array([r.angle_rms_all_deg for r in fitted])
+    placed = np.array([r.published_error_mm for r in fitted])
     assert np.median(overlay) < 10.0 and overlay.max() < 25.0, overlay
     assert np.median(angles) < 25.0 and angles.max() < 70.0, angles
+    # The daemon's own placement (its published keypoints in the twin's world).
+    assert np.median(placed) < 80.0 and placed.max() < 200.0, placed
 
 
 def test_a_real_photo_feeds_the_daemon(daemon: Daemon, tmp_path: Path) -> None:

@@ -5,9 +5,9 @@ the gesture database on a real SQLite file.
 
 Thresholds come from measurements on this renderer (the full table is in the issue report): the
 four built-in gestures basic/open, basic/fist, basic/point and asl-letters/V seen from cameras 0
-(movable), 3 (front-bottom-left) and 6 (back-top-right) gave 11/12 detections (basic/point from
-camera 0 is missed), 2D landmark errors of 3.8-16.3 % of the hand's bounding box (median 9.3 %),
-and the subject's handedness on 9 of the 11 (two views from the back read as a left hand).
+(movable), 3 (front-bottom-left) and 6 (back-top-right) gave 11-12 of 12 detections as the mesh
+evolved, 2D landmark errors with a median of 6-9 % of the hand's bounding box and a maximum of
+16-20 %, and the subject's handedness on all but one or two (back views read as a left hand).
 MediaPipe was trained on photographs, so its landmarks on a synthetic, textureless hand carry a
 bias; the bounds leave room for that, not for a broken pipeline: a mirrored image, a wrong pixel
 convention or a wrong camera push the error past them (``test_a_mirrored_view_is_caught``).
@@ -123,10 +123,10 @@ def test_closed_loop_table_has_a_row_per_view(detections: list[ViewResult]) -> N
 
 # ------------------------------------------------------------------ fitting the detections
 # The fit at the twin's configured hand size (the daemon's ``model.size``, male-p50 by default;
-# the built-in gestures are made for it). Measured on the 12 views: all 12 fitted; joint-angle
-# RMS over the 21 digit DOFs 9-57 deg (median 19); the placed twin drawn 3.6-20 % of the hand's
-# bounding box from the true keypoints (median 7 %). The worst view is basic/point from
-# camera 6, where MediaPipe's own landmarks are already 20 % off.
+# the built-in gestures are made for it). Measured on the 12 views: all fitted; joint-angle RMS
+# over the 21 digit DOFs with a median of 18-19 deg (max 57); the placed twin drawn a median of
+# 7 % of the hand's bounding box from the true keypoints (max 19-20 %). The worst views are those
+# where MediaPipe's own landmarks are already ~20 % off (basic/point from camera 6).
 
 
 @pytest.fixture(scope="module")

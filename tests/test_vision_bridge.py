@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -222,7 +223,6 @@ def xvfb() -> Iterator[str]:
     import os
     import shutil
     import subprocess
-    import time
 
     if shutil.which("Xvfb") is None:
         pytest.fail("Xvfb is required for the window test (apt-get install xvfb)")
@@ -294,6 +294,9 @@ def test_cli_sends_the_camera_pose_from_a_file(
     pose_file.write_text(json.dumps({"world_from_camera": world_from_camera.tolist()}))
     args = ["vision", str(folder), "--observe", daemon.observe, "--frames", "1", "--fov", "42"]
     assert main([*args, "--camera-pose", str(pose_file), "--fov-axis", "vertical"]) == 0
+    deadline = time.monotonic() + 5.0
+    while not daemon.observations and time.monotonic() < deadline:
+        time.sleep(0.01)
     (obs,) = daemon.observations
     assert obs.camera is not None and obs.camera.world_from_camera is not None
     np.testing.assert_allclose(obs.camera.world_from_camera, world_from_camera)

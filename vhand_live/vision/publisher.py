@@ -36,6 +36,7 @@ log = logging.getLogger(__name__)
 # (a twin should show the newest hand, not catch up on a backlog).
 SEND_HWM = 100
 LOG_EVERY_S = 5.0
+CLOSE_LINGER_MS = 500
 
 
 def _check_endpoint(endpoint: str) -> str:
@@ -106,7 +107,9 @@ class ObservationPublisher:
             log.debug("observation queue full; frame dropped")
 
     def close(self) -> None:
-        self._socket.close(0)
+        """Close, giving queued observations a moment to reach the daemon (the last frames of a
+        short input would be lost otherwise)."""
+        self._socket.close(linger=CLOSE_LINGER_MS)
 
     def __enter__(self) -> ObservationPublisher:
         return self

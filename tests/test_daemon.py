@@ -557,3 +557,45 @@ def test_fake_vision_keypoints_are_fitted_and_constrained(tmp_path: Path, ctx: z
         while r.stats()["stats"]["dropped"].get("fit", 0) < 1:
             assert time.monotonic() < deadline, r.stats()["stats"]["dropped"]
             time.sleep(0.05)
+
+
+def test_pixel_keypoints_with_a_camera_are_lifted_fitted_and_placed(
+    tmp_path: Path, ctx: zmq.Context
+) -> None:
+    from vhand_live.model import kinematics_for
+
+    K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
+    # palm toward the camera, fingers up (OpenCV camera frame = world: x right, y down, z ahead)
+    truth = HandPose.from_angles(
+        {
+            "index_mcp_flex": 20.0,
+            "middle_mcp_flex": 25.0,
+            "ring_mcp_flex": 30.0,
+            "pinky_mcp_flex": 35.0,
+            "ring_pip_flex": 30.0,
+            "pinky_pip_flex": 40.0,
+        },
+        position_m=(0.01, 0.05, 0.45),
+        quaternion_wxyz=(0.0, 1.0, 0.0, 0.0),
+    )
+    kp_cam = kinematics_for("male-p50").keypoints(truth)[0]
+    px = (kp_cam @ K.T)[:, :2] / kp_cam[:, 2:3]
+    camera = wire.CameraModel(K=K, size=(640, 480))
+    cfg = daemon_config(tmp_path, spec="observation")
+    with running(cfg, ctx) as r:
+        obs = r.observer()
+
+        def send() -> None:
+            obs.send_multipart(
+                wire.encode_observation(seq=1, stamp=time.time(), keypoints_px=px, camera=camera)
+            )
+
+        msg = r.wait_pose(
+            lambda m: abs(m.pose.root_position_m[0, 2]) > 0.1, send=send, timeout_s=30
+        )
+        assert msg.keypoints_m is not None
+        reproj = (msg.keypoints_m @ K.T)[:, :2] / msg.keypoints_m[:, 2:3]
+        err_px = np.linalg.norm(reproj - px, axis=1)
+        assert np.median(err_px) < 6.0, err_px
+        # depth comes from the hand's known size: the wrist lands near the truth
+        assert np.linalg.norm(msg.pose.root_position_m[0] - truth.root_position_m[0]) < 0.05

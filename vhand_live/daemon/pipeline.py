@@ -255,23 +255,27 @@ class Pipeline:
     def _submit_keypoints(self, obs: Observation, received: float, source: str) -> bool:
         """Fit world keypoints; with pixel keypoints and a camera as well, place the hand by PnP.
 
-        Pixel keypoints alone carry no depth to fit angles from: such observations are dropped
-        (kind ``unsupported``) unless they come with world keypoints or angles.
+        Pixel keypoints alone are lifted to 3-D first (:meth:`_lift_pixels`): the depth of each
+        keypoint comes from the model placed on them, then the angles are fitted to the lifted
+        points, twice, and the fit is placed by PnP.
         """
-        if obs.keypoints_m is None:
-            if obs.angles_deg is not None:
-                return self.submit_angles(
-                    obs.stamp, obs.angles_deg, source, mask=obs.angles_mask, received=received
-                )
-            self._drop("unsupported", "keypoints_px need keypoints_m or angles_deg to fit")
-            return False
         fitter = self._get_fitter()
         if fitter is None:
             self._drop("unsupported", "keypoint observations need vhand_live.constraints.fit")
             return False
         t0 = time.perf_counter()
+        kinematics = self.kinematics
         try:
-            fit = fitter.fit(obs.keypoints_m, confidence=obs.confidence, hand=self.hand)
+            if obs.keypoints_m is not None:
+                fit = fitter.fit(obs.keypoints_m, confidence=obs.confidence, hand=self.hand)
+            else:
+                guess = self._held
+                for _ in range(2):
+                    lifted = self._lift_pixels(guess, obs, kinematics)
+                    if lifted is None:
+                        return False
+                    fit = fitter.fit(lifted, confidence=obs.confidence, hand=self.hand)
+                    guess, kinematics = fit.pose, kinematics_for(fit.hand_size)
         except VHandError as exc:
             self._drop("fit", f"keypoints could not be fitted: {exc}")
             return False
@@ -287,6 +291,31 @@ class Pipeline:
             return self._process(
                 pose, obs.stamp, received, source, kinematics=kinematics, corrections=fit.changed()
             )
+
+    def _lift_pixels(
+        self, guess: HandPose, obs: Observation, kinematics: HandKinematics
+    ) -> FloatArray | None:
+        """(21, 3) world keypoints from ``keypoints_px``: ``guess``'s angles placed on the pixels
+        by PnP give each keypoint's depth, and each pixel is back-projected at that depth."""
+        assert obs.keypoints_px is not None and obs.camera is not None
+        try:
+            placement = importlib.import_module("vhand_live.vision.placement")
+        except ImportError as exc:
+            self._drop("unsupported", f"pixel keypoints need OpenCV (the vision extra): {exc}")
+            return None
+        local = guess.replace(root_position_m=np.zeros(3), root_quaternion_wxyz=IDENTITY_WXYZ)
+        model_m = kinematics.keypoints(local)[0]
+        camera_from_hand, _ = placement.place_hand(
+            model_m, obs.keypoints_px, obs.camera.K, confidence=obs.confidence
+        )
+        depth_m = (model_m @ camera_from_hand[:3, :3].T + camera_from_hand[:3, 3])[:, 2]
+        pixels = np.column_stack([obs.keypoints_px, np.ones(len(obs.keypoints_px))])
+        rays = pixels @ np.linalg.inv(obs.camera.K).T  # z = 1 in the OpenCV camera frame
+        lifted_camera_m = rays * np.maximum(depth_m, 1e-3)[:, None]
+        wfc = obs.camera.world_from_camera
+        if wfc is None:
+            return np.asarray(lifted_camera_m, dtype=np.float64)
+        return np.asarray(lifted_camera_m @ wfc[:3, :3].T + wfc[:3, 3], dtype=np.float64)
 
     def _place(self, pose: HandPose, obs: Observation, kinematics: HandKinematics) -> HandPose:
         """The fitted pose placed in the world from its pixel keypoints (OpenCV PnP)."""

@@ -381,6 +381,25 @@ def _solve_cell(
 
 
 @numba.njit(cache=True)
+def _cell_pairs_possible(
+    sub: NDArray[np.int64], cell_lo: FloatArray, cell_hi: FloatArray, infl: FloatArray
+) -> bool:
+    """False when some pair of the cell's finger intervals is farther apart than its bound
+    (the cell is then empty); True does not prove it non-empty."""
+    for i in range(4):
+        if cell_lo[i, sub[i]] > cell_hi[i, sub[i]]:
+            return False
+        for j in range(i + 1, 4):
+            bound = min(infl[i, j, sub[i]], infl[j, i, sub[j]])
+            gap = max(
+                cell_lo[i, sub[i]] - cell_hi[j, sub[j]], cell_lo[j, sub[j]] - cell_hi[i, sub[i]]
+            )
+            if gap > bound:
+                return False
+    return True
+
+
+@numba.njit(cache=True)
 def _project_mcp(
     x0: FloatArray,
     w: FloatArray,
@@ -394,7 +413,8 @@ def _project_mcp(
 ) -> bool:
     """Exact weighted nearest point of the four MCP flexions under the symmetric rule.
 
-    Branch and bound over the 81 subrange cells: an incumbent cell is solved first (below);
+    Branch and bound over the 81 subrange cells: an incumbent cell is solved first (the input's
+    own, else the cell of a feasible point toward the fingers' common value);
     every other cell gets a lower bound, the larger of its box distance and, over the three
     splits of the fingers into two pairs, the sum of the two pairs' own nearest-point costs
     (memoised per pair and pair of subranges; computed only for cells whose box distance is
@@ -430,43 +450,56 @@ def _project_mcp(
     x, tmp = ws[136:140], ws[140:142]
     fws = ws[142:226]
     iws = iw[4:29]
-    # Incumbent: shrink the clipped input toward the fingers' common value (all fingers at one
-    # value is always feasible) until it is feasible, then solve the cell it lands in. That
-    # cell usually holds the optimum, and its cost prunes most other cells outright.
-    common_lo, common_hi = lo[0], hi[0]
-    num = 0.0
-    den = 0.0
-    for k in range(4):
-        common_lo = max(common_lo, lo[k])
-        common_hi = min(common_hi, hi[k])
-        num += w[k] * x0[k]
-        den += w[k]
+    # Incumbent, first choice: the clipped input's own cell, when no pair of its intervals is
+    # already too far apart (for inputs just outside the constraints it holds the optimum).
     best = np.inf
-    if common_lo <= common_hi:
-        centre = min(max(num / den, common_lo), common_hi)
-        feasible_t, infeasible_t = 0.0, 1.0
-        for _ in range(12):
-            t = 0.5 * (feasible_t + infeasible_t)
-            for k in range(4):
-                x[k] = centre + t * (out[k] - centre)
-            if _mcp_violation(x, bounds, infl) <= VIOLATION_TOL:
-                feasible_t = t
-            else:
-                infeasible_t = t
-        best = 0.0
-        own = 0
-        scale = 1
-        for k in range(4):
-            out[k] = centre + feasible_t * (out[k] - centre)
-            best += w[k] * (out[k] - x0[k]) ** 2
-            sub[k] = _subrange(out[k], bounds)
-            own += sub[k] * scale
-            scale *= 3
-        cost = _solve_cell(x0, w, sub, cell_lo, cell_hi, infl, A, b, fws, iws, x)
-        if cost < best:
-            best = cost
+    own = 0
+    scale = 1
+    for k in range(4):
+        sub[k] = _subrange(out[k], bounds)
+        own += sub[k] * scale
+        scale *= 3
+    if _cell_pairs_possible(sub, cell_lo, cell_hi, infl):
+        best = _solve_cell(x0, w, sub, cell_lo, cell_hi, infl, A, b, fws, iws, x)
+        if best < np.inf:
             for k in range(4):
                 out[k] = x[k]
+    if best == np.inf:
+        # Second choice: shrink the clipped input toward the fingers' common value (all
+        # fingers at one value is always feasible) until it is feasible, and solve that cell.
+        common_lo, common_hi = lo[0], hi[0]
+        num = 0.0
+        den = 0.0
+        for k in range(4):
+            common_lo = max(common_lo, lo[k])
+            common_hi = min(common_hi, hi[k])
+            num += w[k] * x0[k]
+            den += w[k]
+        if common_lo <= common_hi:
+            centre = min(max(num / den, common_lo), common_hi)
+            feasible_t, infeasible_t = 0.0, 1.0
+            for _ in range(10):
+                t = 0.5 * (feasible_t + infeasible_t)
+                for k in range(4):
+                    x[k] = centre + t * (out[k] - centre)
+                if _mcp_violation(x, bounds, infl) <= VIOLATION_TOL:
+                    feasible_t = t
+                else:
+                    infeasible_t = t
+            best = 0.0
+            own = 0
+            scale = 1
+            for k in range(4):
+                out[k] = centre + feasible_t * (out[k] - centre)
+                best += w[k] * (out[k] - x0[k]) ** 2
+                sub[k] = _subrange(out[k], bounds)
+                own += sub[k] * scale
+                scale *= 3
+            cost = _solve_cell(x0, w, sub, cell_lo, cell_hi, infl, A, b, fws, iws, x)
+            if cost < best:
+                best = cost
+                for k in range(4):
+                    out[k] = x[k]
     cell_lb = ws[226:307]
     cell_lb[:] = np.inf
     pair_lb = ws[307:361].reshape((6, 3, 3))

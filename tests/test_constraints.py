@@ -363,3 +363,21 @@ def test_mcp_block_beats_every_sampled_feasible_pose(seed: int, preset: str) -> 
     cand = cand[engine.is_feasible(cand, tol_deg=0.0)]
     assert len(cand) > 100
     assert np.all(np.sum((cand - x0) ** 2, axis=1) >= best - 1e-9)
+
+
+def test_example_config_file_loads() -> None:
+    import sys
+
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:
+        import tomli as tomllib
+    path = Path(__file__).parents[1] / "vhand_live" / "constraints" / "constraints.example.toml"
+    with path.open("rb") as fh:
+        table = tomllib.load(fh)["constraints"]
+    cfg = ConstraintConfig.from_mapping(table)
+    assert cfg.limits_deg[DOF_INDEX["index_mcp_flex"]].tolist() == [-20.0, 90.0]
+    assert cfg.dip_pip_tolerance_deg.tolist() == [15.0, 15.0, 15.0, 0.0]
+    assert cfg.influence_deg[0, 1].tolist() == [110.0, 100.0, 95.0]
+    assert cfg.weights[DOF_INDEX["wrist_rot"]] == 0.5
+    assert np.all(ConstraintEngine(cfg).is_feasible(HandPose.rest()))

@@ -259,6 +259,7 @@ class ConstraintConfig:
     def from_mapping(cls, data: Mapping[str, Any]) -> ConstraintConfig:
         """Build from a TOML table (e.g. ``[constraints]`` of the daemon config).
 
+        A commented example ships as ``vhand_live/constraints/constraints.example.toml``.
         Keys (all optional)::
 
             preset = "streaming"            # or "interactive": the starting point

@@ -157,8 +157,7 @@ class GuiApp:
     # ------------------------------------------------------------------ geometry
     def size(self) -> tuple[int, int]:
         """Window size (ImGui coordinates)."""
-        w, h = glfw.get_window_size(self.window)
-        return int(w), int(h)
+        return self.platform.window_size
 
     def layout(self) -> Layout:
         """The current layout."""
@@ -246,8 +245,8 @@ class GuiApp:
         The five views are drawn into an offscreen framebuffer the size of the window and
         copied to it every frame; an idle GUI (nothing moving) costs a copy, not five renders.
         """
-        fb_size = glfw.get_framebuffer_size(self.window)
-        fb_size = (max(int(fb_size[0]), 1), max(int(fb_size[1]), 1))
+        fb_w, fb_h = self.platform.framebuffer_size
+        fb_size = (max(fb_w, 1), max(fb_h, 1))
         if self._displays is None or self._displays.size != fb_size:
             if self._displays is not None:
                 self._release_displays()
@@ -418,7 +417,7 @@ class GuiApp:
         return np.ascontiguousarray(image)
 
     def _read_screen(self) -> NDArray[np.uint8]:
-        fb_w, fb_h = glfw.get_framebuffer_size(self.window)
+        fb_w, fb_h = self.platform.framebuffer_size
         data = self.ctx.screen.read(viewport=(0, 0, fb_w, fb_h), components=3, alignment=1)
         return np.frombuffer(data, dtype=np.uint8).reshape(fb_h, fb_w, 3)[::-1]
 

@@ -232,6 +232,14 @@ class GlfwImguiPlatform:
         glfw.set_cursor_pos_callback(window, self._on_cursor)
         glfw.set_mouse_button_callback(window, self._on_button)
         glfw.set_scroll_callback(window, self._on_scroll)
+        glfw.set_window_size_callback(window, self._on_window_size)
+        glfw.set_framebuffer_size_callback(window, self._on_framebuffer_size)
+        # Sizes are tracked from the callbacks: asking X for them is a round trip per call,
+        # milliseconds each when the X server is starved of CPU.
+        width, height = glfw.get_window_size(window)
+        self.window_size = (int(width), int(height))
+        fb_width, fb_height = glfw.get_framebuffer_size(window)
+        self.framebuffer_size = (int(fb_width), int(fb_height))
         self.scroll_y = 0.0  # wheel motion not consumed by ImGui since the last frame
 
     def _on_key(self, window: Any, key: int, _scancode: int, action: int, _mods: int) -> None:
@@ -260,10 +268,16 @@ class GlfwImguiPlatform:
         self.io.add_mouse_wheel_event(float(dx), float(dy))
         self.scroll_y += float(dy)
 
+    def _on_window_size(self, _window: Any, width: int, height: int) -> None:
+        self.window_size = (int(width), int(height))
+
+    def _on_framebuffer_size(self, _window: Any, width: int, height: int) -> None:
+        self.framebuffer_size = (int(width), int(height))
+
     def new_frame(self, now_s: float) -> None:
         """Update display size and the frame's time step; call before ``imgui.new_frame``."""
-        width, height = glfw.get_window_size(self.window)
-        fb_width, fb_height = glfw.get_framebuffer_size(self.window)
+        width, height = self.window_size
+        fb_width, fb_height = self.framebuffer_size
         io = self.io
         io.display_size = imgui.ImVec2(float(width), float(height))
         if width > 0 and height > 0:

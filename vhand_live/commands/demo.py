@@ -38,11 +38,15 @@ def demo_config(args: argparse.Namespace) -> Any:
 
     from vhand_live.commands.serve import config_from_args
     from vhand_live.daemon.config import DaemonConfig
+    from vhand_live.daemon.twin import has_display
 
     base = DaemonConfig()
+    # in a window: the paper's five display areas (a large view and four small ones)
+    areas = (0, 1, 2, 5, 6) if has_display() and not args.headless else (0,)
     base = replace(
         base,
         source=replace(base.source, spec="sim:lucidgloves", sim_rate_hz=args.rate),
+        twin=replace(base.twin, cameras=areas),
         recording=replace(base.recording, dir=DEMO_DIR, cameras=(0, 3, 5), fps=5.0),
     )
     if args.source is None:

@@ -599,3 +599,25 @@ def test_pixel_keypoints_with_a_camera_are_lifted_fitted_and_placed(
         assert np.median(err_px) < 6.0, err_px
         # depth comes from the hand's known size: the wrist lands near the truth
         assert np.linalg.norm(msg.pose.root_position_m[0] - truth.root_position_m[0]) < 0.05
+
+
+def test_a_failing_stage_is_counted_and_the_stream_goes_on(
+    tmp_path: Path, ctx: zmq.Context
+) -> None:
+    cfg = daemon_config(tmp_path)
+    with running(cfg, ctx) as r:
+        pipeline = r.daemon.pipeline
+        assert pipeline is not None
+
+        def broken_sink(p: object) -> None:
+            raise RuntimeError("broken capture sink")
+
+        pipeline.add_sink("broken", broken_sink)
+        r.daemon.set_source(
+            "playback:x/hold",
+            source=PlaybackSource("x/hold", np.zeros(1), HandPose.rest(), hold_fps=100),
+        )
+        first = r.recv_pose()
+        r.wait_pose(lambda m: m.seq > first.seq + 5)
+        assert r.stats()["stats"]["dropped"]["internal"] >= 5
+        assert r.daemon.source is not None and r.daemon.source.state == "connected"

@@ -46,6 +46,13 @@ def _part(module: str) -> Any:
         raise ConfigError(f"this source needs {module}, which is not available: {exc}") from None
 
 
+def internal_error(stats: DaemonStats, rlog: RateLimitedLog, label: str, exc: Exception) -> None:
+    """Count and log (rate-limited, with the traceback) an unexpected error on the hot path."""
+    stats.drop("internal")
+    if rlog.warning("internal", f"{label}: unexpected {type(exc).__name__}: {exc}"):
+        log.debug("traceback of the unexpected error", exc_info=exc)
+
+
 class Source(ABC):
     """A running producer of measurements for the pipeline."""
 
@@ -149,7 +156,10 @@ class ObservationSource(Source):
             self.rlog.warning(exc.kind, f"observation dropped: {exc}")
             return
         self.state = "connected"  # a well-formed message: the stream is alive
-        pipeline.submit_observation(obs, received)
+        try:
+            pipeline.submit_observation(obs, received)
+        except Exception as exc:  # a bug on one message must not stop the stream
+            internal_error(self.stats, self.rlog, self.label, exc)
 
 
 # ------------------------------------------------------------------------------------ gloves
@@ -212,7 +222,10 @@ class DeviceSource(Source):
                 rlog.warning("calibration", f"{label}: sample not calibrated: {exc}")
                 return
             stats.stage("calibration", time.perf_counter() - t0)
-            pipeline.submit_angles(sample.t_s, angles, label, mask=mask)
+            try:
+                pipeline.submit_angles(sample.t_s, angles, label, mask=mask)
+            except Exception as exc:  # a bug on one sample must not stop the glove
+                internal_error(stats, rlog, label, exc)
 
         def on_state(state: str) -> None:
             self.state = state
@@ -343,7 +356,10 @@ class PlaybackSource(Source):
                 due = t_start + cycle * period + float(self.times_s[i]) / self.speed
                 if self._stop.wait(max(0.0, due - time.monotonic())):
                     return
-                pipeline.submit_pose(time.time(), self.poses[i], self.label)
+                try:
+                    pipeline.submit_pose(time.time(), self.poses[i], self.label)
+                except Exception as exc:  # a bug on one frame must not stop the playback
+                    internal_error(pipeline.stats, pipeline.rlog, self.label, exc)
                 self.frames_played += 1
             if not self.loop:
                 self.state = "finished"

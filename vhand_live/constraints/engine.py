@@ -7,8 +7,10 @@ Two operations (paper section 3; definitions of the constraints in
   pose in weighted least squares (joint space, ``sum_j w_j (x_j - input_j)^2``) that satisfies
   every enabled constraint, with every finger exerting its inter-finger influence on every
   other (``|mcp_p - mcp_a| <= factor[a, p, subrange(mcp_a)]`` for all ordered pairs).
-  Idempotent; a feasible pose comes back unchanged. Exact, not an approximation: each block
-  is a small QP solved by a finite active-set method (see ``_kernels``).
+  Idempotent; a feasible pose comes back unchanged. Exact, not an approximation: the blocks
+  of coupled DOFs are solved exactly (closed form for the two-variable blocks; a finite
+  active-set QP per subrange cell, with branch and bound over the cells, for the MCP block;
+  see ``_kernels``), and the tests check it against brute force.
 - :meth:`ConstraintEngine.apply` -- the paper's interactive rule: the DOF the user moved keeps
   its value, the dependent joints follow (DIP from PIP and vice versa, the ring's abduction
   after the pinky's, and, when the active DOF is an MCP flexion, each passive finger's MCP into

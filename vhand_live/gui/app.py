@@ -145,8 +145,9 @@ class GuiApp:
         self.average_frame_ms = 0.0  # smoothed, for the status bar
         self._drag_from: tuple[float, float] | None = None
         self._displays: moderngl.Framebuffer | None = None
-        self._displays_key: tuple[object, ...] | None = None
-        self.displays_rendered = 0  # how many frames re-rendered the display areas
+        self._last_key: tuple[object, ...] | None = None  # what the last frame showed
+        self._cached_key: tuple[object, ...] | None = None  # what the offscreen copy holds
+        self.displays_rendered = 0  # how many times the five views were rendered
         self._capture = False
         self._captured: NDArray[np.uint8] | None = None
         self._blit_program = self.ctx.program(
@@ -205,10 +206,9 @@ class GuiApp:
         imgui.progress_bar(done / max(total, 1), imgui.ImVec2(300, 0))
         imgui.end()
         imgui.render()
+        self._last_key = None  # the back buffer holds no valid views after a swap
+        self._draw_displays(self.layout())
         self.ctx.screen.use()
-        self.ctx.clear(0.1, 0.1, 0.1)
-        if self._displays is not None:
-            self._present_displays(self.layout(), self._displays.size)
         self.imgui_renderer.render(imgui.get_draw_data())
         glfw.swap_buffers(self.window)
 
@@ -240,10 +240,11 @@ class GuiApp:
         )
 
     def _draw_displays(self, layout: Layout) -> None:
-        """Bring the display areas to the window: re-rendered only when what they show changed.
+        """Bring the display areas to the window, rendering them only when needed.
 
-        The five views are drawn into an offscreen framebuffer the size of the window and
-        copied to it every frame; an idle GUI (nothing moving) costs a copy, not five renders.
+        While what they show changes, the five views are rendered straight into the window.
+        Once it stops changing they are rendered once more into an offscreen copy, and from
+        then on every frame just presents that copy: an idle GUI costs a quad, not five renders.
         """
         fb_w, fb_h = self.platform.framebuffer_size
         fb_size = (max(fb_w, 1), max(fb_h, 1))
@@ -254,11 +255,16 @@ class GuiApp:
                 color_attachments=[self.ctx.texture(fb_size, 4)],
                 depth_attachment=self.ctx.depth_renderbuffer(fb_size),
             )
-            self._displays_key = None
+            self._cached_key = None
         key = self._view_key(layout, fb_size)
-        if key != self._displays_key:
+        if key != self._last_key:
+            self._last_key = key
+            self._render_displays(layout, self.ctx.screen)
+            self.displays_rendered += 1
+            return
+        if key != self._cached_key:
             self._render_displays(layout, self._displays)
-            self._displays_key = key
+            self._cached_key = key
             self.displays_rendered += 1
         self._present_displays(layout, fb_size)
 

@@ -40,7 +40,9 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--size", default="1280x800", metavar="WxH", help="window size (default 1280x800)"
     )
-    p.add_argument("--hand", choices=("right", "left"), default="right")
+    p.add_argument(
+        "--hand", choices=("right", "left"), default="right", help="hand shown (default right)"
+    )
     p.add_argument(
         "--hand-size", default=None, metavar="PRESET", help="e.g. female-p50 (default male-p50)"
     )

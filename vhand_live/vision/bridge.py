@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Iterator
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -116,41 +117,47 @@ class FrameResult:
 
 
 class VisionBridge:
-    """Runs :class:`BridgeConfig` over its source; iterate :meth:`frames` (or call :meth:`run`)."""
+    """Runs :class:`BridgeConfig` over its source: iterate :meth:`frames`."""
 
     def __init__(self, config: BridgeConfig) -> None:
         from vhand_live.vision.publisher import ObservationPublisher, PoseSubscriber
 
         self.config = config
-        self.source = open_frames(config.source, fps=config.fps, limit=config.limit)
-        static = config.static_images
-        if static is None:
-            static = self.source.kind in ("folder", "image")
-        self.detector = MediaPipeHands(
-            model_complexity=config.model_complexity,
-            min_detection_confidence=config.min_detection_confidence,
-            static_images=static,
-        )
-        self._calibration = load_calibration(config.calibration) if config.calibration else None
-        self._intrinsics: CameraIntrinsics | None = None
-        self.publisher = ObservationPublisher(config.observe)
-        self.subscriber = (
-            PoseSubscriber(config.poses)
-            if (config.overlay is not None or config.show) and not config.local_fit
-            else None
-        )
-        self._fitter: Any = None
-        self._renderer: Any = None
-        self._writer: OverlayWriter | None = None
-        self.window: Any = None
-        if config.show:
-            from vhand_live.vision.window import PreviewWindow
-
-            self.window = PreviewWindow(title=f"vhand vision: {config.source}")
         self.seq = 0
         self.detected = 0
         self.frames_seen = 0
         self._closed = False
+        self._intrinsics: CameraIntrinsics | None = None
+        self._fitter: Any = None
+        self._renderer: Any = None
+        self._writer: OverlayWriter | None = None
+        self.window: Any = None
+        self.subscriber: PoseSubscriber | None = None
+        # Cheap checks first (files, display), then the parts that take time to start; if one
+        # fails, those already open are closed again.
+        self._calibration = load_calibration(config.calibration) if config.calibration else None
+        with ExitStack() as opened:
+            if config.show:
+                from vhand_live.vision.window import PreviewWindow
+
+                self.window = PreviewWindow(title=f"vhand vision: {config.source}")
+                opened.callback(self.window.close)
+            self.source = open_frames(config.source, fps=config.fps, limit=config.limit)
+            static = config.static_images
+            if static is None:
+                static = self.source.kind in ("folder", "image")
+            self.detector = MediaPipeHands(
+                model_complexity=config.model_complexity,
+                min_detection_confidence=config.min_detection_confidence,
+                static_images=static,
+            )
+            opened.callback(self.detector.close)
+            self.publisher = ObservationPublisher(config.observe)
+            opened.callback(self.publisher.close)
+            if (config.overlay is not None or config.show) and not config.local_fit:
+                self.subscriber = PoseSubscriber(config.poses)
+                opened.callback(self.subscriber.close)
+            self._opened = opened.pop_all()
 
     @property
     def overlay_files(self) -> list[Path]:
@@ -186,12 +193,6 @@ class VisionBridge:
                     break
         finally:
             self.close()
-
-    def run(self) -> int:
-        """Process the whole source; returns the number of frames with a published hand."""
-        for _ in self.frames():
-            pass
-        return self.detected
 
     def _process(self, frame: Frame, t_wall0: float) -> FrameResult:
         cfg = self.config
@@ -366,13 +367,8 @@ class VisionBridge:
         if self._closed:
             return
         self._closed = True
-        self.detector.close()
-        self.publisher.close()
-        if self.subscriber is not None:
-            self.subscriber.close()
         if self._writer is not None:
             self._writer.close()
         if self._renderer is not None:
             self._renderer.close()
-        if self.window is not None:
-            self.window.close()
+        self._opened.close()  # window, detector, sockets (in reverse order of opening)

@@ -27,7 +27,7 @@ from hypothesis import strategies as st
 from vhand_live.db import GestureDB
 from vhand_live.errors import ConfigError, DatabaseError, PoseError, ProtocolError
 from vhand_live.gui.actions import GuiActions
-from vhand_live.gui.app import MENU_HEIGHT_PX, Layout
+from vhand_live.gui.app import MENU_HEIGHT_PX, GuiApp, Layout
 from vhand_live.gui.controls import control_for
 from vhand_live.gui.state import PANELS, GuiState
 from vhand_live.model.dofs import DOF_INDEX, FINGERS
@@ -229,9 +229,7 @@ def db(tmp_path_factory: pytest.TempPathFactory) -> Iterator[GestureDB]:
 
 
 @pytest.fixture(scope="module")
-def app(xvfb: str, db: GestureDB) -> Iterator[object]:
-    from vhand_live.gui.app import GuiApp
-
+def app(xvfb: str, db: GestureDB) -> Iterator[GuiApp]:
     gui = GuiApp(_actions(db=db), visible=True, vsync=False)
     try:
         yield gui
@@ -239,25 +237,25 @@ def app(xvfb: str, db: GestureDB) -> Iterator[object]:
         gui.close()
 
 
-def _frames(app: object, n: int = 3) -> None:
+def _frames(app: GuiApp, n: int = 3) -> None:
     for _ in range(n):
-        app.frame()  # type: ignore[attr-defined]
+        app.frame()
 
 
-def test_every_panel_draws_non_blank_content(app: object) -> None:
+def test_every_panel_draws_non_blank_content(app: GuiApp) -> None:
     gui = app
-    actions: GuiActions = gui.actions  # type: ignore[attr-defined]
+    actions: GuiActions = gui.actions
     actions.set_joint("index_pip_flex", 70.0)
     shots = {}
     for panel in PANELS:
         actions.select_panel(panel)
         _frames(gui)
         assert actions.state.active_panel == panel
-        layout = gui.layout()  # type: ignore[attr-defined]
-        image = gui.screenshot(layout.panels)  # type: ignore[attr-defined]
+        layout = gui.layout()
+        image = gui.screenshot(layout.panels)
         assert _non_blank(image), panel
         shots[panel] = image
-        _save(f"panel-{panel.split()[0].lower()}", gui.screenshot())  # type: ignore[attr-defined]
+        _save(f"panel-{panel.split()[0].lower()}", gui.screenshot())
     # each tab shows something of its own
     images = list(shots.values())
     for i, a in enumerate(images):
@@ -265,42 +263,42 @@ def test_every_panel_draws_non_blank_content(app: object) -> None:
             assert np.mean(np.any(a != b, axis=2)) > 0.01
 
 
-def test_display_areas_show_the_hand_from_their_cameras(app: object) -> None:
+def test_display_areas_show_the_hand_from_their_cameras(app: GuiApp) -> None:
     gui = app
-    actions: GuiActions = gui.actions  # type: ignore[attr-defined]
+    actions: GuiActions = gui.actions
     _frames(gui)
-    layout = gui.layout()  # type: ignore[attr-defined]
+    layout = gui.layout()
     bg = np.array(actions.state.viewing.background_rgb) * 255
     for rect in layout.displays:
-        image = gui.screenshot(rect).astype(float)  # type: ignore[attr-defined]
+        image = gui.screenshot(rect).astype(float)
         inner = image[24:-4, 4:-4]  # below the caption, inside the selection border
         hand = np.linalg.norm(inner - bg, axis=2) > 40
         assert 30 < hand.sum() < 0.5 * hand.size
     # idle frames reuse the rendered views; a change renders them again
-    rendered = gui.displays_rendered  # type: ignore[attr-defined]
+    rendered = gui.displays_rendered
     _frames(gui, 3)
-    assert gui.displays_rendered == rendered  # type: ignore[attr-defined]
-    before = gui.screenshot(layout.displays[0])  # type: ignore[attr-defined]
+    assert gui.displays_rendered == rendered
+    before = gui.screenshot(layout.displays[0])
     actions.set_joint("index_mcp_flex", 60.0)
     _frames(gui, 1)
-    assert gui.displays_rendered == rendered + 1  # type: ignore[attr-defined]
-    assert np.mean(np.any(gui.screenshot(layout.displays[0]) != before, axis=2)) > 0.002  # type: ignore[attr-defined]
+    assert gui.displays_rendered == rendered + 1
+    assert np.mean(np.any(gui.screenshot(layout.displays[0]) != before, axis=2)) > 0.002
     # a new background colour reaches every display area
     actions.set_background((0.9, 0.1, 0.1))
     _frames(gui, 2)
-    corner = gui.screenshot(layout.displays[3])[-6, -6]  # type: ignore[attr-defined]
+    corner = gui.screenshot(layout.displays[3])[-6, -6]
     assert corner.tolist() == pytest.approx([230, 26, 26], abs=2)
     actions.set_background((0.18, 0.22, 0.28))
 
 
-def test_widgets_drive_the_actions_through_real_input_events(app: object) -> None:
+def test_widgets_drive_the_actions_through_real_input_events(app: GuiApp) -> None:
     """Click a tab, a radio button and a number field, type a value: the state follows."""
     import glfw
 
     gui = app
-    actions: GuiActions = gui.actions  # type: ignore[attr-defined]
-    platform = gui.platform  # type: ignore[attr-defined]
-    panels = gui.layout().panels  # type: ignore[attr-defined]
+    actions: GuiActions = gui.actions
+    platform = gui.platform
+    panels = gui.layout().panels
     actions.state.hand.constraints_on = False
     actions.select_panel("Viewing")
     _frames(gui, 2)
@@ -322,18 +320,18 @@ def test_widgets_drive_the_actions_through_real_input_events(app: object) -> Non
     for ch in "45":
         platform._on_char(None, ord(ch))
         _frames(gui, 1)
-    platform._on_key(gui.window, glfw.KEY_ENTER, 0, glfw.PRESS, 0)  # type: ignore[attr-defined]
+    platform._on_key(gui.window, glfw.KEY_ENTER, 0, glfw.PRESS, 0)
     _frames(gui, 1)
-    platform._on_key(gui.window, glfw.KEY_ENTER, 0, glfw.RELEASE, 0)  # type: ignore[attr-defined]
+    platform._on_key(gui.window, glfw.KEY_ENTER, 0, glfw.RELEASE, 0)
     _frames(gui, 1)
     assert actions.state.pose.angle("middle_pip_flex")[0] == pytest.approx(45.0)
 
 
-def test_mouse_drag_on_the_movable_camera_orbits_it(app: object) -> None:
+def test_mouse_drag_on_the_movable_camera_orbits_it(app: GuiApp) -> None:
     gui = app
-    actions: GuiActions = gui.actions  # type: ignore[attr-defined]
-    platform = gui.platform  # type: ignore[attr-defined]
-    layout = gui.layout()  # type: ignore[attr-defined]
+    actions: GuiActions = gui.actions
+    platform = gui.platform
+    layout = gui.layout()
     rect = layout.displays[0]
     assert actions.state.viewing.displays[0].camera == 0
     start = actions.rig[0].position_m
@@ -657,13 +655,13 @@ def test_vhand_gui_rejects_bad_options_with_one_line(tmp_path: Path) -> None:
 
 # ---------------------------------------------------------------------- the scripted session
 def test_scripted_session_builds_saves_plays_and_records(
-    app: object, db: GestureDB, tmp_path: Path
+    app: GuiApp, db: GestureDB, tmp_path: Path
 ) -> None:
     """The acceptance session: a gesture, an animation of two keyframes, playback, 3 frames."""
     from vhand_live.recorder import validate_recording
 
     gui = app
-    actions: GuiActions = gui.actions  # type: ignore[attr-defined]
+    actions: GuiActions = gui.actions
     state = actions.state
     state.hand.constraints_on = True
     actions.reset_pose()
@@ -705,7 +703,7 @@ def test_scripted_session_builds_saves_plays_and_records(
     actions.play(speed=4.0)
     seen = []
     for _ in range(400):
-        gui.frame()  # type: ignore[attr-defined]
+        gui.frame()
         seen.append(state.pose.angle("middle_mcp_flex")[0])
         if not state.animation.playing:
             break
@@ -740,7 +738,7 @@ def test_scripted_session_builds_saves_plays_and_records(
     first, last = (np.asarray(Image.open(p).convert("RGB")) for p in (images[0], images[2]))
     assert first.shape == (120, 160, 3) and _non_blank(first)
     assert np.mean(np.any(first != last, axis=2)) > 0.01  # the hand moved between frames
-    _save("session-recording", gui.screenshot())  # type: ignore[attr-defined]
+    _save("session-recording", gui.screenshot())
 
     # a second Record into the same folder is refused, with the reason on the status bar
     actions.request_record()
@@ -752,19 +750,19 @@ def test_scripted_session_builds_saves_plays_and_records(
     assert len(validate_recording(tmp_path / "take").frames) == 1
 
 
-def test_the_layout_follows_a_resized_window(app: object) -> None:
+def test_the_layout_follows_a_resized_window(app: GuiApp) -> None:
     import glfw
 
     gui = app
-    window = gui.window  # type: ignore[attr-defined]
+    window = gui.window
     glfw.set_window_size(window, 1024, 700)
     try:
         deadline = time.monotonic() + 5.0
-        while gui.size() != (1024, 700) and time.monotonic() < deadline:  # type: ignore[attr-defined]
+        while gui.size() != (1024, 700) and time.monotonic() < deadline:
             _frames(gui, 1)
-        assert gui.size() == (1024, 700)  # type: ignore[attr-defined]
-        layout = gui.layout()  # type: ignore[attr-defined]
-        image = gui.screenshot()  # type: ignore[attr-defined]
+        assert gui.size() == (1024, 700)
+        layout = gui.layout()
+        image = gui.screenshot()
         assert image.shape == (700, 1024, 3)
         assert layout.status.y + layout.status.h == 700
         for rect in layout.displays:
@@ -772,20 +770,20 @@ def test_the_layout_follows_a_resized_window(app: object) -> None:
     finally:
         glfw.set_window_size(window, 1280, 800)
         deadline = time.monotonic() + 5.0
-        while gui.size() != (1280, 800) and time.monotonic() < deadline:  # type: ignore[attr-defined]
+        while gui.size() != (1280, 800) and time.monotonic() < deadline:
             _frames(gui, 1)
 
 
-def test_hand_menu_changes_reach_the_renderer(app: object) -> None:
+def test_hand_menu_changes_reach_the_renderer(app: GuiApp) -> None:
     gui = app
-    actions: GuiActions = gui.actions  # type: ignore[attr-defined]
-    layout = gui.layout()  # type: ignore[attr-defined]
-    before = gui.screenshot(layout.displays[0])  # type: ignore[attr-defined]
+    actions: GuiActions = gui.actions
+    layout = gui.layout()
+    before = gui.screenshot(layout.displays[0])
     actions.set_hand_size_preset("female-p5")
     actions.set_hand("left")
     try:
-        after = gui.screenshot(layout.displays[0])  # type: ignore[attr-defined]
-        assert gui.renderer.hand_size.length_mm == 165.0  # type: ignore[attr-defined]
+        after = gui.screenshot(layout.displays[0])
+        assert gui.renderer.hand_size.length_mm == 165.0
         assert _non_blank(after)
         assert np.mean(np.any(after != before, axis=2)) > 0.01
     finally:

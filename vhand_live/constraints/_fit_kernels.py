@@ -359,6 +359,7 @@ def levenberg_marquardt(
     scale: FloatArray,
     fit_scale: bool,
     cost_out: FloatArray,
+    box: FloatArray,
 ) -> int:
     """Minimise the weighted keypoint error over (angles, root) in place; returns iterations.
 
@@ -367,6 +368,8 @@ def levenberg_marquardt(
     current ``J^T J`` diagonal (``weights`` only for the wrist), so the iterate stays
     feasible. ``scale`` (1,) multiplies the skeleton; with ``fit_scale`` it is a 28th
     parameter (hand size estimation), else it is held. The final cost goes to ``cost_out``.
+    Without ``constrain`` the angles are kept in ``box`` (21, 2) (a loose box: the same bone
+    directions are reached by flipped or wound-up angle sets, which must not be chosen).
     """
     npar = NUM_PARAMS + 1 if fit_scale else NUM_PARAMS
     pos = np.empty((21, 3))
@@ -480,7 +483,7 @@ def levenberg_marquardt(
                 mu *= 10.0
                 continue
             for c in range(21):
-                trial_ang[c] = ang[c] - delta[c]
+                trial_ang[c] = min(max(ang[c] - delta[c], box[c, 0]), box[c, 1])
             if constrain:
                 for c in range(21):
                     full[c] = trial_ang[c]

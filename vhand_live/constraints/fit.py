@@ -5,7 +5,8 @@ metres, in any orientation. :class:`KeypointFitter` finds the root placement and
 angles whose forward kinematics matches them, in two stages per frame:
 
 1. **unconstrained fit** -- Levenberg-Marquardt on the confidence-weighted squared keypoint
-   error over (21 angles, root rotation, root position), with an analytic Jacobian (numba).
+   error over (21 angles, root rotation, root position), with an analytic Jacobian (numba),
+   the angles only kept within the static limits widened by ``stage1_margin_deg``.
    A cold start begins from a closed-form estimate (hand_reference.yaml
    ``angle_estimation_from_21_keypoints``): the palm's rigid points (wrist, thumb CMC, finger
    MCPs) give the root by weighted Kabsch alignment, then each bone's direction in its parent
@@ -139,6 +140,9 @@ class KeypointFitter:
     size_frames : frames over which the size estimate is refined before it is frozen.
     coupling_prior_m_per_deg : soft DIP ~ ratio * PIP prior: a departure of 1 deg costs as
         much as this keypoint error, scaled by how uncertain the finger's DIP and tip are.
+    stage1_margin_deg : the unconstrained stage keeps the angles within the static limits
+        widened by this much (the same bone directions are also reached by flipped or wound-up
+        angle sets; those are not what the keypoints "say").
     """
 
     def __init__(
@@ -152,6 +156,7 @@ class KeypointFitter:
         max_iter_cold: int = 30,
         max_iter_warm: int = 8,
         max_iter_constrained: int = 25,
+        stage1_margin_deg: float = 30.0,
     ) -> None:
         self.engine = engine if engine is not None else ConstraintEngine()
         self._fixed_size = None if size is None else hand_size(size)
@@ -173,6 +178,15 @@ class KeypointFitter:
             np.ascontiguousarray(c.weights),
         )
         self._ratio = float(c.dip_pip_ratio)
+        lim = self.engine.limits_deg[: fk.NUM_FIT_ANGLES]
+        margin = float(stage1_margin_deg)
+        # (wide where limits are off: the angles still must not wind up)
+        self._stage1_box = np.ascontiguousarray(
+            np.stack(
+                [np.maximum(lim[:, 0] - margin, -180.0), np.minimum(lim[:, 1] + margin, 180.0)],
+                axis=1,
+            )
+        )
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -266,6 +280,7 @@ class KeypointFitter:
         fk.analytic_angles(
             local, w, base_pre, base_post, abd_sign, np.zeros(fk.NUM_FIT_ANGLES), angles
         )
+        angles = np.clip(angles, self._stage1_box[:, 0], self._stage1_box[:, 1])
         start = _State(angles, quat, pos, left)
         return self._stage1(y, w, start, self.max_iter_cold, fit_scale)
 
@@ -280,7 +295,7 @@ class KeypointFitter:
         it = fk.levenberg_marquardt(
             s1.angles, s1.quat, s1.pos, y, w, s1.left, *self._model.args, np.zeros(4),
             self._ratio, False, lim, tol, inter, bounds, infl, mid_max, gap, weights, max_iter,
-            1e-5, scale, fit_scale, cost,
+            1e-5, scale, fit_scale, cost, self._stage1_box,
         )  # fmt: skip
         return float(cost[0]), s1, float(scale[0]), it
 
@@ -295,7 +310,7 @@ class KeypointFitter:
         it = fk.levenberg_marquardt(
             s2.angles, s2.quat, s2.pos, y, w, s2.left, *self._model.args, prior, self._ratio,
             True, lim, tol, inter, bounds, infl, mid_max, gap, weights,
-            self.max_iter_constrained, 1e-5, np.ones(1), False, np.zeros(1),
+            self.max_iter_constrained, 1e-5, np.ones(1), False, np.zeros(1), self._stage1_box,
         )  # fmt: skip
         return s2, it
 

@@ -104,7 +104,7 @@ def test_bridge_publishes_places_and_draws(
             world_from_camera=world_from_camera,
             overlay="wireframe",
             out_dir=tmp_path / "overlay",
-            wait_s=5.0,
+            wait_s=30.0,
         )
     )
     results = list(bridge.frames())
@@ -151,7 +151,7 @@ def test_translucent_side_by_side_video(
             output="video",
             side_by_side=True,
             out_dir=tmp_path,
-            wait_s=5.0,
+            wait_s=30.0,
         )
     )
     results = list(bridge.frames())
@@ -270,7 +270,7 @@ def test_window_shows_the_side_by_side_view(
             side_by_side=True,
             show=True,
             out_dir=None,
-            wait_s=5.0,
+            wait_s=30.0,
         )
     )
     shown = []

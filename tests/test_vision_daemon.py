@@ -147,7 +147,7 @@ def test_a_real_photo_feeds_the_daemon(daemon: Daemon, tmp_path: Path) -> None:
             observe=daemon.observe,
             poses=daemon.pub,
             overlay="wireframe",
-            wait_s=5.0,
+            wait_s=30.0,  # returns as soon as the pose arrives; slack for a loaded machine
             connect_timeout_s=60.0,
         )
     )

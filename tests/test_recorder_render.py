@@ -224,3 +224,25 @@ def test_cli_quick_image_and_refusals(tmp_path: Path) -> None:
     )
     assert prefix.returncode == 2 and "prefix" in prefix.stderr
     assert not (tmp_path / "up_000000.png").exists()
+
+
+def test_interrupted_recording_says_so_and_keeps_its_frames(tmp_path: Path) -> None:
+    rig = CameraRig.default(size=(64, 48))
+
+    def stop_after_three(done: int, total: int) -> None:
+        if done == 3:
+            raise KeyboardInterrupt
+
+    with Renderer.offscreen(size=(64, 48)) as renderer, pytest.raises(KeyboardInterrupt):
+        record_offline(
+            HandPose.rest(10),
+            frame_times(10, 20.0),
+            renderer,
+            rig,
+            [0, 4],
+            tmp_path / "rec",
+            progress=stop_after_three,
+        )
+    rec = validate_recording(tmp_path / "rec")
+    assert rec.manifest["status"] == "interrupted"
+    assert [f["index"] for f in rec.frames] == [0, 1, 2]

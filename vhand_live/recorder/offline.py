@@ -139,7 +139,7 @@ def record_offline(
     except BaseException:
         # Keep what is complete: the manifest lists the frames written before the stop.
         with contextlib.suppress(RecordingError):
-            writer.close()
+            writer.close(interrupted=True)
         raise
     return writer.close()
 

@@ -593,9 +593,11 @@ class RecordingWriter:
         finally:
             self._flush_lock.release()
 
-    def close(self) -> RecorderStats:
+    def close(self, *, interrupted: bool = False) -> RecorderStats:
         """Finish the queued frames, write the final manifest, stop the threads.
 
+        ``interrupted`` marks a recording its caller stopped early (``status`` becomes
+        ``"interrupted"``: the frames listed are complete, but not all that were planned).
         Returns the final :attr:`stats`; raises the :class:`RecordingError` that stopped the
         recording, if one did (after writing what it can).
         """
@@ -609,7 +611,10 @@ class RecordingWriter:
         for t in self._threads:
             t.join()
         self._encoder.close()
-        self._header["status"] = "failed" if self._error is not None else "complete"
+        if self._error is not None:
+            self._header["status"] = "failed"
+        else:
+            self._header["status"] = "interrupted" if interrupted else "complete"
         self._header["finished"] = _utc_now()
         if self._error is not None:
             self._release_reserve()  # the disk may be full: the final manifest takes its room
@@ -633,6 +638,6 @@ class RecordingWriter:
     def __exit__(self, *exc: object) -> None:
         if exc[0] is not None and not self._closed:
             with contextlib.suppress(RecordingError):
-                self.close()
+                self.close(interrupted=True)
             return
         self.close()

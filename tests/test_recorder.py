@@ -381,6 +381,7 @@ def test_live_recorder_stores_moved_camera_with_the_frame(tmp_path: Path) -> Non
 def test_manifest_validation_reports_problems() -> None:
     assert validate_manifest([]) != []
     assert any("schema" in p for p in validate_manifest({"schema": "x", "cameras": []}))
+    assert any("status" in p for p in validate_manifest({"status": "done", "cameras": []}))
     rig = small_rig()
     good = {"schema": "vhand.recording/1", "cameras": [rig[0].to_dict()], "frames": []}
     assert validate_manifest(good) == []

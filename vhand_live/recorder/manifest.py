@@ -14,6 +14,8 @@ from vhand_live.model.dofs import NUM_KEYPOINTS
 from vhand_live.model.pose import HandPose
 from vhand_live.recorder.storage import MANIFEST_NAME, RECORDING_SCHEMA, listed_files
 
+# "recording": being written, or its writer was killed; the other three are final.
+STATUSES = ("recording", "complete", "interrupted", "failed")
 _CAMERA_MATRICES = {
     "K": (3, 3),
     "world_from_camera": (4, 4),
@@ -109,6 +111,8 @@ def validate_manifest(data: Any) -> list[str]:
     problems: list[str] = []
     if data.get("schema") != RECORDING_SCHEMA:
         problems.append(f"schema must be {RECORDING_SCHEMA!r}, got {data.get('schema')!r}")
+    if data.get("status", "complete") not in STATUSES:
+        problems.append(f"status must be one of {', '.join(STATUSES)}, got {data.get('status')!r}")
     cams = data.get("cameras")
     if not isinstance(cams, list) or not cams:
         return [*problems, "cameras must be a non-empty list"]

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Literal
 
 import numpy as np
@@ -181,6 +182,7 @@ class KeypointFitter:
         lim = self.engine.limits_deg[: fk.NUM_FIT_ANGLES]
         margin = float(stage1_margin_deg)
         # (wide where limits are off: the angles still must not wind up)
+        self._model = _Model(self._fixed_size or HAND_SIZE_PRESETS[DEFAULT_HAND_SIZE])
         self._stage1_box = np.ascontiguousarray(
             np.stack(
                 [np.maximum(lim[:, 0] - margin, -180.0), np.minimum(lim[:, 1] + margin, 180.0)],
@@ -195,7 +197,8 @@ class KeypointFitter:
         self._state: _State | None = None
         self._size_samples: list[tuple[float, float, float]] = []
         size = self._fixed_size or HAND_SIZE_PRESETS[DEFAULT_HAND_SIZE]
-        self._model = _Model(size)
+        if self._model.size != size:
+            self._model = _Model(size)
 
     @property
     def hand_size(self) -> HandSize:
@@ -490,7 +493,7 @@ def size_sample(keypoints_m: FloatArray, weights: FloatArray) -> tuple[float, fl
     noise-free keypoints. Raises :class:`FitError` when the bones are not a hand in metres.
     """
     ref = HAND_SIZE_PRESETS[DEFAULT_HAND_SIZE]
-    ref_bones = HandSkeleton.from_size(ref).bone_lengths_m()
+    ref_bones = _reference_bones_m()
     seen = (weights[1:] > 0) & (weights[_PARENTS] > 0)
     squared = np.sum((keypoints_m[1:] - keypoints_m[_PARENTS]) ** 2, axis=1)
     seg = _SEGMENT_BONES[seen[_SEGMENT_BONES]]
@@ -533,8 +536,28 @@ def _quat_matrix(q: FloatArray) -> FloatArray:
     )
 
 
-def _matrix_quat(R: FloatArray) -> FloatArray:
-    from vhand_live.model.rotations import matrix_to_quat
+@lru_cache(maxsize=1)
+def _reference_bones_m() -> FloatArray:
+    bones: FloatArray = HandSkeleton.from_size(DEFAULT_HAND_SIZE).bone_lengths_m()
+    bones.setflags(write=False)
+    return bones
 
-    q: FloatArray = matrix_to_quat(R)
-    return np.ascontiguousarray(q / math.sqrt(float(q @ q)))
+
+def _matrix_quat(R: FloatArray) -> FloatArray:
+    """Unit quaternion (w, x, y, z) of one rotation matrix (Shepperd's branches, scalar)."""
+    m = R.tolist()
+    tr = m[0][0] + m[1][1] + m[2][2]
+    if tr >= max(m[0][0], m[1][1], m[2][2]):
+        s = 2.0 * math.sqrt(1.0 + tr)
+        q = (0.25 * s, (m[2][1] - m[1][2]) / s, (m[0][2] - m[2][0]) / s, (m[1][0] - m[0][1]) / s)
+    elif m[0][0] >= m[1][1] and m[0][0] >= m[2][2]:
+        s = 2.0 * math.sqrt(1.0 + m[0][0] - m[1][1] - m[2][2])
+        q = ((m[2][1] - m[1][2]) / s, 0.25 * s, (m[0][1] + m[1][0]) / s, (m[0][2] + m[2][0]) / s)
+    elif m[1][1] >= m[2][2]:
+        s = 2.0 * math.sqrt(1.0 + m[1][1] - m[0][0] - m[2][2])
+        q = ((m[0][2] - m[2][0]) / s, (m[0][1] + m[1][0]) / s, 0.25 * s, (m[1][2] + m[2][1]) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2][2] - m[0][0] - m[1][1])
+        q = ((m[1][0] - m[0][1]) / s, (m[0][2] + m[2][0]) / s, (m[1][2] + m[2][1]) / s, 0.25 * s)
+    out = np.array(q)
+    return np.ascontiguousarray(out / math.sqrt(float(out @ out)))

@@ -8,7 +8,7 @@ seconds; every received pose is matched to the glove write just before its ``sta
 driver's first-byte time), which gives the latency from the write to the receive.
 
 Prints one JSON object: median and p99 latency per rate, samples sent/received/lost, the
-daemon's mean time per pipeline stage, CPU per process, RSS. Targets on a 2-core machine:
+daemon's mean CPU time per pipeline stage, CPU per process, RSS. Targets on a 2-core machine:
 median <= 1 ms, p99 <= 3 ms, no sample lost at 1,000/s, RSS <= 300 MB.
 """
 
@@ -124,7 +124,7 @@ def measure(
             "max": round(float(latency_ms.max()), 3),
         },
         "daemon_latency_ms": status["stats"]["latency_ms"],
-        "stage_us": status["stats"]["stage_us"],
+        "stage_cpu_us": status["stats"]["stage_cpu_us"],
         "cpu_percent": {
             ("daemon" if p == daemon_pid else f"child-{p}"): round(100.0 * (c1 - c0) / MEASURE_S, 1)
             for p, c0, c1 in zip(procs, cpu0, cpu1, strict=True)

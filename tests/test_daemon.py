@@ -225,7 +225,7 @@ def test_faults_are_dropped_counted_and_never_fatal(tmp_path: Path, ctx: zmq.Con
 
 def test_stalled_subscriber_does_not_block(tmp_path: Path, ctx: zmq.Context) -> None:
     cfg = daemon_config(tmp_path)
-    n = 5 * cfg.endpoints.send_hwm  # far more than the stalled subscriber's queue holds
+    n = 10 * cfg.endpoints.send_hwm  # far more than the stalled subscriber can queue
     poses = HandPose.from_angles(np.linspace(0, 60, n)[:, None] * np.ones(24))
     with running(cfg, ctx) as r:
         stalled = ctx.socket(zmq.SUB)
@@ -247,18 +247,24 @@ def test_stalled_subscriber_does_not_block(tmp_path: Path, ctx: zmq.Context) -> 
         assert pipeline is not None
         before = r.daemon.stats.published
         got = 0
-        for i in range(n):
-            assert pipeline.submit_pose(time.time(), poses[i], "burst")
-            while r.sub.poll(0):
-                r.sub.recv_multipart()
-                got += 1
-        deadline = time.monotonic() + 5
-        while got < n and time.monotonic() < deadline:
-            if r.sub.poll(100):
-                r.sub.recv_multipart()
-                got += 1
+        chunk = cfg.endpoints.send_hwm // 4
+        for start in range(0, n, chunk):
+            for i in range(start, min(start + chunk, n)):
+                assert pipeline.submit_pose(time.time(), poses[i], "burst")
+            # the live subscriber keeps up (chunks well under its queue); the stalled one
+            # never reads, so its queue is full after the first few chunks
+            deadline = time.monotonic() + 10
+            while got < min(start + chunk, n) and time.monotonic() < deadline:
+                if r.sub.poll(100):
+                    r.sub.recv_multipart()
+                    got += 1
         assert r.daemon.stats.published - before == n
         assert got == n  # the live subscriber lost nothing while the other one stalled
+        stalled_got = 0
+        while stalled.poll(200):
+            stalled.recv_multipart()
+            stalled_got += 1
+        assert stalled_got < n  # the stalled one did lose messages: dropped for it alone
         stalled.close(linger=0)
 
 

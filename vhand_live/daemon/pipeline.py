@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from vhand_live.daemon.config import DaemonConfig
 from vhand_live.daemon.sockets import PosePublisher
-from vhand_live.daemon.status import DaemonStats, RateLimitedLog
+from vhand_live.daemon.status import DaemonStats, RateLimitedLog, stage_clock
 from vhand_live.errors import VHandError
 from vhand_live.model.dofs import DOF_NAMES
 from vhand_live.model.kinematics import HandKinematics, kinematics_for
@@ -214,11 +214,11 @@ class Pipeline:
             corrections = None
             if self.engine is not None:
                 # project the raw array first: one HandPose is built instead of two
-                t0 = time.perf_counter()
+                t0 = stage_clock()
                 projected = self.engine.project_angles(angles)
                 corrections = changed_dofs(projected[0] - angles[0])
                 angles = projected
-                self.stats.stage("constraints", time.perf_counter() - t0)
+                self.stats.stage("constraints", stage_clock() - t0)
             try:
                 pose = HandPose(angles, pos[None, :], quat[None, :], self.hand)
             except VHandError as exc:
@@ -263,7 +263,7 @@ class Pipeline:
         if fitter is None:
             self._drop("unsupported", "keypoint observations need vhand_live.constraints.fit")
             return False
-        t0 = time.perf_counter()
+        t0 = stage_clock()
         kinematics = self.kinematics
         try:
             if obs.keypoints_m is not None:
@@ -286,7 +286,7 @@ class Pipeline:
         kinematics = kinematics_for(fit.hand_size)
         if obs.keypoints_px is not None and obs.camera is not None:
             pose = self._place(pose, obs, kinematics)
-        self.stats.stage("fit", time.perf_counter() - t0)
+        self.stats.stage("fit", stage_clock() - t0)
         with self._lock:
             return self._process(
                 pose, obs.stamp, received, source, kinematics=kinematics, corrections=fit.changed()
@@ -365,7 +365,7 @@ class Pipeline:
         stats.input_rate.tick()
         self._last_input = time.monotonic()
         corrections = dict(corrections or {})
-        t0 = time.perf_counter()
+        t0 = stage_clock()
         if self.engine is not None and not projected:
             try:
                 res = self.engine.project(pose)
@@ -379,20 +379,20 @@ class Pipeline:
             stats.corrected_poses += 1
             stats.corrected_dofs += len(corrections)
             stats.correction_rate.tick()
-        t1 = time.perf_counter()
+        t1 = stage_clock()
         if self.smoother is not None:
             pose = self.smoother(pose, stamp)
-        t2 = time.perf_counter()
+        t2 = stage_clock()
         keypoints = (kinematics or self.kinematics).keypoints_from_arrays(
             pose.angles_deg, pose.root_position_m, pose.root_quaternion_wxyz, pose.hand == "left"
         )[0]
-        t3 = time.perf_counter()
+        t3 = stage_clock()
         self._seq += 1
         self._held = pose
         published = PublishedPose(self._seq, stamp, source, pose, keypoints, corrections)
         self._latest = published
         self._publish(published)
-        t4 = time.perf_counter()
+        t4 = stage_clock()
         if not projected:
             stats.stage("constraints", t1 - t0)
         stats.stage("smoothing", t2 - t1)

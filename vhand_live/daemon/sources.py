@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from vhand_live.daemon.pipeline import Pipeline
 from vhand_live.daemon.sockets import SocketFactory
-from vhand_live.daemon.status import DaemonStats, RateLimitedLog
+from vhand_live.daemon.status import DaemonStats, RateLimitedLog, stage_clock
 from vhand_live.errors import ConfigError, VHandError
 from vhand_live.model.pose import HandPose
 from vhand_live.wire import KIND_OVERSIZED, OBSERVATION_TOPIC, WireError, decode_observation
@@ -214,14 +214,14 @@ class DeviceSource(Source):
 
         def on_sample(sample: Any) -> None:
             # runs on the driver's reader thread: calibration -> pipeline, no hand-off
-            t0 = time.perf_counter()
+            t0 = stage_clock()
             try:
                 angles, mask = to_angles(sample.channels)
             except VHandError as exc:
                 stats.drop("calibration")
                 rlog.warning("calibration", f"{label}: sample not calibrated: {exc}")
                 return
-            stats.stage("calibration", time.perf_counter() - t0)
+            stats.stage("calibration", stage_clock() - t0)
             try:
                 pipeline.submit_angles(sample.t_s, angles, label, mask=mask)
             except Exception as exc:  # a bug on one sample must not stop the glove

@@ -14,6 +14,10 @@ from typing import Any
 
 import numpy as np
 
+# Stages are timed in CPU time of the calling thread: the work a stage costs, without the time
+# the thread waited for a core on a busy machine (the latency percentiles show that).
+stage_clock = time.thread_time
+
 
 class RateLimitedLog:
     """Log each kind of recurring problem at most once per ``period_s``, with the count skipped."""
@@ -112,7 +116,7 @@ class DaemonStats:
         self.publish_rate = RateMeter()
         self.correction_rate = RateMeter()
         self.latency = LatencyWindow()
-        # seconds of hot-path work per stage (sum) and calls, for "CPU per stage"
+        # CPU seconds of hot-path work per stage (sum) and calls
         self.stage_s: dict[str, float] = defaultdict(float)
         self.stage_calls: dict[str, int] = defaultdict(int)
 
@@ -141,7 +145,7 @@ class DaemonStats:
                 "corrections": self.correction_rate.rate(now),
             },
             "latency_ms": self.latency.percentiles_ms(),
-            "stage_us": {
+            "stage_cpu_us": {
                 name: round(1e6 * total / max(self.stage_calls[name], 1), 2)
                 for name, total in self.stage_s.items()
             },

@@ -225,6 +225,7 @@ class Renderer:
         self._vaos: dict[Hand, tuple[moderngl.VertexArray, moderngl.VertexArray]] = {}
         self._buffers: list[moderngl.Buffer] = []
         self._atlas: _Atlas | None = None
+        self._egl = False  # set by offscreen(): the context came from EGL
         self._size = HandSkeleton.from_size(hand_size).size
         self._set_static_uniforms()
 
@@ -246,6 +247,7 @@ class Renderer:
                 f"could not create an offscreen OpenGL 3.3 context ({backend}): {exc}"
             ) from exc
         renderer = cls(ctx, hand_size=hand_size, voxel_m=voxel_m)
+        renderer._egl = backend == "egl"
         w, h = (int(v) for v in size)
         renderer._ensure_atlas((w, h))
         return renderer
@@ -629,6 +631,8 @@ class Renderer:
             self._atlas = None
         self._program.release()
         self.ctx.release()
+        if self._egl:
+            _release_egl_thread()
         if self.window is not None:
             import glfw
 
@@ -641,6 +645,29 @@ class Renderer:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _release_egl_thread() -> None:
+    """Leave no EGL context current on this thread once ours is destroyed.
+
+    Releasing a moderngl standalone context destroys it but leaves the thread's EGL state
+    bound; a GLX context made current later in the same process (a glfw window) then fails
+    with ``BadAccess`` and Xlib's default handler exits the process.
+    """
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("EGL") or "libEGL.so.1"
+    try:
+        egl = ctypes.CDLL(name)
+    except OSError:
+        return
+    egl.eglGetCurrentDisplay.restype = ctypes.c_void_p
+    egl.eglMakeCurrent.argtypes = [ctypes.c_void_p] * 4
+    display = egl.eglGetCurrentDisplay()
+    if display:
+        egl.eglMakeCurrent(display, None, None, None)
+    egl.eglReleaseThread()
 
 
 def keypoint_depth_tolerance_m(hand_size: str | HandSize | None = None) -> FloatArray:

@@ -151,8 +151,9 @@ def test_observation_angles_are_published(tmp_path: Path, ctx: zmq.Context) -> N
             assert msg.pose.angle(name)[0] - angles.get(name, 0.0) == pytest.approx(change)
         assert msg.pose.angle("index_mcp_flex")[0] == pytest.approx(40.0)
         assert msg.keypoints_m is not None and msg.keypoints_m.shape == (21, 3)
-        # partial observations keep the other DOFs: send only one more angle
-        send_angles(obs, {"ring_mcp_flex": 20.0})
+        # partial observations keep the other DOFs: send only one more angle (numbered after a
+        # gap: the daemon counts what it never saw)
+        send_angles(obs, {"ring_mcp_flex": 20.0}, seq=10_000)
         later = r.wait_pose(lambda m: m.pose.angle("ring_mcp_flex")[0] > 1)
         assert later.pose.angle("index_mcp_flex")[0] == pytest.approx(40.0)
         assert later.seq > msg.seq
@@ -160,6 +161,7 @@ def test_observation_angles_are_published(tmp_path: Path, ctx: zmq.Context) -> N
         assert st["source"]["state"] == "connected"
         assert st["stats"]["published"] >= 2
         assert st["stats"]["latency_ms"]["n"] >= 2
+        assert st["stats"]["observations_missed"] == 10_000 - 1
 
 
 def test_faults_are_dropped_counted_and_never_fatal(tmp_path: Path, ctx: zmq.Context) -> None:

@@ -98,6 +98,7 @@ class ObservationSource(Source):
         self.max_bytes = factory.endpoints.max_message_bytes
         self.endpoint = ""
         self.received = 0
+        self._last_seq: int | None = None
         self._sock: zmq.Socket[bytes] | None = None
 
     def start(self, pipeline: Pipeline) -> None:
@@ -155,6 +156,10 @@ class ObservationSource(Source):
             self.stats.drop(exc.kind)
             self.rlog.warning(exc.kind, f"observation dropped: {exc}")
             return
+        if self._last_seq is not None and obs.seq > self._last_seq + 1:
+            # the sender numbered messages we never saw (its queue or the network dropped them)
+            self.stats.observations_missed += obs.seq - self._last_seq - 1
+        self._last_seq = obs.seq
         self.state = "connected"  # a well-formed message: the stream is alive
         try:
             pipeline.submit_observation(obs, received)

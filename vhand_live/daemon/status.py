@@ -112,6 +112,7 @@ class DaemonStats:
         self.corrected_poses = 0
         self.corrected_dofs = 0
         self.stale_events = 0
+        self.observations_missed = 0
         self.input_rate = RateMeter()
         self.publish_rate = RateMeter()
         self.correction_rate = RateMeter()
@@ -139,6 +140,7 @@ class DaemonStats:
             "corrected_poses": self.corrected_poses,
             "corrected_dofs": self.corrected_dofs,
             "stale_events": self.stale_events,
+            "observations_missed": self.observations_missed,
             "rates_hz": {
                 "input": self.input_rate.rate(now),
                 "publish": self.publish_rate.rate(now),

@@ -49,7 +49,8 @@ def format_status(st: dict[str, Any]) -> str:
         f"  (last {lat.get('n', 0)} poses)",
         f"totals      received {stats.get('received', 0)}  published {stats.get('published', 0)}"
         f"  corrected poses {stats.get('corrected_poses', 0)}  stale events "
-        f"{stats.get('stale_events', 0)}  observations missed {stats.get('observations_missed', 0)}",
+        f"{stats.get('stale_events', 0)}  observations missed "
+        f"{stats.get('observations_missed', 0)}",
         f"drops       {stats.get('dropped_total', 0)}"
         + "".join(f"  {k} {v}" for k, v in sorted(stats.get("dropped", {}).items())),
         f"twin        {twin.get('state')}, {twin.get('frames', 0)} frames rendered",

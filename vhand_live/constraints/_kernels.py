@@ -529,6 +529,8 @@ def _project_mcp(
                     )  # fmt: skip
                 v += pair_lb[p, si, sj]
             lb = max(lb, v)
+            if lb >= best:
+                break  # pruned already: the other splits cannot lower it
         cell_lb[cell] = lb
     while True:
         cell = -1

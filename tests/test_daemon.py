@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import logging
 import os
 import signal
 import subprocess
@@ -629,3 +630,23 @@ def test_a_failing_stage_is_counted_and_the_stream_goes_on(
         r.wait_pose(lambda m: m.seq > first.seq + 5)
         assert r.stats()["stats"]["dropped"]["internal"] >= 5
         assert r.daemon.source is not None and r.daemon.source.state == "connected"
+
+
+def test_glove_calibration_profile_from_config(tmp_path: Path) -> None:
+    from vhand_live.daemon.sources import DeviceSource
+    from vhand_live.daemon.status import DaemonStats, RateLimitedLog
+    from vhand_live.devices.calibration import Calibration, save_profile
+
+    profile = save_profile(Calibration.default_for("lucidgloves"), tmp_path / "mine.toml")
+    src = DeviceSource(
+        "lucidgloves",
+        "loop://",
+        stats=DaemonStats(),
+        rlog=RateLimitedLog(logging.getLogger("test")),
+        calibration_file=str(profile),
+    )
+    loaded = src._calibration()
+    channels = np.linspace(0, 4095, len(loaded.to_dict()["channels"]))
+    a, mask = loaded.to_angles(channels)
+    b, mask_b = Calibration.default_for("lucidgloves").to_angles(channels)
+    assert np.allclose(a, b) and np.array_equal(mask, mask_b)

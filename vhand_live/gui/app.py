@@ -184,7 +184,7 @@ class GuiApp:
         self._draw_widgets(layout)
         imgui.render()
         self._draw_displays(layout)
-        self.ctx.screen.use()
+        self._clear_panels(layout)
         self.imgui_renderer.render(imgui.get_draw_data())
         if self._capture:
             self._capture = False
@@ -344,6 +344,9 @@ class GuiApp:
             | imgui.WindowFlags_.no_collapse
             | imgui.WindowFlags_.no_title_bar
             | imgui.WindowFlags_.no_bring_to_front_on_focus
+            # their background is a clear of the band below the displays (_clear_panels):
+            # on llvmpipe a blended fill of that area costs several milliseconds a frame
+            | imgui.WindowFlags_.no_background
         )
         p = layout.panels
         imgui.set_next_window_pos(imgui.ImVec2(p.x, p.y))
@@ -357,6 +360,18 @@ class GuiApp:
         imgui.begin("Status", None, fixed | imgui.WindowFlags_.no_scrollbar)
         draw_status_bar(actions, self.average_frame_ms)
         imgui.end()
+
+    def _clear_panels(self, layout: Layout) -> None:
+        """Paint the panels' and status bar's background: the window colour of the style."""
+        fb_w, fb_h = self.platform.framebuffer_size
+        sy = fb_h / max(self.size()[1], 1)
+        bottom_of_displays = int(layout.panels.y * sy)
+        colour = imgui.get_style().color_(imgui.Col_.window_bg)
+        screen = self.ctx.screen
+        screen.use()
+        self.ctx.scissor = (0, 0, fb_w, fb_h - bottom_of_displays)
+        screen.clear(colour.x, colour.y, colour.z, 1.0)
+        self.ctx.scissor = None
 
     def _label_displays(self, layout: Layout) -> None:
         draw = imgui.get_background_draw_list()

@@ -58,6 +58,14 @@ def rss_mb(pid: int) -> float:
     return float("nan")
 
 
+def process_name(pid: int, daemon_pid: int) -> str:
+    """``daemon``, ``twin`` or ``resource-tracker`` (the daemon's multiprocessing helper)."""
+    if pid == daemon_pid:
+        return "daemon"
+    cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+    return "resource-tracker" if b"resource_tracker" in cmdline else "twin"
+
+
 def children(pid: int) -> list[int]:
     out: list[int] = []
     for task in Path(f"/proc/{pid}/task").iterdir():
@@ -126,7 +134,7 @@ def measure(
         "daemon_latency_ms": status["stats"]["latency_ms"],
         "stage_cpu_us": status["stats"]["stage_cpu_us"],
         "cpu_percent": {
-            ("daemon" if p == daemon_pid else f"child-{p}"): round(100.0 * (c1 - c0) / MEASURE_S, 1)
+            process_name(p, daemon_pid): round(100.0 * (c1 - c0) / MEASURE_S, 1)
             for p, c0, c1 in zip(procs, cpu0, cpu1, strict=True)
         },
         "twin_frames": status["twin"].get("frames"),
@@ -166,9 +174,9 @@ def main() -> None:
         while (control.request("status")["twin"] or {}).get("state") not in ("offscreen", "window"):
             time.sleep(0.2)
         results = [measure(rate, proc.pid, control, sub) for rate in RATES_HZ]
-        rss = {"daemon": round(rss_mb(proc.pid), 1)}
-        for child in children(proc.pid):
-            rss[f"child-{child}"] = round(rss_mb(child), 1)
+        rss = {
+            process_name(p, proc.pid): round(rss_mb(p), 1) for p in [proc.pid, *children(proc.pid)]
+        }
         control.request("shutdown")
         proc.wait(timeout=10)
     finally:

@@ -26,6 +26,7 @@ def test_gesture_recording_with_json_summary(
 ) -> None:
     out = tmp_path / "fist"
     args = ["render", "--gesture", "basic/fist", "--cameras", "0,3", "--size", "96x72"]
+    args += ["--encoder-processes", "1"]
     assert main([*args, "--json", "--out", str(out)]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["frames"] == 1 and summary["cameras"] == [0, 3]
@@ -113,6 +114,7 @@ def test_existing_recording_is_kept_without_force(
         (["--frames", "0"], "--frames"),
         (["--fps", "-2"], "--fps"),
         (["--export", "voc"], "--export"),
+        (["--encoder-processes", "-1"], "--encoder-processes"),
     ],
 )
 def test_bad_flags_exit_2_with_a_one_line_error(

@@ -70,6 +70,14 @@ def register(sub: Any) -> None:
         metavar="FORMATS",
         help="after recording, export to freihand and/or coco (comma list) under OUT/export-*",
     )
+    p.add_argument(
+        "--encoder-processes",
+        type=int,
+        default=0,
+        metavar="N",
+        help="encode PNGs in N worker processes (default 0: in writer threads, the cheapest "
+        "on 2 cores; more cores may gain from 2-4)",
+    )
     p.add_argument("--db", default=None, help="gesture database file (default $VHAND_DB)")
     p.add_argument("--force", action="store_true", help="replace an existing recording")
     p.add_argument(
@@ -208,6 +216,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--fps must be a positive number below 10000, got {args.fps}")
     if not args.speed > 0:
         raise ConfigError(f"--speed must be positive, got {args.speed}")
+    if not 0 <= args.encoder_processes <= 16:
+        raise ConfigError(f"--encoder-processes must be in 0..16, got {args.encoder_processes}")
     exports = [e.strip() for e in args.export.split(",") if e.strip()]
     bad = [e for e in exports if e not in _EXPORTS]
     if bad:
@@ -254,6 +264,7 @@ def run(args: argparse.Namespace) -> int:
             source=source,
             force=args.force,
             progress=progress,
+            encoder_processes=args.encoder_processes,
         )
     elapsed = time.perf_counter() - t0
     from vhand_live.recorder.export import export_recording

@@ -179,6 +179,10 @@ def test_viewing_actions_change_the_selected_displays_camera() -> None:
     assert not np.allclose(before[:3, :3], after[:3, :3])
     actions.set_focus(20.0)
     assert actions.rig[5].fov_y_deg == pytest.approx(20.0)
+    actions.reset_camera()
+    default = CameraRig.default()[5]
+    assert np.allclose(actions.rig[5].world_from_camera, before)
+    assert actions.rig[5].fov_y_deg == pytest.approx(default.fov_y_deg)
     actions.set_style("points")
     assert [d.style for d in actions.state.viewing.displays].count("points") == 1
     with pytest.raises(ConfigError):

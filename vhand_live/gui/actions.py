@@ -278,6 +278,14 @@ class GuiActions:
         self.state.viewing.rotation_axis = axis
         self.selected_camera().rotate(axis, float(angle_deg))
 
+    def reset_camera(self) -> None:
+        """Put the selected display's camera back where the default rig has it."""
+        from vhand_live.render.camera import CameraRig
+
+        index = self._display().camera
+        self.rig.cameras[index] = CameraRig.default()[index]
+        self.state.viewing.rotation_dial_deg = 0.0
+
     def orbit_movable(self, dx_px: float, dy_px: float) -> None:
         """Mouse drag on a display showing camera 0: orbit it around the hand."""
         cam = self.rig[0]

@@ -218,6 +218,8 @@ def draw_viewing_panel(actions: GuiActions) -> None:
         _KNOB_FLAGS,
     )
     imgui.text(f"{viewing.rotation_dial_deg:.0f} deg about {viewing.rotation_axis}")
+    if imgui.button("Reset camera"):
+        actions.attempt(actions.reset_camera)
     if changed:
         actions.attempt(
             actions.rotate_camera, viewing.rotation_axis, dial - viewing.rotation_dial_deg

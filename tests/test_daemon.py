@@ -130,10 +130,15 @@ def constrained(daemon: Daemon, pose: HandPose) -> HandPose:
     return pose if engine is None else engine.project(pose).pose
 
 
-def send_angles(sock: zmq.Socket[bytes], angles: dict[str, float], seq: int = 0, **kw: Any) -> None:
-    sock.send_multipart(
-        wire.encode_observation(seq=seq, stamp=time.time(), angles_deg=angles, **kw)
-    )
+def send_angles(
+    sock: zmq.Socket[bytes],
+    angles: dict[str, float],
+    seq: int = 0,
+    stamp: float | None = None,
+    **kw: Any,
+) -> None:
+    stamp = time.time() if stamp is None else stamp
+    sock.send_multipart(wire.encode_observation(seq=seq, stamp=stamp, angles_deg=angles, **kw))
 
 
 # ---------------------------------------------------------------------------------- observation
@@ -650,3 +655,71 @@ def test_glove_calibration_profile_from_config(tmp_path: Path) -> None:
     a, mask = loaded.to_angles(channels)
     b, mask_b = Calibration.default_for("lucidgloves").to_angles(channels)
     assert np.allclose(a, b) and np.array_equal(mask, mask_b)
+
+
+def test_published_poses_are_feasible_after_smoothing(tmp_path: Path, ctx: zmq.Context) -> None:
+    """A jittery stream far outside the constraints, smoothed: every published pose satisfies
+    them, and ``corrections_deg`` is the projection's change to the smoothed pose."""
+    from vhand_live.constraints.smoothing import PoseSmoother
+
+    cfg = daemon_config(tmp_path, spec="observation")
+    cfg = replace(cfg, smoothing=replace(cfg.smoothing, enabled=True))
+    rng = np.random.default_rng(7)
+    # index flexed, its neighbours hyperextended (inter-finger), DIP against PIP, beyond limits
+    base = HandPose.from_angles(
+        {
+            "index_mcp_flex": 88.0,
+            "middle_mcp_flex": -28.0,
+            "ring_mcp_flex": -25.0,
+            "index_pip_flex": 120.0,
+            "index_dip_flex": -8.0,
+            "middle_mcp_abd": 14.0,
+            "pinky_mcp_abd": 25.0,
+            "ring_mcp_abd": -12.0,
+        }
+    ).angles_deg[0]
+    t0 = time.time()
+    n = 200
+    stream = base + rng.normal(0.0, 8.0, (n, len(DOF_NAMES)))
+    rest = dict.fromkeys(DOF_NAMES, 0.0)
+    with running(cfg, ctx) as r:
+        pipeline = r.daemon.pipeline
+        assert pipeline is not None and pipeline.engine is not None
+        engine = pipeline.engine
+        obs = r.observer()
+        # the rest pose at one stamp until the subscriber hears it (repeats do not advance time)
+        r.wait_pose(lambda m: True, send=lambda: send_angles(obs, rest, stamp=t0))
+        for k in range(n):
+            angles = dict(zip(DOF_NAMES, stream[k].tolist(), strict=True))
+            send_angles(obs, angles, seq=k + 1, stamp=t0 + 0.01 * (k + 1))
+        got: dict[float, wire.PoseMessage] = {}
+        deadline = time.monotonic() + 30
+        while len(got) < n:
+            assert time.monotonic() < deadline, f"{len(got)} of {n} poses received"
+            msg = r.recv_pose()
+            if msg.stamp > t0:
+                got[msg.stamp] = msg
+        smoother = PoseSmoother(
+            min_cutoff=cfg.smoothing.min_cutoff_hz,
+            beta=cfg.smoothing.beta,
+            d_cutoff=cfg.smoothing.d_cutoff_hz,
+        )
+        smoother(HandPose.rest(), t0)
+        infeasible_before = 0
+        for k, stamp in enumerate(sorted(got)):
+            msg = got[stamp]
+            assert engine.is_feasible(msg.pose, tol_deg=1e-6).all(), (
+                k,
+                engine.violation_deg(msg.pose),
+            )
+            smoothed = smoother(HandPose.from_angles(stream[k]), stamp).angles_deg
+            infeasible_before += int(not engine.is_feasible(smoothed)[0])
+            expected = engine.project_angles(smoothed)
+            assert np.allclose(msg.pose.angles_deg, expected, atol=1e-6), k
+            change = expected[0] - smoothed[0]
+            moved = {DOF_NAMES[j] for j in np.flatnonzero(np.abs(change) > 1e-9)}
+            assert set(msg.corrections_deg) == moved, k
+            for name, value in msg.corrections_deg.items():
+                assert value == pytest.approx(change[DOF_NAMES.index(name)], abs=1e-6)
+        # the filter's output really left the constraints: the projection had work to do
+        assert infeasible_before > n // 2

@@ -1,4 +1,4 @@
-"""The hot path: measurement -> pose -> constraint projection -> smoothing -> publish.
+"""The hot path: measurement -> pose -> smoothing -> constraint projection -> publish.
 
 One :class:`Pipeline` per daemon. A source calls ``submit_*`` on its own thread; the whole
 path runs there, under one lock, with no queue: the sample is published before the call
@@ -8,6 +8,14 @@ capture sinks (takes, recordings) get an append per pose.
 
 Keypoint observations are fitted first (``KeypointFitter``), glove samples arrive already
 calibrated to angles (see :mod:`vhand_live.daemon.sources`).
+
+Smoothing comes before the projection, so that every published pose is feasible: the One Euro
+filter moves each DOF at its own rate (its cutoff follows that DOF's speed) and the
+inter-finger constraint set is not convex, so a blend of feasible poses can leave it. The
+projection is stateless and exact; run last, it guarantees the constraints whatever the filter
+did. The filter keeps its own (unprojected) output as its state: it smooths the measurement,
+and the projection is a pure function of the filter's output. ``corrections_deg`` is the change
+the projection made to the smoothed pose (plus, for a keypoint fit, the fit's own changes).
 """
 
 from __future__ import annotations
@@ -72,6 +80,22 @@ def changed_dofs(change_deg: FloatArray) -> dict[str, float]:
     }
 
 
+def _trusted_pose(
+    angles_deg: FloatArray,
+    root_position_m: FloatArray,
+    root_quaternion_wxyz: FloatArray,
+    hand: Hand,
+) -> HandPose:
+    """A HandPose of arrays that are already valid (the projection of a valid pose's angles),
+    built without the constructor's checks: they cost more than the projection itself here."""
+    out = object.__new__(HandPose)
+    object.__setattr__(out, "angles_deg", angles_deg)
+    object.__setattr__(out, "root_position_m", root_position_m)
+    object.__setattr__(out, "root_quaternion_wxyz", root_quaternion_wxyz)
+    object.__setattr__(out, "hand", hand)
+    return out
+
+
 def _optional(module: str, name: str) -> Any | None:
     """``module.name`` when that part of the package is installed, else None (logged once)."""
     try:
@@ -118,11 +142,11 @@ class Pipeline:
         """Run a rest pose through every stage once, unpublished, so that JIT compilation and
         first-call allocations happen at start-up, not on the first live sample."""
         pose = HandPose.rest(hand=self.hand)
-        if self.engine is not None:
-            pose = self.engine.project(pose).pose
         if self.smoother is not None:
             self.smoother(pose, time.time())
             self.smoother = self._make_smoother()
+        if self.engine is not None:
+            pose = self.engine.project(pose).pose
         self.kinematics.keypoints_from_arrays(
             pose.angles_deg, pose.root_position_m, pose.root_quaternion_wxyz, self.hand == "left"
         )
@@ -210,21 +234,12 @@ class Pipeline:
                 if root_quaternion_wxyz is None
                 else root_quaternion_wxyz
             )
-            angles = angles_deg[None, :]
-            corrections = None
-            if self.engine is not None:
-                # project the raw array first: one HandPose is built instead of two
-                t0 = stage_clock()
-                projected = self.engine.project_angles(angles)
-                corrections = changed_dofs(projected[0] - angles[0])
-                angles = projected
-                self.stats.stage("constraints", stage_clock() - t0)
             try:
-                pose = HandPose(angles, pos[None, :], quat[None, :], self.hand)
+                pose = HandPose(angles_deg[None, :], pos[None, :], quat[None, :], self.hand)
             except VHandError as exc:
                 self._drop("field", f"pose from {source} rejected: {exc}")
                 return False
-            return self._process(pose, stamp, t_in, source, corrections=corrections, projected=True)
+            return self._process(pose, stamp, t_in, source)
 
     def submit_pose(
         self, stamp: float, pose: HandPose, source: str, received: float | None = None
@@ -353,12 +368,11 @@ class Pipeline:
         *,
         kinematics: HandKinematics | None = None,
         corrections: dict[str, float] | None = None,
-        projected: bool = False,
     ) -> bool:
-        """Project (unless ``projected``), smooth, publish; the caller holds the lock.
+        """Smooth, project, publish; the caller holds the lock.
 
         ``kinematics`` gives the keypoints of a fitted pose at the fit's hand size (default the
-        configured one); ``corrections`` are changes already made (by a fit or a projection).
+        configured one); ``corrections`` are changes already made (by a fit).
         """
         stats = self.stats
         stats.received += 1
@@ -366,22 +380,21 @@ class Pipeline:
         self._last_input = time.monotonic()
         corrections = dict(corrections or {})
         t0 = stage_clock()
-        if self.engine is not None and not projected:
-            try:
-                res = self.engine.project(pose)
-            except VHandError as exc:
-                self._drop("constraints", f"projection failed: {exc}")
-                return False
-            pose = res.pose
-            for name, change in res.changed(0).items():
+        if self.smoother is not None:
+            pose = self.smoother(pose, stamp)
+        t1 = stage_clock()
+        if self.engine is not None:
+            smoothed = pose.angles_deg
+            projected = self.engine.project_angles(smoothed)
+            for name, change in changed_dofs(projected[0] - smoothed[0]).items():
                 corrections[name] = corrections.get(name, 0.0) + change
+            pose = _trusted_pose(
+                projected, pose.root_position_m, pose.root_quaternion_wxyz, pose.hand
+            )
         if corrections:
             stats.corrected_poses += 1
             stats.corrected_dofs += len(corrections)
             stats.correction_rate.tick()
-        t1 = stage_clock()
-        if self.smoother is not None:
-            pose = self.smoother(pose, stamp)
         t2 = stage_clock()
         keypoints = (kinematics or self.kinematics).keypoints_from_arrays(
             pose.angles_deg, pose.root_position_m, pose.root_quaternion_wxyz, pose.hand == "left"
@@ -393,9 +406,9 @@ class Pipeline:
         self._latest = published
         self._publish(published)
         t4 = stage_clock()
-        if not projected:
-            stats.stage("constraints", t1 - t0)
-        stats.stage("smoothing", t2 - t1)
+        stats.stage("smoothing", t1 - t0)
+        if self.engine is not None:
+            stats.stage("constraints", t2 - t1)
         stats.stage("keypoints", t3 - t2)
         stats.stage("publish", t4 - t3)
         stats.latency.add(time.time() - t_in)

@@ -170,3 +170,13 @@ def test_bad_axis_and_index_are_rejected():
         CameraRig.default()[9]
     with pytest.raises(ConfigError, match="points_world"):
         cam.project(np.zeros((3, 2)))
+
+
+def test_points_on_the_camera_plane_project_without_warnings() -> None:
+    cam = Camera(position_m=(0.0, 0.0, 0.0), look_at_m=(0.0, 0.0, -1.0))
+    # z = 0 divides by zero; z = 1e-306 overflows once scaled by the focal length
+    on_plane = np.array([[0.1, 0.0, 0.0], [100.0, 0.0, -1e-306], [0.0, 0.2, 0.0]])
+    px, depth = cam.project(on_plane)  # warnings are errors in the suite
+    assert px.shape == (3, 2)
+    assert np.all(np.abs(depth) < 1e-300)
+    assert not np.any(np.isfinite(px[:, 0]) & (np.abs(px[:, 0]) < 1e6))

@@ -21,7 +21,9 @@ def add_daemon_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--control", default=None, help="REP control endpoint (tcp://127.0.0.1:5558)")
     p.add_argument("--headless", action="store_true", help="render the twin offscreen only")
     p.add_argument("--no-render", action="store_true", help="run without the live twin")
-    p.add_argument("--database", default=None, help="SQLite gesture database file")
+    p.add_argument(
+        "--db", "--database", dest="database", default=None, help="SQLite gesture database file"
+    )
     p.add_argument("--seconds", type=float, default=None, help="stop after N seconds")
 
 

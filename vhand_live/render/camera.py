@@ -305,11 +305,12 @@ class Camera:
             raise ConfigError(f"points_world must have shape (N, 3), got {p.shape}")
         cam = (p - self._position) @ self._rotation
         z = cam[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xy = cam[:, :2] / z[:, None]
         f = self.focal_px
         cx, cy = self.principal_px
-        return np.stack([f * xy[:, 0] + cx, f * xy[:, 1] + cy], axis=1), z
+        # points on (or extremely near) the camera plane project to +-inf/nan, not to a warning
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            xy = cam[:, :2] / z[:, None]
+            return np.stack([f * xy[:, 0] + cx, f * xy[:, 1] + cy], axis=1), z
 
     # ----- manifests --------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:

@@ -8,9 +8,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from tests.strategies import poses
-from vhand_live.constraints.smoothing import PoseSmoother, wrap_deg
+from vhand_live.constraints.smoothing import PoseSmoother, smoothing_factor, wrap_deg
 from vhand_live.errors import ConfigError
 from vhand_live.model import HandPose
+from vhand_live.model.rotations import quat_slerp
 
 DT = 1 / 30
 
@@ -115,3 +116,73 @@ def test_wrap_range(x: float) -> None:
     w = float(wrap_deg(np.array(x)))
     assert -180.0 < w <= 180.0
     assert (w - x) / 360.0 == pytest.approx(round((w - x) / 360.0), abs=1e-9)
+
+
+class ReferenceOneEuro:
+    """The One Euro filter written out with whole-array numpy operations (Casiez et al. 2012),
+    to check the kernel of :class:`PoseSmoother` against."""
+
+    def __init__(self, sm: PoseSmoother) -> None:
+        self.sm = sm
+        self.t: float | None = None
+        self.last: HandPose | None = None
+
+    def __call__(self, pose: HandPose, t: float) -> HandPose:
+        sm, last = self.sm, self.last
+        if last is None or self.t is None:
+            self.t, self.last = t, pose
+            n = len(pose)
+            self.v_ang, self.v_pos, self.v_rot = np.zeros((n, 24)), np.zeros((n, 3)), np.zeros(n)
+            return pose
+        dt = t - self.t
+        if dt <= 0:
+            return last
+        a_d = smoothing_factor(sm.d_cutoff, dt)
+        step = wrap_deg(pose.angles_deg - last.angles_deg)
+        self.v_ang = self.v_ang + a_d * (step / dt - self.v_ang)
+        angles = (
+            last.angles_deg
+            + smoothing_factor(sm.min_cutoff + sm.beta * np.abs(self.v_ang), dt) * step
+        )
+        step_p = pose.root_position_m - last.root_position_m
+        self.v_pos = self.v_pos + a_d * (step_p / dt - self.v_pos)
+        position = (
+            last.root_position_m
+            + smoothing_factor(sm.min_cutoff + sm.beta_position * np.abs(self.v_pos), dt) * step_p
+        )
+        q0, q1 = last.root_quaternion_wxyz, pose.root_quaternion_wxyz
+        arc = 2.0 * np.arccos(np.clip(np.abs(np.sum(q0 * q1, axis=1)), 0.0, 1.0))
+        self.v_rot = self.v_rot + a_d * (arc / dt - self.v_rot)
+        a_r = smoothing_factor(sm.min_cutoff + sm.beta_rotation * np.abs(self.v_rot), dt)
+        out = HandPose(angles, position, quat_slerp(q0, q1, a_r), pose.hand)
+        self.t, self.last = t, out
+        return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_kernel_equals_the_numpy_reference_on_random_streams(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    n = 1 + seed % 3
+    sm = PoseSmoother(
+        min_cutoff=rng.uniform(0.2, 3.0),
+        beta=rng.uniform(0.0, 0.1),
+        d_cutoff=rng.uniform(0.5, 2.0),
+        beta_position=rng.uniform(0.0, 20.0),
+        beta_rotation=rng.uniform(0.0, 4.0),
+    )
+    ref = ReferenceOneEuro(sm)
+    t = 0.0
+    angles = rng.uniform(-170.0, 170.0, (n, 24))
+    quat = rng.normal(size=(n, 4))
+    for k in range(300):
+        # jumps, jitter and wraps past +-180 deg; quaternion sign flips; tied and uneven stamps
+        angles = angles + rng.normal(0.0, 30.0 if k % 17 == 0 else 3.0, (n, 24))
+        quat = quat + rng.normal(0.0, 0.1, (n, 4))
+        flip = np.where(rng.random((n, 1)) < 0.3, -1.0, 1.0)
+        pose = HandPose(angles, rng.normal(0.0, 0.3, (n, 3)), flip * quat)
+        t += 0.0 if k % 23 == 5 else rng.uniform(1e-4, 0.05)
+        got, want = sm(pose, t), ref(pose, t)
+        assert np.allclose(got.angles_deg, want.angles_deg, atol=1e-9), k
+        assert np.allclose(got.root_position_m, want.root_position_m, atol=1e-12), k
+        assert np.allclose(got.root_quaternion_wxyz, want.root_quaternion_wxyz, atol=1e-9), k
+        assert np.allclose(np.linalg.norm(got.root_quaternion_wxyz, axis=1), 1.0)

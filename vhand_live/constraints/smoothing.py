@@ -18,20 +18,28 @@ for lag in fast moves, checked on 30 Hz MediaPipe-fitted poses):
 - ``beta = 0.02`` per deg/s: a finger flexing at 250 deg/s gets a 6 Hz cutoff (lag ~25 ms).
 - ``beta_position = 10.0`` per m/s: a hand moving at 0.5 m/s gets a 6 Hz cutoff.
 - ``beta_rotation = 2.0`` per rad/s: a wrist turning at 2.5 rad/s gets a 6 Hz cutoff.
+
+The step runs in one numba kernel (:func:`_one_euro_step`) over the (N, 24) angles, (N, 3)
+positions and (N, 4) quaternions: the daemon calls the filter once per glove sample (up to
+1,000/s), where a dozen small numpy calls cost ~80 us and the kernel a few. The numpy helpers
+:func:`smoothing_factor` and :func:`wrap_deg` state the same formulas for readers and tests.
 """
 
 from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from vhand_live.errors import ConfigError
-from vhand_live.model.pose import HandPose
-from vhand_live.model.rotations import quat_slerp
+from vhand_live.model.pose import Hand, HandPose
 
 FloatArray = NDArray[np.float64]
+TWO_PI = 2.0 * math.pi
+# below this sine of the half-arc the slerp weights are linear (the arc is too short for sin)
+SLERP_LINEAR_BELOW = 1e-6
 
 
 def smoothing_factor(cutoff_hz: FloatArray | float, dt_s: float) -> FloatArray:
@@ -43,6 +51,117 @@ def smoothing_factor(cutoff_hz: FloatArray | float, dt_s: float) -> FloatArray:
 def wrap_deg(delta: FloatArray) -> FloatArray:
     """Angles wrapped to (-180, 180] degrees."""
     return np.asarray(180.0 - np.mod(180.0 - delta, 360.0))
+
+
+@numba.njit(cache=True, inline="always")
+def _alpha(cutoff_hz: float, dt_s: float) -> float:
+    """Scalar :func:`smoothing_factor`."""
+    return 1.0 / (1.0 + 1.0 / (TWO_PI * cutoff_hz) / dt_s)
+
+
+@numba.njit(cache=True)
+def _one_euro_step(
+    last_angles: FloatArray,
+    angles: FloatArray,
+    angle_speed: FloatArray,
+    last_position: FloatArray,
+    position: FloatArray,
+    position_speed: FloatArray,
+    last_quat: FloatArray,
+    quat: FloatArray,
+    rotation_speed: FloatArray,
+    dt_s: float,
+    params: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """One filter step for N streams; updates the speed arrays in place.
+
+    Parameters
+    ----------
+    last_angles, angles : (N, D) previous output and new input, degrees.
+    angle_speed : (N, D) low-passed speed, deg/s (updated).
+    last_position, position : (N, 3) metres; position_speed (N, 3) m/s (updated).
+    last_quat, quat : (N, 4) unit wxyz; rotation_speed (N,) rad/s (updated).
+    params : (5,) min_cutoff, beta, d_cutoff, beta_position, beta_rotation.
+
+    Returns
+    -------
+    The (N, D) angles, (N, 3) positions and (N, 4) quaternions of the new output.
+    """
+    min_cutoff, beta, d_cutoff, beta_position, beta_rotation = (
+        params[0],
+        params[1],
+        params[2],
+        params[3],
+        params[4],
+    )
+    a_d = _alpha(d_cutoff, dt_s)
+    n, d = angles.shape
+    out_angles = np.empty((n, d))
+    out_position = np.empty((n, 3))
+    out_quat = np.empty((n, 4))
+    for i in range(n):
+        for j in range(d):
+            # the shortest way round: wrapped to (-180, 180]
+            step = 180.0 - (180.0 - (angles[i, j] - last_angles[i, j])) % 360.0
+            speed = angle_speed[i, j] + a_d * (step / dt_s - angle_speed[i, j])
+            angle_speed[i, j] = speed
+            out_angles[i, j] = (
+                last_angles[i, j] + _alpha(min_cutoff + beta * abs(speed), dt_s) * step
+            )
+        for j in range(3):
+            step = position[i, j] - last_position[i, j]
+            speed = position_speed[i, j] + a_d * (step / dt_s - position_speed[i, j])
+            position_speed[i, j] = speed
+            a_p = _alpha(min_cutoff + beta_position * abs(speed), dt_s)
+            out_position[i, j] = last_position[i, j] + a_p * step
+        # orientation: angular speed from the shortest arc, then slerp toward the input
+        norm_a = 0.0
+        norm_b = 0.0
+        for j in range(4):
+            norm_a += last_quat[i, j] * last_quat[i, j]
+            norm_b += quat[i, j] * quat[i, j]
+        norm_a = math.sqrt(norm_a)
+        norm_b = math.sqrt(norm_b)
+        dot = 0.0
+        for j in range(4):
+            dot += last_quat[i, j] * quat[i, j]
+        arc = 2.0 * math.acos(min(abs(dot), 1.0))
+        speed = rotation_speed[i] + a_d * (arc / dt_s - rotation_speed[i])
+        rotation_speed[i] = speed
+        t = _alpha(min_cutoff + beta_rotation * abs(speed), dt_s)
+        cos_half = dot / (norm_a * norm_b)
+        sign = -1.0 if cos_half < 0.0 else 1.0
+        half = math.acos(min(abs(cos_half), 1.0))
+        sin_half = math.sin(half)
+        if sin_half < SLERP_LINEAR_BELOW:
+            w_a, w_b = 1.0 - t, t
+        else:
+            w_a, w_b = math.sin((1.0 - t) * half) / sin_half, math.sin(t * half) / sin_half
+        norm = 0.0
+        for j in range(4):
+            q = w_a * last_quat[i, j] / norm_a + w_b * sign * quat[i, j] / norm_b
+            out_quat[i, j] = q
+            norm += q * q
+        norm = math.sqrt(norm)
+        for j in range(4):
+            out_quat[i, j] /= norm
+    return out_angles, out_position, out_quat
+
+
+def _trusted_pose(
+    angles_deg: FloatArray,
+    root_position_m: FloatArray,
+    root_quaternion_wxyz: FloatArray,
+    hand: Hand,
+) -> HandPose:
+    """A HandPose of arrays the kernel made (finite, right shapes, unit quaternions), built
+    without the constructor's checks, which cost more than the filter step."""
+    out = object.__new__(HandPose)
+    object.__setattr__(out, "angles_deg", angles_deg)
+    object.__setattr__(out, "root_position_m", root_position_m)
+    object.__setattr__(out, "root_quaternion_wxyz", root_quaternion_wxyz)
+    object.__setattr__(out, "hand", hand)
+    return out
 
 
 class PoseSmoother:
@@ -79,6 +198,9 @@ class PoseSmoother:
         self.d_cutoff = float(d_cutoff)
         self.beta_position = float(beta_position)
         self.beta_rotation = float(beta_rotation)
+        self._params = np.array(
+            [self.min_cutoff, self.beta, self.d_cutoff, self.beta_position, self.beta_rotation]
+        )
         self.reset()
 
     def reset(self) -> None:
@@ -101,29 +223,20 @@ class PoseSmoother:
         dt = t - self._t
         if dt <= 0:
             return last
-        a_d = smoothing_factor(self.d_cutoff, dt)
-
-        # joint angles
-        step = wrap_deg(pose.angles_deg - last.angles_deg)
-        self._angle_speed = self._angle_speed + a_d * (step / dt - self._angle_speed)
-        a = smoothing_factor(self.min_cutoff + self.beta * np.abs(self._angle_speed), dt)
-        angles = last.angles_deg + a * step
-
-        # root position, per axis
-        step_p = pose.root_position_m - last.root_position_m
-        self._pos_speed = self._pos_speed + a_d * (step_p / dt - self._pos_speed)
-        a_p = smoothing_factor(self.min_cutoff + self.beta_position * np.abs(self._pos_speed), dt)
-        position = last.root_position_m + a_p * step_p
-
-        # root orientation: angular speed from the shortest arc, then slerp toward the input
-        q_prev, q_new = last.root_quaternion_wxyz, pose.root_quaternion_wxyz
-        dot = np.abs(np.sum(q_prev * q_new, axis=1))
-        arc = 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
-        self._rot_speed = self._rot_speed + a_d * (arc / dt - self._rot_speed)
-        a_r = smoothing_factor(self.min_cutoff + self.beta_rotation * np.abs(self._rot_speed), dt)
-        quat = quat_slerp(q_prev, q_new, a_r)
-
-        out = HandPose(angles, position, quat, pose.hand)
+        angles, position, quat = _one_euro_step(
+            last.angles_deg,
+            pose.angles_deg,
+            self._angle_speed,
+            last.root_position_m,
+            pose.root_position_m,
+            self._pos_speed,
+            last.root_quaternion_wxyz,
+            pose.root_quaternion_wxyz,
+            self._rot_speed,
+            dt,
+            self._params,
+        )
+        out = _trusted_pose(angles, position, quat, pose.hand)
         self._t = t
         self._last = out
         return out

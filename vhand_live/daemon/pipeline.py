@@ -143,7 +143,10 @@ class Pipeline:
         first-call allocations happen at start-up, not on the first live sample."""
         pose = HandPose.rest(hand=self.hand)
         if self.smoother is not None:
-            self.smoother(pose, time.time())
+            # the first call only starts the filter; the second runs (compiles) its kernel
+            now = time.time()
+            self.smoother(pose, now)
+            self.smoother(pose, now + 0.01)
             self.smoother = self._make_smoother()
         if self.engine is not None:
             pose = self.engine.project(pose).pose

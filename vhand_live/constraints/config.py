@@ -1,6 +1,6 @@
 """What the constraint engine enforces, and the sourced default tables.
 
-Every number below comes from ``/work/shared/reference/hand_reference.yaml`` (cited per entry)
+Every number below comes from ``docs/reference/hand_reference.yaml`` (cited per entry)
 or is a modelling choice that says so. A :class:`ConstraintConfig` is immutable and validated
 once, at construction; the engine then passes its arrays to the numba kernels untouched.
 

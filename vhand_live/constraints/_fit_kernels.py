@@ -16,33 +16,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vhand_live.constraints._kernels import project_one_ws, workspace
+from vhand_live.model.kinematics import _mul, _quat_to_matrix, _rz_rx
 
 FloatArray = NDArray[np.float64]
 
 NUM_FIT_ANGLES = 21
 NUM_PARAMS = 27
 _DEG = np.pi / 180.0
-
-
-@numba.njit(cache=True, inline="always")
-def _rz_rx(a: float, f: float, out: FloatArray) -> None:
-    ca, sa, cf, sf = np.cos(a), np.sin(a), np.cos(f), np.sin(f)
-    out[0, 0] = ca
-    out[0, 1] = -sa * cf
-    out[0, 2] = sa * sf
-    out[1, 0] = sa
-    out[1, 1] = ca * cf
-    out[1, 2] = -ca * sf
-    out[2, 0] = 0.0
-    out[2, 1] = sf
-    out[2, 2] = cf
-
-
-@numba.njit(cache=True, inline="always")
-def _mul(a: FloatArray, b: FloatArray, out: FloatArray) -> None:
-    for r in range(3):
-        for c in range(3):
-            out[r, c] = a[r, 0] * b[0, c] + a[r, 1] * b[1, c] + a[r, 2] * b[2, c]
 
 
 @numba.njit(cache=True, inline="always")
@@ -150,6 +130,27 @@ def _angle_about_x(ux: float, uy: float, uz: float) -> float:
     return np.arctan2(uz, uy) / _DEG
 
 
+@numba.njit(cache=True, inline="always")
+def _rz_rx_angles(u0: float, u1: float, u2: float, n: float) -> tuple[float, float]:
+    """``(a, f)`` degrees of the ``Rz(a) Rx(f)`` joint that turns +y into ``u`` (norm ``n``)."""
+    return np.arctan2(-u0, u1) / _DEG, np.arcsin(min(1.0, max(-1.0, u2 / n))) / _DEG
+
+
+@numba.njit(cache=True, inline="always")
+def _bone_in_frame(
+    kp: FloatArray, start: int, end: int, frame: FloatArray
+) -> tuple[float, float, float]:
+    """The bone ``kp[end] - kp[start]`` in the coordinates of ``frame`` (``frame^T v``)."""
+    v0 = kp[end, 0] - kp[start, 0]
+    v1 = kp[end, 1] - kp[start, 1]
+    v2 = kp[end, 2] - kp[start, 2]
+    return (
+        frame[0, 0] * v0 + frame[1, 0] * v1 + frame[2, 0] * v2,
+        frame[0, 1] * v0 + frame[1, 1] * v1 + frame[2, 1] * v2,
+        frame[0, 2] * v0 + frame[1, 2] * v1 + frame[2, 2] * v2,
+    )
+
+
 @numba.njit(cache=True)
 def analytic_angles(
     local_kp: FloatArray,
@@ -186,14 +187,10 @@ def analytic_angles(
         a1 = s1 * out[ia1]
         f1 = out[if1]
         if valid[node] > 0 and valid[node + 1] > 0:
-            v = local_kp[node + 1] - local_kp[node]
-            u0 = pre[0, 0] * v[0] + pre[1, 0] * v[1] + pre[2, 0] * v[2]
-            u1 = pre[0, 1] * v[0] + pre[1, 1] * v[1] + pre[2, 1] * v[2]
-            u2 = pre[0, 2] * v[0] + pre[1, 2] * v[1] + pre[2, 2] * v[2]
+            u0, u1, u2 = _bone_in_frame(local_kp, node, node + 1, pre)
             n = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
             if n > 0:
-                f1 = np.arcsin(min(1.0, max(-1.0, u2 / n))) / _DEG
-                a1 = np.arctan2(-u0, u1) / _DEG
+                a1, f1 = _rz_rx_angles(u0, u1, u2, n)
                 out[ia1] = a1 * s1
                 out[if1] = f1
         _rz_rx(a1 * _DEG, f1 * _DEG, rz)
@@ -203,15 +200,11 @@ def analytic_angles(
         a2 = out[ia2] if ia2 >= 0 else 0.0
         f2 = out[if2]
         if valid[node + 1] > 0 and valid[node + 2] > 0:
-            v = local_kp[node + 2] - local_kp[node + 1]
-            u0 = rb[0, 0] * v[0] + rb[1, 0] * v[1] + rb[2, 0] * v[2]
-            u1 = rb[0, 1] * v[0] + rb[1, 1] * v[1] + rb[2, 1] * v[2]
-            u2 = rb[0, 2] * v[0] + rb[1, 2] * v[1] + rb[2, 2] * v[2]
+            u0, u1, u2 = _bone_in_frame(local_kp, node + 1, node + 2, rb)
             n = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
             if n > 0:
                 if ia2 >= 0:
-                    f2 = np.arcsin(min(1.0, max(-1.0, u2 / n))) / _DEG
-                    a2 = np.arctan2(-u0, u1) / _DEG
+                    a2, f2 = _rz_rx_angles(u0, u1, u2, n)
                     out[ia2] = a2
                 else:
                     f2 = _angle_about_x(u0, u1, u2)
@@ -220,26 +213,9 @@ def analytic_angles(
         _mul(rb, rz, rm)
         # end joint
         if valid[node + 2] > 0 and valid[node + 3] > 0:
-            v = local_kp[node + 3] - local_kp[node + 2]
-            u0 = rm[0, 0] * v[0] + rm[1, 0] * v[1] + rm[2, 0] * v[2]
-            u1 = rm[0, 1] * v[0] + rm[1, 1] * v[1] + rm[2, 1] * v[2]
-            u2 = rm[0, 2] * v[0] + rm[1, 2] * v[1] + rm[2, 2] * v[2]
+            u0, u1, u2 = _bone_in_frame(local_kp, node + 2, node + 3, rm)
             if u0 * u0 + u1 * u1 + u2 * u2 > 0:
                 out[if3] = _angle_about_x(u0, u1, u2)
-
-
-@numba.njit(cache=True, inline="always")
-def _quat_to_matrix(q: FloatArray, out: FloatArray) -> None:
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    out[0, 0] = 1 - 2 * (y * y + z * z)
-    out[0, 1] = 2 * (x * y - w * z)
-    out[0, 2] = 2 * (x * z + w * y)
-    out[1, 0] = 2 * (x * y + w * z)
-    out[1, 1] = 1 - 2 * (x * x + z * z)
-    out[1, 2] = 2 * (y * z - w * x)
-    out[2, 0] = 2 * (x * z - w * y)
-    out[2, 1] = 2 * (y * z + w * x)
-    out[2, 2] = 1 - 2 * (x * x + y * y)
 
 
 @numba.njit(cache=True)
@@ -284,7 +260,7 @@ def _world_cost(
     """Weighted squared keypoint error plus the DIP ~ ratio * PIP prior; fills ``world``."""
     local_fk_jacobian(ang, base_offset, base_pre, base_post, seg, abd_sign, pos, jac, False)
     R = np.empty((3, 3))
-    _quat_to_matrix(quat, R)
+    _quat_to_matrix(quat[0], quat[1], quat[2], quat[3], R)
     sx = -scale if mirror else scale
     cost = 0.0
     for k in range(21):
@@ -397,7 +373,7 @@ def levenberg_marquardt(
     while it < max_iter:
         it += 1
         local_fk_jacobian(ang, base_offset, base_pre, base_post, seg, abd_sign, pos, jac, True)
-        _quat_to_matrix(quat, R)
+        _quat_to_matrix(quat[0], quat[1], quat[2], quat[3], R)
         H[:, :] = 0.0
         g[:] = 0.0
         sc = scale[0]

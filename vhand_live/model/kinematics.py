@@ -35,6 +35,10 @@ NUM_NODES = 22  # 21 keypoints (MediaPipe order) + the forearm's proximal end
 FOREARM_NODE = 21
 _ABD_SIGN = np.array(ABDUCTION_SIGN)
 
+# The 3x3 helpers below (``_rz_rx``, ``_mul``, ``_quat_to_matrix``) are also the building blocks
+# of the keypoint fitter's kernels (:mod:`vhand_live.constraints._fit_kernels`), which run the
+# same chain: one definition keeps the two models equal to the bit.
+
 
 @numba.njit(cache=True, fastmath=False, inline="always")
 def _rz_rx(a: float, f: float, out: FloatArray) -> None:
@@ -55,6 +59,20 @@ def _mul(a: FloatArray, b: FloatArray, out: FloatArray) -> None:
     for r in range(3):
         for c in range(3):
             out[r, c] = a[r, 0] * b[0, c] + a[r, 1] * b[1, c] + a[r, 2] * b[2, c]
+
+
+@numba.njit(cache=True, inline="always")
+def _quat_to_matrix(w: float, x: float, y: float, z: float, out: FloatArray) -> None:
+    """``out`` (3, 3) = the rotation of the unit quaternion ``(w, x, y, z)``."""
+    out[0, 0] = 1 - 2 * (y * y + z * z)
+    out[0, 1] = 2 * (x * y - w * z)
+    out[0, 2] = 2 * (x * z + w * y)
+    out[1, 0] = 2 * (x * y + w * z)
+    out[1, 1] = 1 - 2 * (x * x + z * z)
+    out[1, 2] = 2 * (y * z - w * x)
+    out[2, 0] = 2 * (x * z - w * y)
+    out[2, 1] = 2 * (y * z + w * x)
+    out[2, 2] = 1 - 2 * (x * x + y * y)
 
 
 @numba.njit(cache=True)
@@ -78,16 +96,7 @@ def _fk_one(
     root, tmp, tmp2, ry, rx, rz, wrist, rb = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], ws[7]
     w, x, y, z = quat[0], quat[1], quat[2], quat[3]
     n = np.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    root[0, 0] = 1 - 2 * (y * y + z * z)
-    root[0, 1] = 2 * (x * y - w * z)
-    root[0, 2] = 2 * (x * z + w * y)
-    root[1, 0] = 2 * (x * y + w * z)
-    root[1, 1] = 1 - 2 * (x * x + z * z)
-    root[1, 2] = 2 * (y * z - w * x)
-    root[2, 0] = 2 * (x * z - w * y)
-    root[2, 1] = 2 * (y * z + w * x)
-    root[2, 2] = 1 - 2 * (x * x + y * y)
+    _quat_to_matrix(w / n, x / n, y / n, z / n, root)
 
     # Local (forearm-frame, right-hand) frames are built in the output arrays, then placed.
     loc_pos, loc_rot = out_pos, out_rot

@@ -77,18 +77,27 @@ def parse_source(spec: str, key: str = "source.spec") -> SourceSpec:
     return SourceSpec("device", driver=head, target=rest)
 
 
+# Keys of ``[source.options]`` that only the calibration reads (the driver would refuse them).
+CALIBRATION_ONLY_OPTIONS = frozenset({"auto_range"})
+
+
 @dataclass(frozen=True)
 class SourceConfig:
+    """``[source]``. ``reconnect_*_s`` None = the device layer's own backoff (0.05 s doubling
+    to 0.4 s, so a replugged glove is back within 1 s). ``options`` go to the glove driver and
+    to its default calibration (``analog_max``, ``sensors``, ``variant``, ``profile``, ...)."""
+
     spec: str = "observation"
     hand: Hand = "right"
     stale_after_s: float = 0.5
-    reconnect_min_s: float = 0.1
-    reconnect_max_s: float = 5.0
+    reconnect_min_s: float | None = None
+    reconnect_max_s: float | None = None
     playback_loop: bool = True
     playback_speed: float = 1.0
     playback_fps: float = 60.0
     sim_rate_hz: float = 100.0
     calibration: str = ""
+    options: Mapping[str, str | int | float | bool] = field(default_factory=dict)
 
     @property
     def parsed(self) -> SourceSpec:
@@ -176,7 +185,8 @@ class DaemonConfig:
         self.source.parsed  # noqa: B018 (parsing is the check)
         if self.source.hand not in HANDS:
             raise ConfigError(f"source.hand: expected 'right' or 'left', got {self.source.hand!r}")
-        if self.source.reconnect_max_s < self.source.reconnect_min_s:
+        lo, hi = self.source.reconnect_min_s, self.source.reconnect_max_s
+        if lo is not None and hi is not None and hi < lo:
             raise ConfigError("source.reconnect_max_s: must be >= source.reconnect_min_s")
         ep = self.endpoints
         seen: dict[str, str] = {}
@@ -257,7 +267,23 @@ _POSITIVE = frozenset(
 
 
 def _coerce(value: Any, default: Any, key: str) -> Any:
-    """``value`` converted to the type of ``default``, or a ConfigError naming ``key``."""
+    """``value`` converted to the type of ``default``, or a ConfigError naming ``key``.
+
+    A None default stands for an optional number > 0; a dict default for a table of scalars.
+    """
+    if default is None:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+            raise ConfigError(f"{key}: expected a number > 0, got {value!r}")
+        return float(value)
+    if isinstance(default, dict):
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{key}: expected a table, got {value!r}")
+        for name, item in value.items():
+            if not isinstance(item, (str, int, float, bool)):
+                raise ConfigError(
+                    f"{key}.{name}: expected a string, number or boolean, got {item!r}"
+                )
+        return dict(value)
     if isinstance(default, bool):
         if not isinstance(value, bool):
             raise ConfigError(f"{key}: expected true or false, got {value!r}")

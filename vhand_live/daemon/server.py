@@ -246,6 +246,7 @@ class Daemon:
                 rlog=self.rlog,
                 backoff_initial_s=src.reconnect_min_s,
                 backoff_max_s=src.reconnect_max_s,
+                options=src.options,
                 calibration_file=src.calibration,
             )
         if spec.kind == "sim":
@@ -257,6 +258,7 @@ class Daemon:
                 rlog=self.rlog,
                 backoff_initial_s=src.reconnect_min_s,
                 backoff_max_s=src.reconnect_max_s,
+                options=src.options,
                 calibration_file=src.calibration,
             )
         return self._playback(spec.target, loop=src.playback_loop, speed=src.playback_speed)

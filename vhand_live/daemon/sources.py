@@ -20,13 +20,14 @@ import logging
 import threading
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
 import zmq
 from numpy.typing import NDArray
 
+from vhand_live.daemon.config import CALIBRATION_ONLY_OPTIONS
 from vhand_live.daemon.pipeline import Pipeline
 from vhand_live.daemon.sockets import SocketFactory
 from vhand_live.daemon.status import DaemonStats, RateLimitedLog, stage_clock
@@ -36,6 +37,8 @@ from vhand_live.wire import KIND_OVERSIZED, OBSERVATION_TOPIC, WireError, decode
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
+# driver options that set the data format, which a simulated glove must produce as well
+SIM_FORMAT_OPTIONS = frozenset({"analog_max", "sensors", "variant"})
 
 
 def _part(module: str) -> Any:
@@ -171,9 +174,17 @@ class ObservationSource(Source):
 class DeviceSource(Source):
     """A glove driver at a URL, calibrated on its reader thread, fed straight to the pipeline.
 
-    The device layer reconnects an unplugged glove with exponential backoff; this source mirrors
-    its state (``connected`` / ``disconnected``) for the status reply, and the daemon's watchdog
-    marks the held pose stale while no samples arrive.
+    The device layer reconnects an unplugged glove with exponential backoff (its own defaults
+    unless ``backoff_*_s`` are given); this source mirrors its state (``connected`` /
+    ``disconnected``) for the status reply, and the daemon's watchdog marks the held pose stale
+    while no samples arrive.
+
+    Parameters
+    ----------
+    options : driver options (``[source.options]``), given to ``open_device`` and to the
+        driver's default calibration; the calibration-only ones
+        (:data:`~vhand_live.daemon.config.CALIBRATION_ONLY_OPTIONS`) only to the latter.
+    calibration_file : a ``vhand calibrate`` profile to use instead of the default calibration.
     """
 
     def __init__(
@@ -183,8 +194,9 @@ class DeviceSource(Source):
         *,
         stats: DaemonStats,
         rlog: RateLimitedLog,
-        backoff_initial_s: float = 0.1,
-        backoff_max_s: float = 5.0,
+        backoff_initial_s: float | None = None,
+        backoff_max_s: float | None = None,
+        options: Mapping[str, Any] | None = None,
         calibration_file: str = "",
         label: str | None = None,
     ) -> None:
@@ -194,25 +206,29 @@ class DeviceSource(Source):
         self.stats = stats
         self.rlog = rlog
         self.label = label or f"{driver}:{url}"
-        self._backoff = (backoff_initial_s, backoff_max_s)
+        backoff = {"backoff_initial_s": backoff_initial_s, "backoff_max_s": backoff_max_s}
+        self._backoff = {k: v for k, v in backoff.items() if v is not None}
+        self._options = dict(options or {})
         self._calibration_file = calibration_file
         self.device: Any | None = None
+        self.calibration: Any | None = None
 
     def _calibration(self) -> Any:
         calibration = _part("vhand_live.devices.calibration")
         if self._calibration_file:
             return calibration.load_profile(self._calibration_file)
-        return calibration.Calibration.default_for(self.driver)
+        return calibration.Calibration.default_for(self.driver, **self._options)
 
     def start(self, pipeline: Pipeline) -> None:
+        driver_options = {
+            k: v for k, v in self._options.items() if k not in CALIBRATION_ONLY_OPTIONS
+        }
         # the driver first: an unknown driver name is the clearer error
         device = _part("vhand_live.devices").open_device(
-            self.driver,
-            self.url,
-            backoff_initial_s=self._backoff[0],
-            backoff_max_s=self._backoff[1],
+            self.driver, self.url, **driver_options, **self._backoff
         )
         calibration = self._calibration()
+        self.calibration = calibration
         to_angles: Callable[[FloatArray], tuple[FloatArray, Any]] = calibration.to_angles
         label = self.label
         stats, rlog = self.stats, self.rlog
@@ -279,7 +295,11 @@ class SimulatedSource(DeviceSource):
 
     def start(self, pipeline: Pipeline) -> None:
         simulated_glove = _part("vhand_live.devices.sim").SimulatedGlove
-        self.sim = simulated_glove(self.driver, pose_source=self.pose_at, rate_hz=self.rate_hz)
+        # the simulated firmware speaks the same data format as the driver is told to read
+        formats = {k: v for k, v in self._options.items() if k in SIM_FORMAT_OPTIONS}
+        self.sim = simulated_glove(
+            self.driver, pose_source=self.pose_at, rate_hz=self.rate_hz, **formats
+        )
         self.sim.start()
         self.url = self.sim.port_path
         try:

@@ -1,0 +1,133 @@
+"""Glove sources of the daemon: the device layer's reconnect backoff, driver options forwarded
+to the driver, the simulated glove and the calibration, and ``[source]`` config keys."""
+
+from __future__ import annotations
+
+import inspect
+import logging
+from collections.abc import Iterator
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zmq
+
+from tests.test_daemon import Running, constrained, daemon_config
+from vhand_live.daemon import Daemon
+from vhand_live.daemon.config import config_from_mapping
+from vhand_live.daemon.sources import DeviceSource
+from vhand_live.daemon.status import DaemonStats, RateLimitedLog
+from vhand_live.devices.base import Device
+from vhand_live.devices.calibration import Calibration
+from vhand_live.errors import ConfigError
+from vhand_live.model import HandPose
+
+DEVICE_DEFAULTS = {
+    name: p.default
+    for name, p in inspect.signature(Device.__init__).parameters.items()
+    if name.startswith("backoff_")
+}
+
+
+@pytest.fixture
+def ctx() -> Iterator[zmq.Context[zmq.Socket[bytes]]]:
+    c: zmq.Context[zmq.Socket[bytes]] = zmq.Context()
+    yield c
+    c.destroy(linger=0)
+
+
+def source(**kw: object) -> DeviceSource:
+    return DeviceSource(
+        "lucidgloves",
+        "loop://",
+        stats=DaemonStats(),
+        rlog=RateLimitedLog(logging.getLogger("test")),
+        **kw,  # type: ignore[arg-type]
+    )
+
+
+def test_reconnect_uses_the_device_layer_backoff_unless_configured(tmp_path: Path) -> None:
+    cfg = daemon_config(tmp_path, spec="observation")
+    assert cfg.source.reconnect_min_s is None and cfg.source.reconnect_max_s is None
+    # the device layer's backoff tops out well inside the 1 s reconnect target (issue 7)
+    assert DEVICE_DEFAULTS["backoff_max_s"] <= 0.5
+    src = source()
+    try:
+        src.start(_NullPipeline())  # type: ignore[arg-type]
+        assert src.device is not None
+        assert src.device.backoff_initial_s == DEVICE_DEFAULTS["backoff_initial_s"]
+        assert src.device.backoff_max_s == DEVICE_DEFAULTS["backoff_max_s"]
+    finally:
+        src.stop()
+    src = source(backoff_initial_s=0.02, backoff_max_s=0.2)
+    try:
+        src.start(_NullPipeline())  # type: ignore[arg-type]
+        assert src.device is not None
+        assert (src.device.backoff_initial_s, src.device.backoff_max_s) == (0.02, 0.2)
+    finally:
+        src.stop()
+
+
+class _NullPipeline:
+    """Stands in for the pipeline where only the device is under test."""
+
+    def submit_angles(self, *args: object, **kwargs: object) -> bool:
+        return True
+
+
+def test_options_reach_the_driver_and_the_default_calibration() -> None:
+    src = source(options={"analog_max": 1023, "auto_range": False})
+    try:
+        src.start(_NullPipeline())  # type: ignore[arg-type]
+        assert src.device is not None and src.device.analog_max == 1023
+        channels = np.full(len(src.device.channel_names), 1023.0)
+        got, _ = src.calibration.to_angles(channels)
+        want, _ = Calibration.default_for("lucidgloves", analog_max=1023).to_angles(channels)
+        assert np.allclose(got, want)
+        assert not np.allclose(got, Calibration.default_for("lucidgloves").to_angles(channels)[0])
+    finally:
+        src.stop()
+    with pytest.raises(ConfigError, match="lucidgloves"):
+        source(options={"sensors": 18}).start(_NullPipeline())  # type: ignore[arg-type]
+
+
+def test_a_10_bit_glove_end_to_end(tmp_path: Path, ctx: zmq.Context) -> None:
+    """``analog_max = 1023`` for the simulated firmware, the driver and the calibration: the
+    pose comes out as it went in (a 12-bit calibration would read a quarter of the flexion)."""
+    pose = HandPose.from_angles(
+        {"index_mcp_flex": 60.0, "middle_mcp_flex": 55.0, "ring_pip_flex": 70.0}
+    )
+    cfg = daemon_config(tmp_path, spec="sim:lucidgloves", sim_rate_hz=200.0)
+    cfg = replace(cfg, source=replace(cfg.source, options={"analog_max": 1023}))
+    r = Running(Daemon(cfg, sim_motion=lambda t: pose).start(), ctx)
+    try:
+        msg = r.wait_pose(lambda m: m.pose.angle("ring_pip_flex")[0] > 10)
+        expected = constrained(r.daemon, pose)
+        for name in ("index_mcp_flex", "middle_mcp_flex", "ring_pip_flex"):
+            assert abs(msg.pose.angle(name)[0] - expected.angle(name)[0]) < 6.0, name
+    finally:
+        r.close()
+
+
+@pytest.mark.parametrize(
+    ("table", "key"),
+    [
+        ({"reconnect_min_s": 0}, "source.reconnect_min_s"),
+        ({"reconnect_max_s": "soon"}, "source.reconnect_max_s"),
+        ({"reconnect_min_s": 0.5, "reconnect_max_s": 0.1}, "source.reconnect_max_s"),
+        ({"options": 4}, "source.options"),
+        ({"options": {"analog_max": [1, 2]}}, "source.options.analog_max"),
+    ],
+)
+def test_source_keys_are_checked(table: dict[str, object], key: str) -> None:
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        config_from_mapping({"source": table})
+
+
+def test_source_options_and_backoff_load() -> None:
+    cfg = config_from_mapping(
+        {"source": {"reconnect_max_s": 0.8, "options": {"sensors": 18, "variant": "glove16"}}}
+    )
+    assert cfg.source.reconnect_max_s == 0.8 and cfg.source.reconnect_min_s is None
+    assert cfg.source.options == {"sensors": 18, "variant": "glove16"}

@@ -170,68 +170,30 @@ def _fk_one(
         out_rot[j] = tmp
 
 
+# The batch loop, twice: numba compiles ``parallel=True`` as a separate kernel, and its on-disk
+# cache keys a compiled function by its source, not its flags, so the threaded and the serial
+# loop must be two functions. Their bodies are the same (``prange`` is ``range`` when not
+# parallel); keep them so.
 @numba.njit(cache=True, parallel=True)
 def _fk_batch(
-    ang: FloatArray,
-    root_pos: FloatArray,
-    quat: FloatArray,
-    mirror: bool,
-    base_offset: FloatArray,
-    base_pre: FloatArray,
-    base_post: FloatArray,
-    seg: FloatArray,
-    abd_sign: FloatArray,
-    forearm_len: float,
-    out_pos: FloatArray,
-    out_rot: FloatArray,
-) -> None:
+    ang: FloatArray, root_pos: FloatArray, quat: FloatArray, mirror: bool,
+    base_offset: FloatArray, base_pre: FloatArray, base_post: FloatArray, seg: FloatArray,
+    abd_sign: FloatArray, forearm_len: float, out_pos: FloatArray, out_rot: FloatArray,
+) -> None:  # fmt: skip
     for i in numba.prange(ang.shape[0]):
-        _fk_one(
-            ang[i],
-            root_pos[i],
-            quat[i],
-            mirror,
-            base_offset,
-            base_pre,
-            base_post,
-            seg,
-            abd_sign,
-            forearm_len,
-            out_pos[i],
-            out_rot[i],
-        )
+        _fk_one(ang[i], root_pos[i], quat[i], mirror, base_offset, base_pre, base_post, seg,
+                abd_sign, forearm_len, out_pos[i], out_rot[i])  # fmt: skip
 
 
 @numba.njit(cache=True)
 def _fk_serial(
-    ang: FloatArray,
-    root_pos: FloatArray,
-    quat: FloatArray,
-    mirror: bool,
-    base_offset: FloatArray,
-    base_pre: FloatArray,
-    base_post: FloatArray,
-    seg: FloatArray,
-    abd_sign: FloatArray,
-    forearm_len: float,
-    out_pos: FloatArray,
-    out_rot: FloatArray,
-) -> None:
-    for i in range(ang.shape[0]):
-        _fk_one(
-            ang[i],
-            root_pos[i],
-            quat[i],
-            mirror,
-            base_offset,
-            base_pre,
-            base_post,
-            seg,
-            abd_sign,
-            forearm_len,
-            out_pos[i],
-            out_rot[i],
-        )
+    ang: FloatArray, root_pos: FloatArray, quat: FloatArray, mirror: bool,
+    base_offset: FloatArray, base_pre: FloatArray, base_post: FloatArray, seg: FloatArray,
+    abd_sign: FloatArray, forearm_len: float, out_pos: FloatArray, out_rot: FloatArray,
+) -> None:  # fmt: skip
+    for i in numba.prange(ang.shape[0]):
+        _fk_one(ang[i], root_pos[i], quat[i], mirror, base_offset, base_pre, base_post, seg,
+                abd_sign, forearm_len, out_pos[i], out_rot[i])  # fmt: skip
 
 
 # Below this batch size the thread pool's start-up costs more than it saves.

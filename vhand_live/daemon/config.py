@@ -12,12 +12,15 @@ import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
 from urllib.parse import urlsplit
 
 from vhand_live.errors import ConfigError
 from vhand_live.model.pose import HANDS, Hand
 from vhand_live.wire import DEFAULT_CONTROL, DEFAULT_OBSERVE, DEFAULT_PUB, MAX_MESSAGE_BYTES
+
+if TYPE_CHECKING:
+    from vhand_live.constraints import ConstraintConfig as EngineConstraints
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -122,8 +125,14 @@ class ModelConfig:
 
 
 @dataclass(frozen=True)
-class ConstraintConfig:
+class ConstraintSection:
+    """``[constraints]``: ``enabled``, and the rules the engine enforces -- every other key of
+    the table, read by :meth:`vhand_live.constraints.ConstraintConfig.from_mapping` (see
+    ``vhand_live/constraints/constraints.example.toml``). ``rules`` None = the engine's
+    default, the streaming preset."""
+
     enabled: bool = True
+    rules: EngineConstraints | None = None
 
 
 @dataclass(frozen=True)
@@ -173,7 +182,7 @@ class DaemonConfig:
     source: SourceConfig = field(default_factory=SourceConfig)
     endpoints: EndpointConfig = field(default_factory=EndpointConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
-    constraints: ConstraintConfig = field(default_factory=ConstraintConfig)
+    constraints: ConstraintSection = field(default_factory=ConstraintSection)
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
     twin: TwinConfig = field(default_factory=TwinConfig)
     recording: RecordingConfig = field(default_factory=RecordingConfig)
@@ -329,6 +338,20 @@ def _section(cls: type[_T], data: object, name: str) -> _T:
     return replace(defaults, **values)  # type: ignore[type-var]
 
 
+def _constraint_section(data: object) -> ConstraintSection:
+    """``[constraints]``: ``enabled`` here, the rest checked by the engine's config (its errors
+    name the key, e.g. ``constraints.limits_deg.index_mcp_flex``)."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"constraints: expected a [constraints] table, got {data!r}")
+    enabled = _coerce(data.get("enabled", True), True, "constraints.enabled")
+    rules = {key: value for key, value in data.items() if key != "enabled"}
+    if not rules:
+        return ConstraintSection(enabled)
+    from vhand_live.constraints import ConstraintConfig as EngineConstraints
+
+    return ConstraintSection(enabled, EngineConstraints.from_mapping(rules))
+
+
 def config_from_mapping(data: Mapping[str, Any]) -> DaemonConfig:
     """A validated :class:`DaemonConfig` from the parsed TOML tables."""
     sections = {f.name: f for f in fields(DaemonConfig)}
@@ -336,8 +359,11 @@ def config_from_mapping(data: Mapping[str, Any]) -> DaemonConfig:
         if name not in sections:
             raise ConfigError(f"{name}: unknown section; expected one of {', '.join(sections)}")
     base = DaemonConfig()
-    values = {
-        name: _section(type(getattr(base, name)), table, name) for name, table in data.items()
+    values: dict[str, Any] = {
+        name: _constraint_section(table)
+        if name == "constraints"
+        else _section(type(getattr(base, name)), table, name)
+        for name, table in data.items()
     }
     return replace(base, **values).validate()
 

@@ -133,7 +133,7 @@ class Pipeline:
         self._fitter_tried = False
         if cfg.constraints.enabled:
             engine_cls = _optional("vhand_live.constraints", "ConstraintEngine")
-            self.engine = engine_cls() if engine_cls is not None else None
+            self.engine = engine_cls(cfg.constraints.rules) if engine_cls is not None else None
         if cfg.smoothing.enabled:
             self.smoother = self._make_smoother()
 
@@ -174,7 +174,8 @@ class Pipeline:
         if not self._fitter_tried:
             self._fitter_tried = True
             fitter_cls = _optional("vhand_live.constraints.fit", "KeypointFitter")
-            self._fitter = fitter_cls() if fitter_cls is not None else None
+            # fits obey the configured constraints too (the default engine when they are off)
+            self._fitter = fitter_cls(self.engine) if fitter_cls is not None else None
         return self._fitter
 
     def reset_smoothing(self) -> None:

@@ -25,7 +25,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, Literal
 
 import numpy as np
 
@@ -399,8 +399,7 @@ class GestureDB:
     ) -> Gesture:
         """Change a gesture's pose, notes or hand size (animations that use it follow)."""
         with self._db.write() as cur:
-            row = _gesture_row(cur, key)
-            _protect(row, f"gesture {key}", force, "edited")
+            row = _changeable_row(cur, "gesture", key, "edited", force=force)
             cur.execute(
                 """UPDATE gestures SET pose_json = ?, notes = ?, hand_length_mm = ?,
                    hand_breadth_mm = ?, updated_at = ? WHERE id = ?""",
@@ -417,18 +416,9 @@ class GestureDB:
 
     def move_gesture(self, key: str, new_key: str, *, force: bool = False) -> Gesture:
         """Rename and/or move a gesture to another group (created if needed)."""
-        new_group, new_name = split_key(new_key)
+        split_key(new_key)  # a malformed key is refused before the write lock is taken
         with self._db.write() as cur:
-            row = _gesture_row(cur, key)
-            _protect(row, f"gesture {key}", force, "moved")
-            gid = _Writer(cur).group_id(new_group, create=True)
-            try:
-                cur.execute(
-                    "UPDATE gestures SET group_id = ?, name = ?, updated_at = ? WHERE id = ?",
-                    (gid, new_name, utc_now(), row["id"]),
-                )
-            except sqlite3.IntegrityError as exc:
-                raise _integrity(exc, f"gesture {new_key}") from None
+            _move_named(cur, "gesture", key, new_key, force=force)
         return self.get_gesture(new_key)
 
     def delete_gesture(self, key: str, *, force: bool = False, detach: bool = False) -> None:
@@ -438,8 +428,7 @@ class GestureDB:
         refers to it gets a copy of its pose first, so the animations play on unchanged.
         """
         with self._db.write() as cur:
-            row = _gesture_row(cur, key)
-            _protect(row, f"gesture {key}", force, "deleted")
+            row = _changeable_row(cur, "gesture", key, "deleted", force=force)
             users = cur.execute(
                 """SELECT DISTINCT gr.name AS grp, a.name AS name FROM keyframes k
                    JOIN animations a ON a.id = k.animation_id JOIN groups gr ON gr.id = a.group_id
@@ -578,8 +567,7 @@ class GestureDB:
         ``start_s`` must fall strictly between the neighbours' start times.
         """
         with self._db.write() as cur:
-            arow = _animation_row(cur, key)
-            _protect(arow, f"animation {key}", False, "edited")
+            arow = _changeable_row(cur, "animation", key, "edited")
             times = [
                 float(r[0])
                 for r in cur.execute(
@@ -607,8 +595,7 @@ class GestureDB:
     def delete_keyframe(self, key: str, index: int) -> Animation:
         """Delete keyframe ``index`` (the last one cannot be deleted: delete the animation)."""
         with self._db.write() as cur:
-            arow = _animation_row(cur, key)
-            _protect(arow, f"animation {key}", False, "edited")
+            arow = _changeable_row(cur, "animation", key, "edited")
             ids = _keyframe_ids(cur, arow["id"])
             _check_index(key, index, len(ids))
             if len(ids) == 1:
@@ -620,8 +607,7 @@ class GestureDB:
     def set_keyframe_time(self, key: str, index: int, start_s: float) -> Animation:
         """Change keyframe ``index``'s start time (it must stay between its neighbours)."""
         with self._db.write() as cur:
-            arow = _animation_row(cur, key)
-            _protect(arow, f"animation {key}", False, "edited")
+            arow = _changeable_row(cur, "animation", key, "edited")
             rows = cur.execute(
                 "SELECT id, start_s FROM keyframes WHERE animation_id = ? ORDER BY start_s",
                 (arow["id"],),
@@ -643,33 +629,22 @@ class GestureDB:
     def update_animation(self, key: str, *, notes: str | None = None, force: bool = False) -> None:
         """Change an animation's notes."""
         with self._db.write() as cur:
-            arow = _animation_row(cur, key)
-            _protect(arow, f"animation {key}", force, "edited")
+            arow = _changeable_row(cur, "animation", key, "edited", force=force)
             if notes is not None:
                 cur.execute("UPDATE animations SET notes = ? WHERE id = ?", (notes, arow["id"]))
             _touch_animation(cur, arow["id"])
 
     def move_animation(self, key: str, new_key: str, *, force: bool = False) -> Animation:
         """Rename and/or move an animation to another group (created if needed)."""
-        new_group, new_name = split_key(new_key)
+        split_key(new_key)  # a malformed key is refused before the write lock is taken
         with self._db.write() as cur:
-            arow = _animation_row(cur, key)
-            _protect(arow, f"animation {key}", force, "moved")
-            gid = _Writer(cur).group_id(new_group, create=True)
-            try:
-                cur.execute(
-                    "UPDATE animations SET group_id = ?, name = ?, updated_at = ? WHERE id = ?",
-                    (gid, new_name, utc_now(), arow["id"]),
-                )
-            except sqlite3.IntegrityError as exc:
-                raise _integrity(exc, f"animation {new_key}") from None
+            _move_named(cur, "animation", key, new_key, force=force)
         return self.get_animation(new_key)
 
     def delete_animation(self, key: str, *, force: bool = False) -> None:
         """Delete an animation and its keyframes (the gestures it used stay)."""
         with self._db.write() as cur:
-            arow = _animation_row(cur, key)
-            _protect(arow, f"animation {key}", force, "deleted")
+            arow = _changeable_row(cur, "animation", key, "deleted", force=force)
             cur.execute("DELETE FROM animations WHERE id = ?", (arow["id"],))
 
     # ------------------------------------------------------------------ interchange
@@ -764,28 +739,46 @@ def _group_row(cur: sqlite3.Cursor, name: str) -> sqlite3.Row:
     return row
 
 
-def _gesture_row(cur: sqlite3.Cursor, key: str) -> sqlite3.Row:
+# The two kinds of named item in a group, and their tables.
+_Kind = Literal["gesture", "animation"]
+_TABLES: Final[dict[str, str]] = {"gesture": "gestures", "animation": "animations"}
+
+
+def _named_row(cur: sqlite3.Cursor, kind: _Kind, key: str) -> sqlite3.Row:
+    """The table row of the gesture or animation at ``GROUP/NAME``; NotFoundError if none."""
     group, name = split_key(key)
     row = cur.execute(
-        "SELECT g.* FROM gestures g JOIN groups gr ON gr.id = g.group_id "
-        "WHERE gr.name = ? AND g.name = ?",
+        f"SELECT t.* FROM {_TABLES[kind]} t JOIN groups gr ON gr.id = t.group_id "
+        "WHERE gr.name = ? AND t.name = ?",
         (group, name),
     ).fetchone()
     if row is None:
-        raise NotFoundError(f"no gesture {key}")
+        raise NotFoundError(f"no {kind} {key}")
     return row
 
 
-def _animation_row(cur: sqlite3.Cursor, key: str) -> sqlite3.Row:
-    group, name = split_key(key)
-    row = cur.execute(
-        "SELECT a.* FROM animations a JOIN groups gr ON gr.id = a.group_id "
-        "WHERE gr.name = ? AND a.name = ?",
-        (group, name),
-    ).fetchone()
-    if row is None:
-        raise NotFoundError(f"no animation {key}")
+def _changeable_row(
+    cur: sqlite3.Cursor, kind: _Kind, key: str, verb: str, *, force: bool = False
+) -> sqlite3.Row:
+    """:func:`_named_row` of an item about to be ``verb`` (edited, moved, ...): DatabaseError
+    for a built-in one unless ``force``."""
+    row = _named_row(cur, kind, key)
+    _protect(row, f"{kind} {key}", force, verb)
     return row
+
+
+def _move_named(cur: sqlite3.Cursor, kind: _Kind, key: str, new_key: str, *, force: bool) -> None:
+    """Rename and/or move a gesture or animation to another group (created if needed)."""
+    new_group, new_name = split_key(new_key)
+    row = _changeable_row(cur, kind, key, "moved", force=force)
+    gid = _Writer(cur).group_id(new_group, create=True)
+    try:
+        cur.execute(
+            f"UPDATE {_TABLES[kind]} SET group_id = ?, name = ?, updated_at = ? WHERE id = ?",
+            (gid, new_name, utc_now(), row["id"]),
+        )
+    except sqlite3.IntegrityError as exc:
+        raise _integrity(exc, f"{kind} {new_key}") from None
 
 
 def _keyframe_ids(cur: sqlite3.Cursor, animation_id: int) -> list[int]:
@@ -927,7 +920,7 @@ class _Writer:
         self, animation_id: int, start_s: float, what: str | HandPose | PoseText
     ) -> None:
         if isinstance(what, str):
-            gesture_id, pose_json = int(_gesture_row(self.cur, what)["id"]), None
+            gesture_id, pose_json = int(_named_row(self.cur, "gesture", what)["id"]), None
         elif isinstance(what, PoseText):
             gesture_id, pose_json = None, what.text
         else:
@@ -1002,7 +995,11 @@ class _Writer:
             return spec.start_s, spec.pose, spec.gesture or spec.pose
         start_s, what = spec
         if isinstance(what, str):
-            return float(start_s), pose_from_json(_gesture_row(self.cur, what)["pose_json"]), what
+            return (
+                float(start_s),
+                pose_from_json(_named_row(self.cur, "gesture", what)["pose_json"]),
+                what,
+            )
         if isinstance(what, HandPose):
             return float(start_s), what, what
         if isinstance(what, PoseText):
@@ -1014,8 +1011,7 @@ class _Writer:
     def replace_gesture(
         self, key: str, pose_json: str, size: HandSize, notes: str, updated_at: str | None
     ) -> None:
-        row = _gesture_row(self.cur, key)
-        _protect(row, f"gesture {key}", False, "replaced")
+        row = _changeable_row(self.cur, "gesture", key, "replaced")
         self.cur.execute(
             """UPDATE gestures SET pose_json = ?, hand_length_mm = ?, hand_breadth_mm = ?,
                notes = ?, updated_at = ? WHERE id = ?""",

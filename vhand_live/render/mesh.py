@@ -92,6 +92,13 @@ BIND_ANGLES_DEG: Final[dict[str, float]] = {
     "ring_mcp_abd": 9.0,
     "pinky_mcp_abd": 18.0,
 }
+# Thumb phalanges a little fuller than the UJI mean diameters (shape): an adult thumb is about
+# 22-24 mm across the IP joint, and a slim thumb is what a detector most often misplaces.
+THUMB_RADIUS_SCALE: Final = 1.15
+# Palm half-thickness at the heel and its decrease toward the knuckles, fractions of HB (shape):
+# about 30 mm thick at the heel and 27 mm at the metacarpal heads, so the palm does not thin to
+# a plate under the knuckles (a real hand is ~30 mm thick at metacarpale III).
+PALM_HALF_THICKNESS_HB: Final = (0.17, 0.02)
 # Sampling step of the skin as a fraction of the hand breadth: about 8k triangles at any size.
 VOXEL_HB: Final = 0.046
 
@@ -249,7 +256,9 @@ def _layout(skeleton: HandSkeleton) -> _Layout:
     def palm(p: FloatArray) -> FloatArray:
         q = wrist_local(p)
         ty = np.clip(q[:, 1] / y_mcp, 0.0, 1.0)
-        half = (0.165 - 0.07 * ty) * hb - r_e  # thicker at the heel of the hand
+        half = (
+            PALM_HALF_THICKNESS_HB[0] - PALM_HALF_THICKNESS_HB[1] * ty
+        ) * hb - r_e  # thicker at the heel of the hand
         zc = 0.03 * hb
         # the palmar side runs on to the fingers' proximal creases, the back stops at the
         # knuckles: shift the outline distally with the depth toward the palm
@@ -272,10 +281,12 @@ def _layout(skeleton: HandSkeleton) -> _Layout:
         base = 1 + 4 * d
         r = thick[d] / 2.0
         if d == 0:  # the thumb metacarpal is the slim bone, the pad is the thenar blob
-            radii = (0.72 * r[0], 1.05 * r[1], 1.0 * r[1], 0.85 * r[2])
+            radii = tuple(
+                THUMB_RADIUS_SCALE * x for x in (0.72 * r[0], 1.05 * r[1], 1.0 * r[1], 0.85 * r[2])
+            )
             depth_ratio = 0.95
         else:
-            radii = (1.08 * r[0], 1.06 * r[0], 1.06 * r[1], 0.95 * r[2])
+            radii = tuple(x for x in (1.08 * r[0], 1.06 * r[0], 1.06 * r[1], 0.95 * r[2]))
             depth_ratio = 0.9  # phalanges are wider than deep (shape)
         for s in range(3):
             node = base + s

@@ -579,7 +579,8 @@ def test_pixel_keypoints_with_a_camera_are_lifted_fitted_and_placed(
     from vhand_live.model import kinematics_for
 
     K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
-    # palm toward the camera, fingers up (OpenCV camera frame = world: x right, y down, z ahead)
+    # palm toward the camera, fingers up; the camera's pose is the identity, so its OpenCV frame
+    # is the world (x right, y down, z ahead; see tests/test_daemon_alignment.py for others)
     truth = HandPose.from_angles(
         {
             "index_mcp_flex": 20.0,
@@ -594,7 +595,7 @@ def test_pixel_keypoints_with_a_camera_are_lifted_fitted_and_placed(
     )
     kp_cam = kinematics_for("male-p50").keypoints(truth)[0]
     px = (kp_cam @ K.T)[:, :2] / kp_cam[:, 2:3]
-    camera = wire.CameraModel(K=K, size=(640, 480))
+    camera = wire.CameraModel(K=K, size=(640, 480), world_from_camera=np.eye(4))
     cfg = daemon_config(tmp_path, spec="observation")
     with running(cfg, ctx) as r:
         obs = r.observer()

@@ -24,7 +24,7 @@ import importlib
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,7 +38,7 @@ from vhand_live.errors import VHandError
 from vhand_live.model.dofs import DOF_NAMES
 from vhand_live.model.kinematics import HandKinematics, kinematics_for
 from vhand_live.model.pose import Hand, HandPose
-from vhand_live.wire import KIND_WRONG_HAND, Observation, pose_payload
+from vhand_live.wire import KIND_WRONG_HAND, CameraModel, Observation, pose_payload
 
 log = logging.getLogger(__name__)
 
@@ -131,6 +131,13 @@ class Pipeline:
         self.smoother: Any | None = None
         self._fitter: Any | None = None
         self._fitter_tried = False
+        # camera alignment (paper section 5): camera 0 as known here, and its aligned version
+        self._movable: Any | None = None
+        self._movable_version = 0
+        self._alignment_key: tuple[Any, ...] | None = None
+        self.aligned_camera: Any | None = None
+        self.aligned_from_observation = False
+        self.alignment_version = 0
         if cfg.constraints.enabled:
             engine_cls = _optional("vhand_live.constraints", "ConstraintEngine")
             self.engine = engine_cls(cfg.constraints.rules) if engine_cls is not None else None
@@ -284,13 +291,19 @@ class Pipeline:
             return False
         t0 = stage_clock()
         kinematics = self.kinematics
+        world_from_camera = None
+        if obs.keypoints_px is not None and obs.camera is not None:
+            world_from_camera = self._align_camera(obs.camera)
+            if world_from_camera is None:
+                return False
         try:
             if obs.keypoints_m is not None:
                 fit = fitter.fit(obs.keypoints_m, confidence=obs.confidence, hand=self.hand)
             else:
                 guess = self._held
                 for _ in range(2):
-                    lifted = self._lift_pixels(guess, obs, kinematics)
+                    assert world_from_camera is not None
+                    lifted = self._lift_pixels(guess, obs, kinematics, world_from_camera)
                     if lifted is None:
                         return False
                     fit = fitter.fit(lifted, confidence=obs.confidence, hand=self.hand)
@@ -304,18 +317,71 @@ class Pipeline:
             pose = pose.replace(angles_deg=angles[None, :])
         kinematics = kinematics_for(fit.hand_size)
         if obs.keypoints_px is not None and obs.camera is not None:
-            pose = self._place(pose, obs, kinematics)
+            pose = self._place(pose, obs, kinematics, world_from_camera)
         self.stats.stage("fit", stage_clock() - t0)
         with self._lock:
             return self._process(
                 pose, obs.stamp, received, source, kinematics=kinematics, corrections=fit.changed()
             )
 
+    def _align_camera(self, camera: CameraModel) -> FloatArray | None:
+        """The vision camera's ``world_from_camera`` (4, 4), aligning the movable camera with it.
+
+        Paper section 5, output-platform step (1): the twin's movable camera (camera 0) takes
+        the vision camera's intrinsics and image size, and its pose when the observation gives
+        one; otherwise the movable camera keeps its pose and the vision camera is taken to be
+        there. The aligned camera is left in :attr:`aligned_camera` (the daemon hands it to the
+        twin); it is rebuilt only when the vision camera or the movable camera changes. None
+        (dropped and counted) when the vision part is not installed.
+        """
+        key = (
+            camera.K.tobytes(),
+            camera.size,
+            None if camera.world_from_camera is None else camera.world_from_camera.tobytes(),
+            self._movable_version,
+        )
+        if key != self._alignment_key:
+            try:
+                alignment = importlib.import_module("vhand_live.vision.alignment")
+            except ImportError as exc:
+                self._drop("unsupported", f"pixel keypoints need OpenCV (the vision extra): {exc}")
+                return None
+            self.aligned_camera = alignment.aligned_camera(camera, self.movable_camera())
+            self.aligned_from_observation = camera.world_from_camera is not None
+            self._alignment_key = key
+            self.alignment_version += 1
+        aligned: Any = self.aligned_camera
+        world_from_camera: FloatArray = aligned.world_from_camera
+        return world_from_camera
+
+    def movable_camera(self) -> Any:
+        """The twin's movable camera (camera 0) as the daemon last knew it."""
+        if self._movable is None:
+            from vhand_live.render.camera import CameraRig
+
+            self._movable = CameraRig.default(size=self.cfg.twin.size).by_id(0)
+        return self._movable
+
+    def set_movable_camera(self, entry: Mapping[str, Any]) -> None:
+        """Camera 0 was moved (``set_camera``): its ``to_dict`` entry, as the twin reports it.
+
+        The next observation without its own ``world_from_camera`` is placed relative to it.
+        """
+        from vhand_live.render.camera import Camera
+
+        self._movable = Camera.from_dict(entry)
+        self._movable_version += 1
+
     def _lift_pixels(
-        self, guess: HandPose, obs: Observation, kinematics: HandKinematics
+        self,
+        guess: HandPose,
+        obs: Observation,
+        kinematics: HandKinematics,
+        world_from_camera: FloatArray,
     ) -> FloatArray | None:
         """(21, 3) world keypoints from ``keypoints_px``: ``guess``'s angles placed on the pixels
-        by PnP give each keypoint's depth, and each pixel is back-projected at that depth."""
+        by PnP give each keypoint's depth, and each pixel is back-projected at that depth and
+        mapped to the world by ``world_from_camera``."""
         assert obs.keypoints_px is not None and obs.camera is not None
         try:
             placement = importlib.import_module("vhand_live.vision.placement")
@@ -331,13 +397,18 @@ class Pipeline:
         pixels = np.column_stack([obs.keypoints_px, np.ones(len(obs.keypoints_px))])
         rays = pixels @ np.linalg.inv(obs.camera.K).T  # z = 1 in the OpenCV camera frame
         lifted_camera_m = rays * np.maximum(depth_m, 1e-3)[:, None]
-        wfc = obs.camera.world_from_camera
-        if wfc is None:
-            return np.asarray(lifted_camera_m, dtype=np.float64)
+        wfc = world_from_camera
         return np.asarray(lifted_camera_m @ wfc[:3, :3].T + wfc[:3, 3], dtype=np.float64)
 
-    def _place(self, pose: HandPose, obs: Observation, kinematics: HandKinematics) -> HandPose:
-        """The fitted pose placed in the world from its pixel keypoints (OpenCV PnP)."""
+    def _place(
+        self,
+        pose: HandPose,
+        obs: Observation,
+        kinematics: HandKinematics,
+        world_from_camera: FloatArray | None,
+    ) -> HandPose:
+        """The fitted pose placed in the world from its pixel keypoints (OpenCV PnP; paper
+        section 5, output-platform step (2))."""
         try:
             placement = importlib.import_module("vhand_live.vision.placement")
         except ImportError as exc:
@@ -353,9 +424,7 @@ class Pipeline:
         except VHandError as exc:
             self.rlog.warning("placement", f"hand not placed from keypoints_px: {exc}")
             return pose
-        placed: HandPose = placement.placed_pose(
-            pose, camera_from_hand, obs.camera.world_from_camera
-        )
+        placed: HandPose = placement.placed_pose(pose, camera_from_hand, world_from_camera)
         return placed
 
     # ------------------------------------------------------------------ the path

@@ -113,6 +113,7 @@ class Daemon:
         self._commands = threading.RLock()
         self.stop_requested = threading.Event()
         self.endpoints: dict[str, str] = {}
+        self._alignment_sent = 0  # Pipeline.alignment_version the twin has
         self._closed = False
 
     # ------------------------------------------------------------------ life cycle
@@ -149,6 +150,7 @@ class Daemon:
         while not self.stop_requested.wait(tick_s):
             if deadline is not None and time.monotonic() >= deadline:
                 break
+            self._push_camera_alignment()
             pipeline = self.pipeline
             if (
                 pipeline is not None
@@ -164,6 +166,22 @@ class Daemon:
                     self.source.label,
                     stale_after,
                 )
+
+    def _push_camera_alignment(self) -> None:
+        """Hand a newly aligned movable camera to the twin (off the hot path: the pipeline
+        only leaves it in :attr:`Pipeline.aligned_camera`)."""
+        pipeline, twin = self.pipeline, self.twin
+        if pipeline is None or twin is None:
+            return
+        version, camera = pipeline.alignment_version, pipeline.aligned_camera
+        if camera is None or version == self._alignment_sent:
+            return
+        try:
+            twin.align_camera(camera.to_dict())
+        except VHandError as exc:
+            self.rlog.warning("camera_alignment", f"the twin's camera 0 was not aligned: {exc}")
+            return
+        self._alignment_sent = version
 
     def close(self) -> None:
         """Finalise takes and recordings, commit and close the database, close the sockets."""
@@ -223,6 +241,7 @@ class Daemon:
             curve=None if server_key is None or client is None else (server_key, *client),
         )
         self.twin.start()
+        self._alignment_sent = 0  # a new twin has the default camera 0
 
     def _default_sim_motion(self) -> Callable[[float], HandPose]:
         if self.sim_motion is None:
@@ -320,12 +339,34 @@ class Daemon:
             "endpoints": dict(self.endpoints),
             "stats": self.stats.snapshot(),
             "constraints": pipeline is not None and pipeline.engine is not None,
+            "camera_aligned": self._camera_aligned(),
+            "aligned_camera": self._aligned_camera(),
             "smoothing": pipeline is not None and pipeline.smoother is not None,
             "twin": self.twin.describe() if self.twin is not None else {"state": "off"},
             "take": None
             if self.take is None
             else {"name": self.take.key, "frames": len(self.take.stamps)},
             "recording": self.recording,
+        }
+
+    def _camera_aligned(self) -> bool:
+        """True once camera 0 is aligned with a vision camera (in the twin too, if one runs)."""
+        pipeline = self.pipeline
+        if pipeline is None or pipeline.aligned_camera is None:
+            return False
+        return self.twin is None or self._alignment_sent == pipeline.alignment_version
+
+    def _aligned_camera(self) -> dict[str, Any] | None:
+        """The aligned camera 0 of the status reply: intrinsics, size, pose and its origin."""
+        pipeline = self.pipeline
+        camera = pipeline.aligned_camera if pipeline is not None else None
+        if pipeline is None or camera is None:
+            return None
+        return {
+            "K": camera.K.tolist(),
+            "size": list(camera.size),
+            "world_from_camera": camera.world_from_camera.tolist(),
+            "pose_from": "observation" if pipeline.aligned_from_observation else "movable camera",
         }
 
     def cmd_status(self) -> dict[str, Any]:
@@ -430,4 +471,8 @@ class Daemon:
     def cmd_set_camera(self, id: int, **fields: Any) -> dict[str, Any]:
         if self.twin is None:
             raise ConfigError("set_camera: the twin is off (started with --no-render)")
-        return self.twin.set_camera(int(id), fields)
+        reply = self.twin.set_camera(int(id), fields)
+        if int(id) == 0 and self.pipeline is not None:
+            # observations without their own camera pose are placed relative to camera 0
+            self.pipeline.set_movable_camera(reply["camera"])
+        return reply

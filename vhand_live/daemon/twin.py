@@ -11,7 +11,11 @@ Recordings happen in the same process, through the recorder's live clock
 recorded frame is the newest pose rendered from the recording's cameras at ``recording.fps``.
 
 The daemon talks to the process through a pipe: ``status``, ``record_start``, ``record_stop``,
-``set_camera`` and ``stop``; every request gets one reply ``{"ok": ..., ...}``.
+``set_camera``, ``align_camera`` and ``stop``; every request gets one reply ``{"ok": ..., ...}``.
+
+``align_camera`` replaces the movable camera (camera 0) by the vision camera the daemon aligned
+it with (paper section 5, output-platform step (1)): the twin then shows the estimate from the
+vision camera's viewpoint, and recordings store that camera (scaled to their image size).
 """
 
 from __future__ import annotations
@@ -126,6 +130,10 @@ class LiveTwin:
     def set_camera(self, camera_id: int, fields: dict[str, Any]) -> dict[str, Any]:
         return self.request("set_camera", id=camera_id, **fields)
 
+    def align_camera(self, camera: dict[str, Any]) -> dict[str, Any]:
+        """Make ``camera`` (a ``Camera.to_dict`` entry) the twin's movable camera."""
+        return self.request("align_camera", camera=camera)
+
     def stop(self, timeout_s: float = 1.5) -> dict[str, Any] | None:
         """Stop the process (finalising a running recording); returns its last recording summary."""
         summary = None
@@ -185,6 +193,35 @@ def recording_params(cfg: RecordingConfig, fields: dict[str, Any]) -> dict[str, 
     }
 
 
+def camera_at_size(camera: Any, size: tuple[int, int] | list[int]) -> Any:
+    """``camera`` (a render ``Camera``) for another image size: the same view scaled, i.e. the
+    focal length scaled with the height and the principal point with the image (pixel centres:
+    ``c' = (c + 0.5) * s - 0.5``), unlike ``Camera.resized``, which re-centres it."""
+    from vhand_live.render.camera import Camera
+
+    w, h = camera.size
+    sx, sy = size[0] / w, size[1] / h
+    cx, cy = camera.principal_px
+    f = camera.focal_px * sy
+    entry = camera.to_dict()
+    entry.update(
+        size=[int(size[0]), int(size[1])],
+        K=[[f, 0.0, (cx + 0.5) * sx - 0.5], [0.0, f, (cy + 0.5) * sy - 0.5], [0.0, 0.0, 1.0]],
+    )
+    entry.pop("projection", None)
+    entry.pop("fov_y_deg", None)
+    return Camera.from_dict(entry)
+
+
+def _replace_camera(rig: Any, camera: Any) -> None:
+    """Put ``camera`` in ``rig`` in place of the camera with its id."""
+    for i, cam in enumerate(rig.cameras):
+        if cam.id == camera.id:
+            rig.cameras[i] = camera
+            return
+    raise ConfigError(f"no camera with id {camera.id} in the twin's rig")
+
+
 # ------------------------------------------------------------------------------------ the process
 class _TwinProcess:
     """What runs inside the twin process (see the module docstring)."""
@@ -226,6 +263,7 @@ class _TwinProcess:
         self.latest_seq = -1
         self.drawn_seq = -1
         self.camera_moved = False
+        self.camera_aligned = False
         self.recording: dict[str, Any] | None = None
         self.last_summary: dict[str, Any] | None = None
         self.running = True
@@ -304,6 +342,8 @@ class _TwinProcess:
         if self.recording is not None:
             raise ConfigError(f"a recording is already running in {self.recording['folder']}")
         rig = self.rig.with_size(size)
+        if self.camera_aligned:
+            _replace_camera(rig, camera_at_size(self.rig.by_id(0), size))
         recorder = LiveRecorder(
             folder,
             rig,
@@ -393,8 +433,26 @@ class _TwinProcess:
         cam_dict: dict[str, Any] = self.rig.by_id(int(id)).to_dict()
         return {"camera": cam_dict}
 
+    def align_camera(self, camera: dict[str, Any]) -> dict[str, Any]:
+        """Camera 0 becomes ``camera`` (the aligned vision camera) in the display rig and in
+        the running recording's rig (at the recording's size)."""
+        from vhand_live.render.camera import Camera
+
+        cam = Camera.from_dict(camera)
+        if cam.id != 0:
+            raise ConfigError(f"align_camera: only the movable camera 0 is aligned, got {cam.id}")
+        _replace_camera(self.rig, cam)
+        if self.recording is not None:
+            rec_rig = self.recording["rig"]
+            _replace_camera(rec_rig, camera_at_size(cam, rec_rig.by_id(0).size))
+            self.recording["moved"] = True
+        self.camera_aligned = True
+        self.camera_moved = True
+        return {"camera": cam.to_dict()}
+
     def status(self) -> dict[str, Any]:
         rec = self.recording
+        movable = self.rig.by_id(0)
         return {
             "state": self.state,
             "frames": self.frames,
@@ -402,6 +460,12 @@ class _TwinProcess:
             "cameras": self.cameras,
             "size": list(self.size),
             "window": self.window,
+            "camera_aligned": self.camera_aligned,
+            "movable_camera": {
+                "K": movable.K.tolist(),
+                "size": list(movable.size),
+                "world_from_camera": movable.world_from_camera.tolist(),
+            },
             "recording": None
             if rec is None
             else {"path": rec["folder"], **rec["recorder"].stats.as_dict()},
@@ -418,6 +482,8 @@ class _TwinProcess:
             return self.record_stop()
         if cmd == "set_camera":
             return self.set_camera(**fields)
+        if cmd == "align_camera":
+            return self.align_camera(**fields)
         if cmd == "stop":
             self.running = False
             return {"recording": self.record_stop() if self.recording is not None else None}

@@ -92,6 +92,7 @@ def test_unknown_names_are_rejected() -> None:
         ("lucidgloves", {}),
         ("lucidgloves", {"analog_max": 1023}),
         ("cyberglove", {"sensors": 18}),
+        ("cyberglove", {"mode": "stream16"}),
         ("5dt", {"variant": "glove16"}),
         ("5dt-usb", {}),
     ],
@@ -187,6 +188,17 @@ def test_cyberglove_default_inverts_the_glove(sensor_count: int, angles: np.ndar
     _check(cal, raw, angles, 1.0 / 254)
     has_dip = "index_dip_flex" in cal.mapped_dofs
     assert has_dip == (sensor_count == 22)
+
+
+@given(angles=carried_poses())
+def test_cyberglove_iii_usb_default_inverts_the_glove(angles: np.ndarray) -> None:
+    """Pose -> 12-bit USB frame bytes -> parsed words -> angles, within the 12-bit step."""
+    values = cg.format_stream16_values(sensors.cyberglove_values(angles, 22))
+    frame = cg.format_stream16_frame(values, cg.format_stream16_timestamp(0.0))
+    raw, _ = cg.parse_stream16_frame(frame)
+    cal = Calibration.default_for("cyberglove", mode="stream16")
+    _check(cal, raw, angles, 1.0 / 4093)
+    assert cal.meta["mode"] == "stream16" and len(cal.channel_names) == 22
 
 
 @given(curls=st.lists(st.floats(0, 1), min_size=5, max_size=5))

@@ -28,6 +28,7 @@ SERIAL_CASES = [
     ("lucidgloves", {"analog_max": 1023}, 1 / 1023),
     ("cyberglove", {"sensors": 22}, 1 / 254),
     ("cyberglove", {"sensors": 18}, 1 / 254),
+    ("cyberglove", {"mode": "stream16"}, 1 / 4093),
     ("5dt", {"variant": "glove16"}, 1 / 4095),
     ("5dt", {"variant": "ultra"}, 1 / 4095),
 ]
@@ -187,9 +188,86 @@ def test_cyberglove_error_reply_is_counted_not_a_sample(running: list[Any]) -> N
     assert not any(np.isnan(s.channels).any() for s in sink.samples)
 
 
+def test_cyberglove_iii_usb_stream_starts_with_its_commands(running: list[Any]) -> None:
+    sim, dev, sink = start_pair(running, "cyberglove", {"mode": "stream16"}, KNOWN_POSES[0])
+    samples = sink.next_samples(5)
+    assert all(len(s.raw) == 61 and s.raw[:3] == b"\r\n\x00" for s in samples)
+    assert all(s.raw[16:17] == b"S" for s in samples)
+    commands = sim.protocol.host_lines
+    assert commands[:3] == [b"\x03", b"1eu", b"1S"]  # no ?S query in the USB mode
+    assert len(dev.channel_names) == 22 and dev.counters["bad_frames"] == 0
+
+
+def test_simulated_cyberglove_iii_streams_only_after_both_start_commands() -> None:
+    from vhand_live.devices.sim.protocols import CyberGloveSim
+
+    glove = CyberGloveSim(mode="stream16")
+    rest = lambda: np.zeros(24)  # noqa: E731
+    assert glove.on_host(b"1S", rest) == (b"", 0) and not glove.streaming
+    glove.on_host(b"1e", rest)  # a command split over two writes
+    glove.on_host(b"u1S", rest)
+    assert glove.streaming and glove.host_lines == [b"1S", b"1eu", b"1S"]
+    glove.on_host(b"\x03", rest)
+    assert not glove.streaming
+    assert glove.on_host(b"?S", rest)[0] == b"?S\x16\x00"
+
+
+def test_cyberglove_reads_its_sensor_count_from_the_glove(running: list[Any]) -> None:
+    sim = SimulatedGlove("cyberglove", KNOWN_POSES[0], rate_hz=300, sensors=18).start()
+    running.append(sim)
+    dev = open_device("cyberglove", sim.port_path).start()  # sensors not given: ask the glove
+    running.append(dev)
+    s = dev.read_sample(5.0)
+    assert dev.reported_sensors == 18 and dev.sensors == 18  # type: ignore[attr-defined]
+    assert s.names == dev.channel_names and len(s.channels) == 18
+    assert sim.protocol.host_lines[:3] == [b"\x03", b"?S", b"S"]
+    cal = Calibration.default_for("cyberglove", sensors=18)
+    angles, mask = cal.to_angles(s.channels)
+    expected = HandPose.from_angles(KNOWN_POSES[0]).angles_deg[0]
+    assert (np.abs(angles - expected)[mask] <= tolerance(cal, 1 / 254)[mask]).all()
+    assert dev.counters["bad_frames"] == 0
+
+
+@pytest.mark.parametrize(
+    ("sim_options", "configured", "message", "reads"),
+    [
+        ({"reported_sensors": None}, None, "did not answer ?S", 22),
+        ({"reported_sensors": 14}, None, "reports 14 sensors; this driver reads 18 or 22", 22),
+        ({"sensors": 18}, 22, "reports 18 sensors but sensors=22 is configured", 22),
+        ({"sensors": 18, "reported_sensors": None}, 18, "did not answer", 18),
+    ],
+)
+def test_cyberglove_sensor_count_warnings_keep_the_configured_count(
+    running: list[Any],
+    caplog: pytest.LogCaptureFixture,
+    sim_options: dict[str, Any],
+    configured: int | None,
+    message: str,
+    reads: int,
+) -> None:
+    sim = SimulatedGlove("cyberglove", None, rate_hz=300, **sim_options).start()
+    running.append(sim)
+    dev = open_device("cyberglove", sim.port_path, sensors=configured, query_timeout_s=0.2)
+    with caplog.at_level("WARNING", logger="vhand_live.devices"):
+        dev.start()
+        running.append(dev)
+        assert dev.wait_state("connected", 5.0)
+        deadline = time.monotonic() + 5.0
+        while message not in caplog.text and time.monotonic() < deadline:
+            time.sleep(0.02)
+    assert message in caplog.text
+    assert dev.sensors == reads and len(dev.channel_names) == reads  # type: ignore[attr-defined]
+    if sim.protocol.sensors == reads:  # type: ignore[attr-defined]
+        assert len(dev.read_sample(5.0).channels) == reads  # the stream still flows
+    else:  # the glove's frames have another length: dropped and counted, not misread
+        time.sleep(0.2)
+        assert dev.counters["samples"] == 0 and dev.counters["bad_frames"] > 0
+
+
 FAULT_CASES = [
     ("lucidgloves", {}),
     ("cyberglove", {}),
+    ("cyberglove", {"mode": "stream16"}),
     ("5dt", {"variant": "glove5"}),
     ("5dt", {"variant": "glove16"}),
 ]

@@ -171,6 +171,110 @@ def test_cyberglove_sensor_bytes_never_zero() -> None:
         cg.parse_frame(b"S" + bytes(21) + b"\x01", 22)
 
 
+# ---------------------------------------------------------------- CyberGlove III USB stream
+
+TIMESTAMP = b"12:34:56:78:9S"
+
+
+def stream16(values: list[int], timestamp: bytes = TIMESTAMP) -> bytes:
+    return cg.format_stream16_frame(values, timestamp)
+
+
+def test_stream16_reference_layout() -> None:
+    # glove_protocols.md: sync 0D 0A 00, 14-byte ASCII timestamp ending in S, 22 x uint16 BE.
+    values = [1, 4094, *range(100, 2100, 100)]
+    frame = b"\x0d\x0a\x00" + TIMESTAMP + b"".join(v.to_bytes(2, "big") for v in values)
+    assert len(frame) == 61 and stream16(values) == frame
+    frames = cg.make_stream16_framer().feed(frame + frame, 3.0)
+    assert [(f.t_s, f.data) for f in frames] == [(3.0, frame)] * 2
+    channels, flags = cg.parse_stream16_frame(frames[0].data)
+    assert channels.tolist() == values and not any(flags.values())
+
+
+def test_stream16_frame_ending_like_a_sync_waits_for_the_next_byte() -> None:
+    frame = stream16([2000] * 21 + [0x000D])  # its last byte could begin the next frame
+    framer = cg.make_stream16_framer()
+    assert framer.feed(frame, 1.0) == []
+    assert [(f.t_s, f.data) for f in framer.feed(b"\r", 2.0)] == [(1.0, frame)]
+    framer = cg.make_stream16_framer()
+    assert framer.feed(frame, 1.0) == []
+    assert [f.data for f in framer.flush()] == [frame]  # an idle line decides it too
+
+
+@pytest.mark.parametrize("bad_value", [0, 4095, 0x0D0A << 4, 0xFFFF])
+def test_stream16_rejects_out_of_range_values(bad_value: int) -> None:
+    words = [2000] * 22
+    words[5] = bad_value
+    frame = b"\r\n\x00" + TIMESTAMP + b"".join(w.to_bytes(2, "big") for w in words)
+    with pytest.raises(ProtocolError, match="sensor 5 reads"):
+        cg.parse_stream16_frame(frame)
+    with pytest.raises(ProtocolError, match=r"1\.\.4094"):
+        cg.format_stream16_frame(words, TIMESTAMP)
+
+
+@pytest.mark.parametrize(
+    "header",
+    [b"\r\n\x0112:34:56:78:9S", b"\r\n\x0012:34:56:78:9T", b"\r\n\x001x:34:56:78:9S"],
+)
+def test_stream16_rejects_a_bad_header(header: bytes) -> None:
+    frame = header + bytes(2) * 0 + (2000).to_bytes(2, "big") * 22
+    with pytest.raises(ProtocolError, match="0D 0A 00"):
+        cg.parse_stream16_frame(frame)
+
+
+def test_stream16_sync_bytes_inside_the_data_do_not_split_frames() -> None:
+    # 0x0D0A followed by 0x00xx puts 0D 0A 00 inside the words; 0x000D ends a frame in 0D.
+    values = [0x0D0A, 0x0031, 0x0D0A, 0x0001] * 5 + [0x0D0A, 0x000D]
+    frames = [stream16(values, f"00:00:0{i}:00:0S".encode()) for i in range(4)]
+    framer = cg.make_stream16_framer()
+    got = framer.feed(b"".join(frames), 0.0) + framer.flush()
+    assert [f.data for f in got] == frames
+    assert framer.bad_frames == 0 and framer.resyncs == 0
+
+
+@pytest.mark.parametrize("cut", range(1, 61))
+def test_stream16_frame_cut_anywhere_is_dropped_and_the_next_one_kept(cut: int) -> None:
+    values = [0x0D0A, 0x0031] * 11  # words that look like the start of a frame
+    first, cut_short, after, last = (
+        stream16(values, f"00:00:0{i}:00:0S".encode()) for i in range(4)
+    )
+    framer = cg.make_stream16_framer()
+    got = framer.feed(first + cut_short[:cut] + after + last, 0.0) + framer.flush()
+    decoded = []
+    for frame in got:
+        try:
+            cg.parse_stream16_frame(frame.data)
+        except ProtocolError:
+            continue
+        decoded.append(frame.data)
+    assert decoded == [first, after, last]
+    assert framer.bad_frames + framer.resyncs >= 1
+
+
+def test_stream16_garbage_is_skipped_and_counted() -> None:
+    frame = stream16([1234] * 22)
+    framer = cg.make_stream16_framer()
+    got = framer.feed(b"\r\n\x00\xff\xfe junk \r\n" + frame + frame, 1.0)
+    assert [f.data for f in got] == [frame, frame]
+    assert framer.resyncs == 1 and framer.bad_frames == 0 and framer.flush() == []
+
+
+def test_stream16_timestamp_format() -> None:
+    ts = cg.format_stream16_timestamp(3600 * 13 + 60 * 7 + 9.25, sample=13)
+    assert ts == b"13:07:09:25:3S" and cg.stream16_header_ok(cg.STREAM16_SYNC + ts)
+
+
+def test_sensor_count_reply() -> None:
+    frame = cg.format_frame(b"S", bytes([60] * 22), status=1)
+    assert cg.parse_sensor_count_reply(frame + b"?S\x16\x00") == 22
+    assert cg.parse_sensor_count_reply(b"?S\x12\x00") == 18
+    assert cg.parse_sensor_count_reply(frame + b"?S\x16") is None  # not terminated yet
+    # A streamed frame whose last sensor bytes are '?', 'S' and whose status byte is 1.
+    lookalike = cg.format_frame(b"S", bytes([60] * 20) + b"?S", status=1)
+    assert cg.parse_sensor_count_reply(lookalike) is None
+    assert cg.parse_sensor_count_reply(b"S\x10\x10?S\x16\x00") == 22  # after a cut frame
+
+
 # ---------------------------------------------------------------- 5DT
 
 
@@ -220,6 +324,15 @@ def _cyber_frames() -> tuple[Callable[[], Framer], Decoder, list[bytes]]:
     return (lambda: cg.make_framer(22)), (lambda b: cg.parse_frame(b, 22)), frames
 
 
+def _stream16_frames() -> tuple[Callable[[], Framer], Decoder, list[bytes]]:
+    frames = [
+        cg.format_stream16_frame([1 + (0x0D0A * i + 97 * k) % 4094 for k in range(22)],
+                                 f"10:00:0{i}:00:{i}S".encode())
+        for i in range(5)
+    ]  # fmt: skip
+    return cg.make_stream16_framer, cg.parse_stream16_frame, frames
+
+
 def _glove5_frames() -> tuple[Callable[[], Framer], Decoder, list[bytes]]:
     packets = [fivedt.format_glove5([i * 30 + k for k in range(7)]) for i in range(5)]
 
@@ -244,6 +357,7 @@ FORMATS = {
     "cyberglove": _cyber_frames,
     "glove5": _glove5_frames,
     "glove16": _glove16_frames,
+    "cyberglove_stream16": _stream16_frames,
 }
 
 
@@ -251,7 +365,10 @@ def _run(framer: Framer, decode: Decoder, chunks: list[bytes]) -> list[bytes]:
     """Feed chunks, decode every frame; ProtocolError is the only allowed failure."""
     good: list[bytes] = []
     for i, chunk in enumerate(chunks):
-        for frame in framer.feed(chunk, float(i)):
+        frames = framer.feed(chunk, float(i))
+        if i == len(chunks) - 1:
+            frames += framer.flush()  # the line goes idle after the last chunk
+        for frame in frames:
             try:
                 decode(frame.data)
             except ProtocolError:
@@ -310,6 +427,22 @@ def test_mutated_stream_resyncs_on_the_next_good_frame(
     _run(framer, decode, _split(bytes(damaged), cuts))
     recovered = _run(framer, decode, [trailer + trailer])
     assert trailer.rstrip(b"\n").rstrip(b"\x00") in [r.rstrip(b"\x00") for r in recovered]
+
+
+@given(
+    values=st.lists(
+        st.lists(st.sampled_from([1, 0x0D0A, 0x000D, 0x0A00, 0x0031, 0x0D00, 4094])
+                 | st.integers(1, 4094), min_size=22, max_size=22),
+        min_size=1, max_size=5,
+    ),
+    cuts=st.lists(st.integers(0, 10_000), max_size=8),
+)  # fmt: skip
+def test_stream16_any_values_any_split_round_trip(values: list[list[int]], cuts: list[int]) -> None:
+    frames = [cg.format_stream16_frame(v, TIMESTAMP) for v in values]
+    framer = cg.make_stream16_framer()
+    got = _run(framer, cg.parse_stream16_frame, _split(b"".join(frames), cuts) or [b""])
+    assert got == frames
+    assert [cg.parse_stream16_frame(f)[0].tolist() for f in got] == values
 
 
 @given(report=st.binary(max_size=80))

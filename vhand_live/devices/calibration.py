@@ -386,7 +386,8 @@ class Calibration:
         """The built-in calibration of a driver (inverts the simulated glove of that driver).
 
         Options: ``analog_max`` and ``auto_range`` (LucidGloves), ``sensors`` (CyberGlove
-        18/22), ``variant`` (5DT ``glove5`` / ``glove16`` / ``ultra``), ``profile`` (HID
+        18/22) and ``mode`` (``"stream16"``: the CyberGlove III 12-bit USB stream),
+        ``variant`` (5DT ``glove5`` / ``glove16`` / ``ultra``), ``profile`` (HID
         drivers: the profile's ``[calibration]`` section, or the 5DT USB defaults).
         """
         from vhand_live.devices import defaults

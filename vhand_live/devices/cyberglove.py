@@ -1,18 +1,30 @@
-"""CyberGlove I/II/III serial driver (8-bit poll and stream modes) and its pure frame codec.
+"""CyberGlove I/II/III serial driver (8-bit poll and stream, III 16-bit USB stream) and codecs.
 
-Wire format (glove_protocols.md section 2): 115200 8N1, raw. ``G`` polls one sample, answered
-by ``'G'``, N sensor bytes, an optional 5-byte timestamp, an optional status byte and the
-terminator ``0x00``; ``S`` starts streaming the same frames with header ``'S'``; ``^C`` (0x03)
-stops. Sensor bytes are 1..255, never 0; normalised as (v - 1) / 254. Error replies ``e s``
-(sample error) and ``e g`` (glove unplugged) can precede the terminator. Status byte bits:
-0 glove plugged in, 1 wrist switch, 2 light.
+Wire formats (glove_protocols.md section 2): 115200 8N1, raw.
 
-The parser infers the optional parts from the frame length (N, N + 1, N + 5 or N + 6 bytes
-after the header), so it works whichever the glove was configured with.
+- 8-bit: ``G`` polls one sample, answered by ``'G'``, N sensor bytes, an optional 5-byte
+  timestamp, an optional status byte and the terminator ``0x00``; ``S`` starts streaming the
+  same frames with header ``'S'``; ``^C`` (0x03) stops. Sensor bytes are 1..255, never 0;
+  normalised as (v - 1) / 254. Error replies ``e s`` (sample error) and ``e g`` (glove
+  unplugged) can precede the terminator. Status byte bits: 0 glove plugged in, 1 wrist switch,
+  2 light. The parser infers the optional parts from the frame length (N, N + 1, N + 5 or
+  N + 6 bytes after the header), so it works whichever the glove was configured with.
+- Queries: ``?<cmd>`` is answered ``?<cmd><data> 00``; ``?S`` gives the number of sensors as
+  one byte. The driver asks on every connect (8-bit modes) and reads 18 or 22 sensors from it.
+- CyberGlove III 16-bit USB stream: after ``1eu`` then ``1S``, frames of 61 bytes: the sync
+  ``0D 0A 00``, a 14-byte ASCII timestamp ``HH:MM:SS:ss:n`` ending in ``S``, then 22 x uint16
+  big-endian, 12-bit (1..4094); normalised as (v - 1) / 4093. The commands are sent as bare
+  ASCII without a line terminator [I] (no terminator is given for them in the reference).
+  The sync bytes can occur inside the binary words, but the timestamp cannot (every word's
+  high byte is at most 0x0F, every timestamp byte is at least 0x30), so the framer recognises
+  a packet by sync + timestamp and a packet cut short by the timestamp of the next one inside
+  it (:class:`~vhand_live.devices.framing.SyncPacketFramer`).
 """
 
 from __future__ import annotations
 
+import logging
+import time
 from collections.abc import Sequence
 from typing import Any, Final, Literal
 
@@ -20,8 +32,11 @@ import numpy as np
 
 from vhand_live.devices.base import FloatArray, SerialDevice
 from vhand_live.devices.defaults import CYBERGLOVE_18, CYBERGLOVE_22
-from vhand_live.devices.framing import Frame, Framer, TerminatedPacketFramer
+from vhand_live.devices.framing import Frame, Framer, SyncPacketFramer, TerminatedPacketFramer
 from vhand_live.errors import DeviceError, ProtocolError
+
+log = logging.getLogger(__name__)
+Mode = Literal["stream", "poll", "stream16"]
 
 STATUS_PLUGGED: Final = 0x01
 STATUS_WRIST_SWITCH: Final = 0x02
@@ -45,6 +60,111 @@ def format_frame(
     """One frame: header, sensors, [timestamp], [status], terminator."""
     status_byte = bytes([status]) if status is not None else b""
     return header + sensor_bytes + (timestamp or b"") + status_byte + b"\x00"
+
+
+# 16-bit USB stream of the CyberGlove III (glove_protocols.md section 2).
+STREAM16_SYNC: Final = b"\r\n\x00"
+STREAM16_TIMESTAMP_BYTES: Final = 14
+STREAM16_SENSORS: Final = 22
+STREAM16_HEADER_BYTES: Final = len(STREAM16_SYNC) + STREAM16_TIMESTAMP_BYTES
+STREAM16_LENGTH: Final = STREAM16_HEADER_BYTES + 2 * STREAM16_SENSORS
+STREAM16_MIN: Final = 1
+STREAM16_MAX: Final = 4094
+STREAM16_START: Final = (b"1eu", b"1S")
+SENSOR_QUERY: Final = b"?S"
+_DIGITS: Final = frozenset(b"0123456789")
+# Allowed bytes per header position: the sync, then "HH:MM:SS:ss:n" and the closing "S".
+_STREAM16_HEADER: Final = tuple(
+    [frozenset([b]) for b in STREAM16_SYNC]
+    + [frozenset(b":") if c == ":" else _DIGITS for c in "dd:dd:dd:dd:d"]
+    + [frozenset(b"S")]
+)
+
+
+def stream16_header_ok(prefix: bytes) -> bool:
+    """Whether ``prefix`` (up to 17 bytes) can begin a 16-bit USB frame (sync + timestamp)."""
+    if len(prefix) > STREAM16_HEADER_BYTES:
+        prefix = prefix[:STREAM16_HEADER_BYTES]
+    return all(b in allowed for b, allowed in zip(prefix, _STREAM16_HEADER, strict=False))
+
+
+def format_stream16_timestamp(t_s: float, sample: int = 0) -> bytes:
+    """The 14-byte timestamp ``HH:MM:SS:ss:nS`` for ``t_s`` (UTC; ``ss`` hundredths [I],
+    ``n`` the last digit of ``sample`` [I]: the reference names the fields, not their meaning)."""
+    hms = time.strftime("%H:%M:%S", time.gmtime(t_s))
+    hundredths = int((t_s % 1.0) * 100)
+    return f"{hms}:{hundredths:02d}:{sample % 10}S".encode("ascii")
+
+
+def format_stream16_frame(values: Sequence[int], timestamp: bytes) -> bytes:
+    """One 61-byte USB frame: sync, timestamp, 22 big-endian words (each 1..4094)."""
+    if len(values) != STREAM16_SENSORS:
+        raise ProtocolError(f"a 16-bit frame carries {STREAM16_SENSORS} values, got {len(values)}")
+    if len(timestamp) != STREAM16_TIMESTAMP_BYTES or not stream16_header_ok(
+        STREAM16_SYNC + timestamp
+    ):
+        raise ProtocolError(f"timestamp must be 14 bytes 'HH:MM:SS:ss:nS', got {timestamp!r}")
+    words = np.asarray(values, dtype=np.int64)
+    if words.min() < STREAM16_MIN or words.max() > STREAM16_MAX:
+        raise ProtocolError(f"16-bit frame values must be {STREAM16_MIN}..{STREAM16_MAX}")
+    return STREAM16_SYNC + timestamp + words.astype(">u2").tobytes()
+
+
+def format_stream16_values(u: Sequence[float] | FloatArray) -> list[int]:
+    """12-bit readings (1..4094) for normalised readings in [0, 1]."""
+    arr = np.clip(np.asarray(u, dtype=np.float64), 0.0, 1.0)
+    return (STREAM16_MIN + np.rint(arr * (STREAM16_MAX - STREAM16_MIN))).astype(int).tolist()
+
+
+def parse_stream16_frame(frame: bytes) -> tuple[FloatArray, dict[str, bool]]:
+    """Raw 12-bit readings ``(22,)`` of one 61-byte USB frame.
+
+    Raises :class:`ProtocolError` for a wrong length, sync or timestamp, or a value outside
+    1..4094.
+    """
+    if len(frame) != STREAM16_LENGTH:
+        raise ProtocolError(
+            f"CyberGlove III USB frame must be {STREAM16_LENGTH} bytes, got {len(frame)}"
+        )
+    if not stream16_header_ok(frame[:STREAM16_HEADER_BYTES]):
+        raise ProtocolError(
+            "CyberGlove III USB frame must start with 0D 0A 00 and 'HH:MM:SS:ss:nS', got "
+            f"{frame[:STREAM16_HEADER_BYTES]!r}"
+        )
+    words = np.frombuffer(frame, dtype=">u2", offset=STREAM16_HEADER_BYTES)
+    if int(words.min()) < STREAM16_MIN or int(words.max()) > STREAM16_MAX:
+        bad = int(np.flatnonzero((words < STREAM16_MIN) | (words > STREAM16_MAX))[0])
+        raise ProtocolError(
+            f"CyberGlove III sensor {bad} reads {int(words[bad])}; 12-bit values are "
+            f"{STREAM16_MIN}..{STREAM16_MAX}"
+        )
+    return words.astype(np.float64), dict.fromkeys(FLAG_NAMES, False)
+
+
+def make_stream16_framer() -> SyncPacketFramer:
+    """The framer of the CyberGlove III 16-bit USB stream."""
+    return SyncPacketFramer(
+        STREAM16_SYNC, STREAM16_LENGTH, stream16_header_ok, STREAM16_HEADER_BYTES
+    )
+
+
+# Lengths after the header of every 8-bit frame (both sensor counts, all optional parts).
+_FRAME_BODY_LENGTHS: Final = frozenset(
+    n + extra for n in (18, 22) for extra in (0, 1, TIMESTAMP_BYTES, TIMESTAMP_BYTES + 1)
+)
+
+
+def parse_sensor_count_reply(data: bytes) -> int | None:
+    """The sensor count of the first complete ``?S<n> 00`` reply in ``data`` (None if none).
+
+    The reply follows the terminator of the last streamed frame; a unit that merely ends in
+    ``?S<n>`` but has the length of a frame is that frame (its last sensor bytes and status).
+    """
+    for unit in data.split(b"\x00")[:-1]:
+        is_reply = len(unit) >= 3 and unit[-3:-1] == SENSOR_QUERY
+        if is_reply and (len(unit) == 3 or len(unit) - 1 not in _FRAME_BODY_LENGTHS):
+            return unit[-1]
+    return None
 
 
 def _is_error_reply(unit: bytes) -> bool:
@@ -90,17 +210,24 @@ def make_framer(sensors: int) -> TerminatedPacketFramer:
 
 
 class CyberGlove(SerialDevice):
-    """CyberGlove with 18 or 22 sensors, streaming (``S``) or polled (``G``).
+    """CyberGlove with 18 or 22 sensors: 8-bit stream (``S``) or poll (``G``), or the
+    CyberGlove III 16-bit USB stream.
 
     Parameters
     ----------
     url : str
         Serial URL.
-    sensors : int
-        18 or 22.
-    mode : ``"stream"`` or ``"poll"``
-        Stream: send ``^C`` then ``S`` on connect. Poll: send ``G`` and a new ``G`` after each
-        reply (and again when a reply is overdue).
+    sensors : 18, 22 or None
+        ``None`` (default): ask the glove (``?S``) on connect and read what it reports (22 when
+        it does not answer). A number: read that many; a glove reporting another count is
+        warned about and the configured count is kept.
+    mode : ``"stream"``, ``"poll"`` or ``"stream16"``
+        Stream: send ``^C``, ``?S``, then ``S`` on connect. Poll: ``^C``, ``?S``, then ``G``
+        and a new ``G`` after each reply (and again when a reply is overdue). Stream16: the
+        CyberGlove III USB stream, ``^C`` then ``1eu`` and ``1S``; always 22 sensors (the
+        format carries 22 words) and no ``?S`` query.
+    query_timeout_s : float
+        How long to wait for the ``?S`` answer on each connect.
     **kwargs
         :class:`~vhand_live.devices.base.Device` options.
     """
@@ -112,17 +239,28 @@ class CyberGlove(SerialDevice):
         self,
         url: str,
         *,
-        sensors: int = 22,
-        mode: Literal["stream", "poll"] = "stream",
+        sensors: int | None = None,
+        mode: Mode = "stream",
+        query_timeout_s: float = 0.5,
         **kwargs: Any,
     ) -> None:
-        if sensors not in (18, 22):
+        if sensors not in (None, 18, 22):
             raise DeviceError(f"CyberGlove has 18 or 22 sensors, got {sensors}")
-        if mode not in ("stream", "poll"):
-            raise DeviceError(f"CyberGlove mode must be 'stream' or 'poll', got {mode!r}")
-        self.sensors = sensors
+        if mode not in ("stream", "poll", "stream16"):
+            raise DeviceError(
+                f"CyberGlove mode must be 'stream', 'poll' or 'stream16', got {mode!r}"
+            )
+        if mode == "stream16" and sensors == 18:
+            raise DeviceError(
+                "the CyberGlove III USB stream (mode='stream16') carries 22 sensor values "
+                "(glove_protocols.md section 2); sensors=18 applies to the 8-bit modes"
+            )
+        self.configured_sensors = sensors
+        self.sensors = sensors or 22
         self.mode = mode
-        self._names = CYBERGLOVE_18 if sensors == 18 else CYBERGLOVE_22
+        self.query_timeout_s = query_timeout_s
+        self.reported_sensors: int | None = None
+        self._names = CYBERGLOVE_18 if self.sensors == 18 else CYBERGLOVE_22
         super().__init__(url, **kwargs)
 
     @property
@@ -130,9 +268,13 @@ class CyberGlove(SerialDevice):
         return self._names
 
     def _make_framer(self) -> Framer:
+        if self.mode == "stream16":
+            return make_stream16_framer()
         return make_framer(self.sensors)
 
     def _decode(self, frame: Frame) -> tuple[FloatArray, dict[str, bool]] | None:
+        if self.mode == "stream16":
+            return parse_stream16_frame(frame.data)
         if _is_error_reply(frame.data):
             # Not a sample: count it, so that a glove unplugged from its box is visible.
             self._count("device_errors")
@@ -142,16 +284,73 @@ class CyberGlove(SerialDevice):
 
     def _on_connected(self) -> None:
         self._write(STOP_STREAM)
+        if self.mode == "stream16":
+            for command in STREAM16_START:
+                self._write(command)
+            return
+        self._check_sensor_count()
         self._write(b"S" if self.mode == "stream" else b"G")
+
+    def _check_sensor_count(self) -> None:
+        """Ask ``?S`` and configure 18/22 from the answer (see ``sensors``)."""
+        self._write(SENSOR_QUERY)
+        deadline = time.monotonic() + self.query_timeout_s
+        received = bytearray()
+        reply: int | None = None
+        while reply is None and not self._stop.is_set() and time.monotonic() < deadline:
+            data = self._read_link(self.read_timeout_s)
+            if data:
+                received += data
+                reply = parse_sensor_count_reply(bytes(received))
+                if len(received) > 4096:  # a glove that kept streaming: keep the tail
+                    del received[:-64]
+        self.reported_sensors = reply
+        if reply is None:
+            self._count("sensor_query_unanswered")
+            self._rlog.warning(
+                "sensors",
+                "CyberGlove at %s did not answer ?S (sensor count) within %.2f s; reading %d "
+                "sensors (%s)",
+                self.url, self.query_timeout_s, self.sensors,
+                "configured" if self.configured_sensors else "the default",
+            )  # fmt: skip
+            return
+        if reply not in (18, 22):
+            self._rlog.warning(
+                "sensors",
+                "CyberGlove at %s reports %d sensors; this driver reads 18 or 22; reading %d",
+                self.url, reply, self.sensors,
+            )  # fmt: skip
+            return
+        if self.configured_sensors is not None:
+            if reply != self.configured_sensors:
+                self._rlog.warning(
+                    "sensors",
+                    "CyberGlove at %s reports %d sensors but sensors=%d is configured; "
+                    "keeping %d (frames of the glove's length will be dropped as bad frames; "
+                    "leave sensors unset to follow the glove)",
+                    self.url, reply, self.configured_sensors, self.configured_sensors,
+                )  # fmt: skip
+            return
+        if reply != self.sensors:
+            log.info("CyberGlove at %s reports %d sensors", self.url, reply)
+            self.sensors = reply
+            self._names = CYBERGLOVE_18 if reply == 18 else CYBERGLOVE_22
+            self._reset_framer()
 
     def _after_frame(self, frame: Frame, sample: object) -> None:
         if self.mode == "poll":
             self._write(b"G")
 
     def _on_idle(self) -> None:
-        # A poll reply lost to line noise would stall the poll loop: ask again.
         if self.mode == "poll":
+            # A poll reply lost to line noise would stall the poll loop: ask again.
             self._write(b"G")
+        elif self.mode == "stream16":
+            # A frame whose last bytes looked like the start of the next one is held until the
+            # next bytes decide it; a silent line decides it too.
+            for frame in self._framer.flush():
+                self._handle_frame(frame)
 
     def stop_stream(self) -> None:
         """Send ``^C`` (the device keeps reading; useful before issuing queries)."""

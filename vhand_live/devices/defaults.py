@@ -83,7 +83,7 @@ def channel_names(driver: str, **options: Any) -> tuple[str, ...]:
 
         return CHANNEL_NAMES
     if driver == "cyberglove":
-        return CYBERGLOVE_18 if int(options.get("sensors", 22)) == 18 else CYBERGLOVE_22
+        return CYBERGLOVE_18 if int(options.get("sensors") or 22) == 18 else CYBERGLOVE_22
     if driver == "5dt":
         return FIVEDT_5 if options.get("variant", "glove5") == "glove5" else FIVEDT_16
     if driver in ("5dt-usb", "hid"):
@@ -146,10 +146,12 @@ def _spread_dofs(
     }
 
 
-def _cyberglove(sensors: int = 22, **_: Any) -> Calibration:
-    names = CYBERGLOVE_18 if int(sensors) == 18 else CYBERGLOVE_22
-    # Sensor bytes are 1..255 (0 is the terminator): u = (v - 1) / 254.
-    channels = {n: ChannelMap("linear", gain=1.0 / 254.0, offset=-1.0 / 254.0) for n in names}
+def _cyberglove(sensors: int | None = 22, mode: str = "stream", **_: Any) -> Calibration:
+    names = CYBERGLOVE_18 if int(sensors or 22) == 18 else CYBERGLOVE_22
+    # Sensor bytes are 1..255 (0 is the terminator): u = (v - 1) / 254. The CyberGlove III
+    # USB stream's 12-bit words are 1..4094: u = (v - 1) / 4093 (glove_protocols.md section 2).
+    span = 4093.0 if mode == "stream16" else 254.0
+    channels = {n: ChannelMap("linear", gain=1.0 / span, offset=-1.0 / span) for n in names}
     dofs: dict[str, DofMap] = {}
     for dof, ch in (("thumb_mcp_flex", "thumb_mcp"), ("thumb_ip_flex", "thumb_ip")):
         dofs.update([_range_term(dof, ch, FLEX_RANGES_DEG[dof])])
@@ -181,7 +183,8 @@ def _cyberglove(sensors: int = 22, **_: Any) -> Calibration:
     )
     dofs.update([_range_term("wrist_flex", "wrist_pitch", WRIST_RANGES_DEG["wrist_flex"])])
     dofs.update([_range_term("wrist_dev", "wrist_yaw", WRIST_RANGES_DEG["wrist_dev"])])
-    return Calibration("cyberglove", names, channels, dofs)
+    meta = {"mode": mode} if mode == "stream16" else {}
+    return Calibration("cyberglove", names, channels, dofs, meta)
 
 
 def fivedt_whole_finger_dofs(digit: str) -> tuple[str, ...]:

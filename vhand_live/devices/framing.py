@@ -42,6 +42,10 @@ class Framer(ABC):
     def reset(self) -> None:
         """Forget any partial frame (after a reconnect)."""
 
+    def flush(self) -> list[Frame]:
+        """Frames held back waiting for bytes that would decide them (the line went idle)."""
+        return []
+
 
 class LineFramer(Framer):
     """Lines terminated by ``\\n`` (a trailing ``\\r`` is dropped), at most ``max_len`` bytes.
@@ -256,3 +260,94 @@ class FixedPacketFramer(Framer):
                 skipping = True
                 self._consume(1)
         return out
+
+
+class SyncPacketFramer(FixedPacketFramer):
+    """Fixed-length packets that open with a sync sequence and a recognisable header.
+
+    Used for the CyberGlove III USB stream (sync ``0D 0A 00``, an ASCII timestamp, binary
+    words), where the sync bytes can also occur inside the binary part. ``header_ok(prefix)``
+    says whether bytes (up to ``header_length`` of them) can begin a packet; a sync whose
+    header fails it is skipped (a resync). A complete packet is emitted when no header starts
+    inside it; a header found inside means the packet was cut short and the next one began
+    there, so the packet is a bad frame and the framer resyncs at the inner header. When the
+    packet's last bytes are only a possible start of a header, the packet is held until the
+    next bytes decide it (or until :meth:`flush`, when the line went idle).
+    """
+
+    def __init__(
+        self,
+        sync: bytes,
+        length: int,
+        header_ok: Callable[[bytes], bool],
+        header_length: int,
+    ) -> None:
+        super().__init__(sync, length)
+        if not len(sync) <= header_length <= length:
+            raise ValueError(f"need len(sync) <= header_length <= length, got {header_length}")
+        self.header_ok = header_ok
+        self.header_length = header_length
+
+    def _inner_header(self, end: int) -> tuple[int, bool] | None:
+        """First header start inside ``buf[1:length]``: (offset, complete?), or None."""
+        buf = self._buf
+        first = self.header[0]
+        j = buf.find(first, 1, self.length)
+        while j >= 0:
+            prefix = bytes(buf[j : min(j + self.header_length, end)])
+            if self.header_ok(prefix):
+                return j, len(prefix) == self.header_length
+            j = buf.find(first, j + 1, self.length)
+        return None
+
+    def _scan(self, final: bool) -> list[Frame]:
+        out: list[Frame] = []
+        skipping = False
+        while True:
+            idx = self._buf.find(self.header)
+            if idx < 0:
+                keep = len(self.header) - 1
+                drop = max(0, len(self._buf) - keep)
+                if drop:
+                    if not skipping:
+                        self.resyncs += 1
+                    self._consume(drop)
+                break
+            if idx > 0:
+                if not skipping:
+                    self.resyncs += 1
+                    skipping = True
+                self._consume(idx)
+                continue
+            head = bytes(self._buf[: self.header_length])
+            if not self.header_ok(head):  # sync bytes inside data or noise: not a packet
+                if not skipping:
+                    self.resyncs += 1
+                    skipping = True
+                self._consume(1)
+                continue
+            if len(self._buf) < self.length:
+                break
+            inner = self._inner_header(len(self._buf))
+            if inner is not None:
+                offset, complete = inner
+                if complete:  # cut short: the next packet began inside this one
+                    self.bad_frames += 1
+                    self._consume(offset)
+                    skipping = False
+                    continue
+                if not final:
+                    break  # the next bytes decide whether a packet starts in this one's tail
+            out.append(Frame(self._time_at(0), bytes(self._buf[: self.length])))
+            self._consume(self.length)
+            skipping = False
+        return out
+
+    def feed(self, data: bytes, t_s: float) -> list[Frame]:
+        if data:
+            self._times.append((len(self._buf), t_s))
+            self._buf += data
+        return self._scan(final=False)
+
+    def flush(self) -> list[Frame]:
+        return self._scan(final=True)

@@ -89,7 +89,8 @@ class SimulatedGlove:
         LucidGloves lock-step: how long the firmware waits for the host line (1 s default).
     **protocol_options
         Format options: LucidGloves ``analog_max``, ``encoding`` ("alpha"/"legacy"),
-        ``per_joint``, ``splay``, ``lockstep``; CyberGlove ``sensors``, ``status``; 5DT
+        ``per_joint``, ``splay``, ``lockstep``; CyberGlove ``sensors``, ``status``, ``mode``
+        ("stream"/"stream16"), ``reported_sensors``; 5DT
         ``variant`` ("glove5"/"glove16"/"ultra"), ``trailer``.
     """
 

@@ -7,7 +7,9 @@ A protocol turns joint angles into the exact bytes of its format (through the se
 from __future__ import annotations
 
 import random
+import time
 from collections.abc import Callable
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -145,18 +147,42 @@ class LucidGlovesSim(SimProtocol):
 
 
 class CyberGloveSim(SimProtocol):
-    """CyberGlove: answers ``G`` with one sample, streams after ``S`` until ``^C``."""
+    """CyberGlove: answers ``G`` with one sample and ``?S`` with its sensor count, streams
+    8-bit frames after ``S``, or (``mode="stream16"``, a CyberGlove III) 16-bit USB frames after
+    ``1eu`` then ``1S``, until ``^C``.
+
+    ``reported_sensors`` is the count it answers to ``?S`` (default: its own; ``None``: it does
+    not answer, like a glove without the query).
+    """
 
     default_rate_hz = 100.0
+    # Host commands, longest first where one is a prefix of another.
+    COMMANDS = (b"1eu", b"1S", b"?S", b"\x03", b"G", b"S")
 
-    def __init__(self, *, sensors: int = 22, status: bool = True) -> None:
+    def __init__(
+        self,
+        *,
+        sensors: int = 22,
+        status: bool = True,
+        mode: str = "stream",
+        reported_sensors: int | Literal["own"] | None = "own",
+    ) -> None:
         super().__init__()
         if sensors not in (18, 22):
             raise ConfigError(f"CyberGlove has 18 or 22 sensors, got {sensors}")
+        if mode not in ("stream", "stream16"):
+            raise ConfigError(f"simulated CyberGlove mode must be stream or stream16, got {mode!r}")
+        if mode == "stream16" and sensors != 22:
+            raise ConfigError("the CyberGlove III USB stream carries 22 sensors")
         self.sensors = sensors
         self.status = status
+        self.mode = mode
+        self.reported_sensors = sensors if reported_sensors == "own" else reported_sensors
         self.streaming = False
+        self.usb_enabled = False
         self.wrist_switch = False
+        self._host_buf = bytearray()
+        self._frames16 = 0
 
     def _body(self, angles_deg: FloatArray) -> bytes:
         u = sensors.cyberglove_values(angles_deg, self.sensors)
@@ -168,25 +194,48 @@ class CyberGloveSim(SimProtocol):
             status = cg.STATUS_PLUGGED | (cg.STATUS_WRIST_SWITCH if self.wrist_switch else 0)
         return cg.format_frame(header, self._body(angles_deg), status=status)
 
+    def _frame16(self, angles_deg: FloatArray) -> bytes:
+        values = cg.format_stream16_values(sensors.cyberglove_values(angles_deg, 22))
+        self._frames16 += 1
+        return cg.format_stream16_frame(
+            values, cg.format_stream16_timestamp(time.time(), self._frames16)
+        )
+
     def encode(self, angles_deg: FloatArray) -> bytes:
+        if self.mode == "stream16":
+            return self._frame16(angles_deg)
         return self._frame(b"S", angles_deg)
+
+    def _command(self, command: bytes, angles_now: AnglesNow) -> bytes:
+        if command == b"G":
+            return self._frame(b"G", angles_now())
+        if command == b"S":
+            self.streaming = self.mode == "stream"
+        elif command == b"\x03":  # ^C stops the stream
+            self.streaming = False
+        elif command == b"?S":
+            if self.reported_sensors is not None:
+                return cg.SENSOR_QUERY + bytes([self.reported_sensors]) + b"\x00"
+        elif command == b"1eu":  # USB output on
+            self.usb_enabled = True
+        elif command == b"1S":
+            self.streaming = self.mode == "stream16" and self.usb_enabled
+        return b""
 
     def on_host(self, data: bytes, angles_now: AnglesNow) -> tuple[bytes, int]:
         out = bytearray()
-        i = 0
-        while i < len(data):
-            c = data[i : i + 1]
-            if c == b"G":
-                out += self._frame(b"G", angles_now())
-            elif c == b"S":
-                self.streaming = True
-            elif c == b"\x03":  # ^C stops the stream
-                self.streaming = False
-            elif c == b"?" and data[i + 1 : i + 2] == b"S":
-                out += b"?S" + bytes([self.sensors]) + b"\x00"
-                i += 1
-            i += 1
-            self.host_lines.append(c)
+        buf = self._host_buf
+        buf += data
+        while buf:
+            command = next((c for c in self.COMMANDS if buf.startswith(c)), None)
+            if command is None:
+                if any(c.startswith(bytes(buf)) for c in self.COMMANDS):
+                    break  # the rest of a command is on its way
+                del buf[:1]
+                continue
+            del buf[: len(command)]
+            self.host_lines.append(command)
+            out += self._command(command, angles_now)
         return bytes(out), 0
 
     def error_reply(self, kind: str = "g") -> bytes:

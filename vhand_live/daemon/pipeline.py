@@ -32,13 +32,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vhand_live.daemon.config import DaemonConfig
+from vhand_live.daemon.payload import PosePayloadEncoder
 from vhand_live.daemon.sockets import PosePublisher
 from vhand_live.daemon.status import DaemonStats, RateLimitedLog, stage_clock
 from vhand_live.errors import VHandError
 from vhand_live.model.dofs import DOF_NAMES
 from vhand_live.model.kinematics import HandKinematics, kinematics_for
 from vhand_live.model.pose import Hand, HandPose
-from vhand_live.wire import KIND_WRONG_HAND, CameraModel, Observation, pose_payload
+from vhand_live.wire import KIND_WRONG_HAND, CameraModel, Observation
 
 log = logging.getLogger(__name__)
 
@@ -127,6 +128,7 @@ class Pipeline:
         self._last_input = time.monotonic()
         self._held = HandPose.rest(hand=self.hand)
         self._sinks: dict[str, CaptureSink] = {}
+        self._encoder = PosePayloadEncoder()  # used under the lock only
         self.engine: Any | None = None
         self.smoother: Any | None = None
         self._fitter: Any | None = None
@@ -492,15 +494,15 @@ class Pipeline:
     def _publish(self, p: PublishedPose) -> None:
         if self.publisher is None:
             return
-        payload = pose_payload(
+        payload = self._encoder.encode(
             p.pose.angles_deg[0],
             p.pose.root_position_m[0],
             p.pose.root_quaternion_wxyz[0],
+            p.keypoints_m,
             hand=p.pose.hand,
             seq=p.seq,
             stamp=p.stamp,
             source=p.source,
-            keypoints_m=p.keypoints_m,
             corrections_deg=p.corrections_deg,
             stale=p.stale,
         )

@@ -2,7 +2,7 @@
 
 Three processes, as in use: this one runs the simulated LucidGloves glove behind a real
 pseudo-terminal and the subscriber; ``vhand serve`` reads the pty with the real serial driver
-(calibration -> constraints -> smoothing -> PUB) and renders the live twin offscreen in its own
+(calibration -> smoothing -> constraints -> PUB) and renders the live twin offscreen in its own
 process at the same time. For each rate (100 and 1,000 samples/s) the glove streams for a few
 seconds; every received pose is matched to the glove write just before its ``stamp`` (the
 driver's first-byte time), which gives the latency from the write to the receive.
@@ -190,7 +190,7 @@ def main() -> None:
             {
                 "bench": "pipeline",
                 "path": "sim glove write -> pty -> lucidgloves driver -> calibration -> "
-                "constraints -> smoothing -> PUB -> SUB in another process; twin rendering",
+                "smoothing -> constraints -> PUB -> SUB in another process; twin rendering",
                 "results": {str(r["rate_hz"]): r for r in results},
                 "rss_mb": rss,
                 "targets": {"median_ms": 1.0, "p99_ms": 3.0, "lost_at_1000": 0, "rss_mb": 300},

@@ -1,7 +1,7 @@
 """The live daemon behind ``vhand serve`` and ``vhand demo``.
 
 - :mod:`~vhand_live.daemon.config`   the TOML configuration and ``--source`` specs.
-- :mod:`~vhand_live.daemon.pipeline` the hot path: measurement -> constraints -> smoothing -> PUB.
+- :mod:`~vhand_live.daemon.pipeline` the hot path: measurement -> smoothing -> constraints -> PUB.
 - :mod:`~vhand_live.daemon.sources`  observation stream, gloves, simulated gloves, playback.
 - :mod:`~vhand_live.daemon.control`  the REP control server and its client.
 - :mod:`~vhand_live.daemon.twin`     the live twin (renders the latest pose) and recordings.

@@ -6,6 +6,12 @@ numpy array; the tiles are drawn upside down so the rows come back top-down with
 (A pixel-buffer-object path was measured too: on llvmpipe it only adds a copy, 0.9 ms against
 0.4 ms for nine RGBA views; the time a read waits is the rasterisation itself.)
 
+Two things keep a CPU rasteriser busy: each camera's draw is flushed at once, so llvmpipe's
+raster threads work on camera ``k`` while this thread transforms and bins camera ``k + 1``; and
+the render waits for the last tile with ``glFinish`` called through ctypes, which lets go of
+Python's GIL (moderngl holds it), so other threads (a recorder's PNG encoders) run meanwhile.
+On a GPU both cost nothing measurable (nine flushes a frame).
+
 Outputs (:class:`RenderOutput`), per camera, OpenCV pixel layout (row 0 = image top):
 
 - ``rgb`` (H, W, 3) uint8, sRGB.
@@ -66,6 +72,45 @@ KEY_DIR: Final = (-0.35, 0.5, 0.8)
 FILL_DIR: Final = (0.6, -0.15, 0.8)
 MAX_TEXTURE_PX: Final = 8192  # atlas height/width we allow (llvmpipe and GPUs support 16384)
 _FLIP_Y: Final = np.diag([1.0, -1.0, 1.0, 1.0])
+
+
+class _GLSync:
+    """``glFlush`` and ``glFinish`` called through ctypes, so that waiting lets go of the GIL.
+
+    moderngl keeps the GIL through every call, ``read_into`` included; a ctypes foreign call
+    releases it. The functions come from the GL dispatch library (libglvnd), which forwards to
+    whichever context (EGL or GLX) is current on the calling thread. Without that library the
+    moderngl calls are used: the same result, only holding the GIL.
+    """
+
+    def __init__(self, ctx: moderngl.Context) -> None:
+        import ctypes
+        import ctypes.util
+
+        self._ctx = ctx
+        self._flush: Any = None
+        self._finish: Any = None
+        name = ctypes.util.find_library("GL") or ctypes.util.find_library("OpenGL")
+        if name is None:
+            return
+        try:
+            lib = ctypes.CDLL(name)
+            self._flush, self._finish = lib.glFlush, lib.glFinish
+        except (OSError, AttributeError):
+            return
+        self._flush.restype = self._finish.restype = None
+
+    def flush(self) -> None:
+        """Start executing what was issued (llvmpipe rasterises it on its own threads)."""
+        if self._flush is not None:
+            self._flush()
+
+    def finish(self) -> None:
+        """Wait until everything issued has been drawn, without the GIL."""
+        if self._finish is not None:
+            self._finish()
+        else:
+            self._ctx.finish()
 
 
 def _rgb(name: str, value: Sequence[float]) -> tuple[float, float, float]:
@@ -226,6 +271,10 @@ class Renderer:
         self._buffers: list[moderngl.Buffer] = []
         self._atlas: _Atlas | None = None
         self._egl = False  # set by offscreen(): the context came from EGL
+        self._sync = _GLSync(ctx)
+        # What the program's uniforms hold now: the last pose (hand, angles + root) and style.
+        self._posed: tuple[Hand, FloatArray] | None = None
+        self._styled: RenderStyle | None = None
         self._size = HandSkeleton.from_size(hand_size).size
         self._set_static_uniforms()
 
@@ -344,6 +393,7 @@ class Renderer:
         self._vaos.clear()
         self._buffers.clear()
         self._meshes.clear()
+        self._posed = None
 
     def _set_static_uniforms(self) -> None:
         prog = self._program
@@ -355,6 +405,9 @@ class Renderer:
         _uniform(prog, "u_shininess").value = 18.0
 
     def _set_style(self, style: RenderStyle) -> None:
+        if style == self._styled:
+            return
+        self._styled = style
         prog = self._program
         _uniform(prog, "u_lighting").value = LIGHTINGS.index(style.lighting)
         _uniform(prog, "u_use_part_colors").value = int(style.colors == "fingers")
@@ -369,11 +422,21 @@ class Renderer:
             raise ConfigError(f"pose must be a HandPose, got {type(pose).__name__}")
         if not 0 <= index < len(pose):
             raise ConfigError(f"pose index {index} out of range for a batch of {len(pose)}")
-        mesh = self.mesh(pose.hand)
-        frames = kinematics_for(self._size).frames(pose[index])
-        dq = mesh.skinning_dual_quaternions(frames).astype("f4")
-        _uniform(self._program, "u_dq_real").write(np.ascontiguousarray(dq[:, :4]).tobytes())
-        _uniform(self._program, "u_dq_dual").write(np.ascontiguousarray(dq[:, 4:]).tobytes())
+        # A GUI draws one pose into several display areas: skin it once, not once per area.
+        key = np.concatenate(
+            [pose.angles_deg[index], pose.root_position_m[index], pose.root_quaternion_wxyz[index]]
+        )
+        if (
+            self._posed is None
+            or self._posed[0] != pose.hand
+            or not np.array_equal(self._posed[1], key)
+        ):
+            mesh = self.mesh(pose.hand)
+            frames = kinematics_for(self._size).frames(pose[index])
+            dq = mesh.skinning_dual_quaternions(frames).astype("f4")
+            _uniform(self._program, "u_dq_real").write(np.ascontiguousarray(dq[:, :4]).tobytes())
+            _uniform(self._program, "u_dq_dual").write(np.ascontiguousarray(dq[:, 4:]).tobytes())
+            self._posed = (pose.hand, key)
         return self._vao(pose.hand)
 
     def _draw_mesh(
@@ -507,6 +570,8 @@ class Renderer:
             w, h = cam.size
             target.viewport = (x, y, w, h)
             self._draw_mesh(vaos, cam, style, flip_y=True)
+            self._sync.flush()
+        self._sync.finish()
         return self._read(atlas, atlas_size, chosen, origins, wanted)
 
     def _ensure_atlas_at_least(self, size: tuple[int, int]) -> _Atlas:

@@ -145,3 +145,119 @@ def test_calibrate_command_writes_a_profile(
     assert profile.driver == "cyberglove" and len(profile.channel_names) == 18
     assert "index_mcp" in text and "moved only 0 counts" in text
     assert profile.meta["device"] == sim.port_path
+
+
+class ScriptedUser:
+    """stdin of a user who, at each prompt, makes the pose it names and presses Enter.
+
+    Reads the prompts from the captured stdout; the simulated hand then holds the step's
+    reference pose (the glove's own sensor model and span turn it into readings)."""
+
+    def __init__(self, capsys: pytest.CaptureFixture[str], hand: list[np.ndarray]) -> None:
+        self.capsys = capsys
+        self.hand = hand
+        self.shown = ""
+        self.answered: list[str] = []
+
+    def readline(self) -> str:
+        from vhand_live.devices.guided import ALL_STEPS
+
+        self.shown += self.capsys.readouterr().out
+        name = self.shown.rsplit("\n== ", 1)[1].split(":", 1)[0]
+        self.hand[0] = {s.name: s for s in ALL_STEPS}[name].reference()
+        self.answered.append(name)
+        return "\n"
+
+
+@pytest.mark.parametrize(
+    ("driver", "options", "wrist_dofs"),
+    [
+        ("cyberglove", {"sensors": 22}, ("wrist_flex", "wrist_dev")),  # wrist pitch and yaw
+        ("5dt", {"variant": "glove16"}, ("wrist_flex",)),  # the 16-sensor glove's wrist sensor
+    ],
+)
+def test_calibrate_fits_the_wrist_gains_through_the_prompts(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    driver: str,
+    options: dict[str, object],
+    wrist_dofs: tuple[str, ...],
+) -> None:
+    """A glove whose sensors use 20..70 % of their range: the prompted wrist steps fit the
+    wrist gains, so a wrist pose between the held ones comes out right."""
+    hand = [np.zeros(24)]
+    sim = SimulatedGlove(driver, lambda t: hand[0], rate_hz=200, span=(0.2, 0.7), **options)
+    sim.start()
+    user = ScriptedUser(capsys, hand)
+    monkeypatch.setattr("sys.stdin", user)
+    out = tmp_path / "me.toml"
+    option_args = [a for k, v in options.items() for a in ("--option", f"{k}={v}")]
+    try:
+        code = main(["calibrate", "--device", sim.port_path, "--driver", driver, *option_args,
+                     "--out", str(out), "--seconds", "0.2"])  # fmt: skip
+        assert code == 0
+        text = user.shown + capsys.readouterr().out
+        expected_steps = ["flat", "fist", "thumb_out", "spread", "wrist_down", "wrist_up"]
+        if "wrist_dev" in wrist_dofs:
+            expected_steps += ["wrist_ulnar", "wrist_radial"]
+        assert user.answered == expected_steps
+        assert "bend the wrist down" in text and "wrist" in text
+        fitted = load_profile(out)
+        base = Calibration.default_for(driver, **options)
+        test_pose = np.zeros(24)
+        test_pose[DOF_INDEX["wrist_flex"]] = 30.0
+        test_pose[DOF_INDEX["wrist_dev"]] = 15.0 if "wrist_dev" in wrist_dofs else 0.0
+        test_pose[DOF_INDEX["index_pip_flex"]] = 50.0
+        hand[0] = test_pose
+        dev = open_device(driver, sim.port_path, **options).start()
+        try:
+            for _ in range(200):  # until the stream carries the test pose
+                s = dev.read_sample(2.0)
+                if fitted.to_angles(s.channels)[0][DOF_INDEX["index_pip_flex"]] > 45:
+                    break
+            s = dev.read_sample(2.0)
+        finally:
+            dev.stop()
+    finally:
+        sim.stop()
+    good, _ = fitted.to_angles(s.channels)
+    bad, _ = base.to_angles(s.channels)
+    quantum_deg = 150.0 / (0.5 * (254 if driver == "cyberglove" else 4095))  # span 150 deg
+    for dof in wrist_dofs:
+        i = DOF_INDEX[dof]
+        assert abs(good[i] - test_pose[i]) < quantum_deg, (dof, good[i])
+        assert abs(bad[i] - test_pose[i]) > 5, (dof, bad[i])  # the default was wrong
+    wrist_channels = ("wrist_pitch", "wrist_yaw") if driver == "cyberglove" else ("wrist",)
+    for channel in wrist_channels:  # a real fit, not the offset-only fallback
+        assert fitted.channels[channel].kind == "linear"
+        assert f"{channel} " not in text.split("kept the default")[-1]
+    assert "wrist" in fitted.meta["calibrated_steps"]
+
+
+def test_steps_for_offers_wrist_steps_only_to_gloves_that_sense_the_wrist(tmp_path: Path) -> None:
+    from vhand_live.devices.guided import steps_for
+
+    def names(driver: str, **options: object) -> list[str]:
+        return [s.name for s in steps_for(Calibration.default_for(driver, **options))]
+
+    hand = ["flat", "fist", "thumb_out", "spread"]
+    assert names("lucidgloves") == hand
+    assert names("5dt", variant="glove5") == hand  # pitch/roll tilt sensors map no DOF
+    assert names("5dt", variant="glove16") == [*hand, "wrist_down", "wrist_up"]
+    assert names("cyberglove", sensors=18)[4:] == [
+        "wrist_down", "wrist_up", "wrist_ulnar", "wrist_radial",
+    ]  # fmt: skip
+    sim = SimulatedGlove("lucidgloves", None, rate_hz=200).start()
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "vhand_live.cli", "calibrate", "--device", sim.port_path,
+             "--driver", "lucidgloves", "--out", str(tmp_path / "p.toml"),
+             "--steps", "flat,wrist_up", "--yes"],
+            capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+    finally:
+        sim.stop()
+    assert proc.returncode == 2
+    assert "['wrist_up'] move a joint the lucidgloves glove does not sense" in proc.stderr
+    assert not (tmp_path / "p.toml").exists()

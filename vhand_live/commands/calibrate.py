@@ -1,7 +1,8 @@
 """``vhand calibrate``: guided glove calibration to a per-user profile.
 
 Opens the glove, walks the user through a few poses (flat hand, fist, thumb out, fingers
-spread) with a live bar per channel, fits each channel's normalisation
+spread; the wrist bent down, up and to each side when the glove senses the wrist) with a live
+bar per channel, fits each channel's normalisation
 (:mod:`vhand_live.devices.guided`) and writes a ``vhand.calibration/1`` TOML profile that
 ``vhand serve`` loads.
 """
@@ -41,7 +42,10 @@ def register(sub: Any) -> None:
     p.add_argument("--model", choices=("linear", "table"), default="linear",
                    help="per-channel model: least-squares line or piecewise table")  # fmt: skip
     p.add_argument(
-        "--steps", default=None, help="comma-separated subset: flat,fist,thumb_out,spread"
+        "--steps",
+        default=None,
+        help="comma-separated subset: flat,fist,thumb_out,spread and, on gloves with wrist "
+        "sensors, wrist_down,wrist_up,wrist_ulnar,wrist_radial (default: all the glove uses)",
     )
     p.add_argument("--yes", action="store_true", help="do not wait for Enter between poses")
     p.set_defaults(func=run)
@@ -139,22 +143,20 @@ def capture_steps(
 def run(args: argparse.Namespace) -> int:
     from vhand_live.devices import open_device
     from vhand_live.devices.calibration import Calibration, save_profile
-    from vhand_live.devices.guided import DEFAULT_STEPS, fit_calibration
+    from vhand_live.devices.guided import ALL_STEPS, fit_calibration, steps_for
     from vhand_live.errors import ConfigError, DeviceError
 
     options = parse_options(args.option)
-    steps = DEFAULT_STEPS
-    if args.steps:
-        wanted = [s.strip() for s in args.steps.split(",") if s.strip()]
-        known = {s.name: s for s in DEFAULT_STEPS}
-        bad = [w for w in wanted if w not in known]
-        if bad:
-            raise ConfigError(f"unknown step(s) {bad}; expected some of {', '.join(known)}")
-        steps = tuple(known[w] for w in wanted)
+    wanted = [s.strip() for s in (args.steps or "").split(",") if s.strip()]
+    bad = [w for w in wanted if w not in {s.name for s in ALL_STEPS}]
+    if bad:
+        raise ConfigError(
+            f"unknown step(s) {bad}; expected some of {', '.join(s.name for s in ALL_STEPS)}"
+        )
     if args.seconds <= 0:
         raise ConfigError(f"--seconds must be > 0, got {args.seconds}")
     calibration_options = {
-        k: v for k, v in options.items() if k in ("analog_max", "sensors", "variant")
+        k: v for k, v in options.items() if k in ("analog_max", "sensors", "variant", "mode")
     }
     base = Calibration.default_for(args.driver, **calibration_options)
     device = open_device(args.driver, args.device, **options)
@@ -164,6 +166,19 @@ def run(args: argparse.Namespace) -> int:
             raise DeviceError(
                 f"cannot connect to {args.driver} at {args.device}: {device.last_error}"
             )
+        first = device.read_sample(5.0)
+        if first.names != base.channel_names and getattr(device, "sensors", None):
+            # A CyberGlove that reported another sensor count (?S) than the options gave.
+            calibration_options["sensors"] = device.sensors  # type: ignore[attr-defined]
+            base = Calibration.default_for(args.driver, **calibration_options)
+        available = {s.name: s for s in steps_for(base)}
+        unused = [w for w in wanted if w not in available]
+        if unused:
+            raise ConfigError(
+                f"step(s) {unused} move a joint the {args.driver} glove does not sense; "
+                f"this glove's steps: {', '.join(available)}"
+            )
+        steps = tuple(available[w] for w in wanted) if wanted else tuple(available.values())
 
         def prompt(step: Step) -> None:
             print(f"\n== {step.name}: {step.prompt}")

@@ -1,9 +1,10 @@
 """Guided calibration: capture a few known hand poses, fit each channel's normalisation.
 
-The user holds each step's pose (flat hand, fist, thumb out, fingers spread) while samples are
-recorded. Every step has reference angles for all DOFs; through the driver's DOF maps (the
-default calibration) they give the normalised value ``u`` each channel should read in that
-pose (a least-squares solve, so cross-coupled channels work too). Each channel then gets the
+The user holds each step's pose (flat hand, fist, thumb out, fingers spread; on gloves with
+wrist sensors also the wrist bent down, up, and to either side: :func:`steps_for`) while
+samples are recorded. Every step has reference angles for all DOFs; through the driver's DOF
+maps (the default calibration) they give the normalised value ``u`` each channel should read in
+that pose (a least-squares solve, so cross-coupled channels work too). Each channel then gets the
 line ``u = gain * raw + offset`` that best fits its (median raw, expected u) pairs over the
 steps — a two-point calibration when two steps move it, a regression when more do — or, with
 ``model="table"``, a piecewise-linear table through them. Channels that barely moved (under
@@ -20,7 +21,12 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from vhand_live.devices.calibration import ABD_RANGES_DEG, Calibration, ChannelMap
+from vhand_live.devices.calibration import (
+    ABD_RANGES_DEG,
+    WRIST_RANGES_DEG,
+    Calibration,
+    ChannelMap,
+)
 from vhand_live.errors import ConfigError
 from vhand_live.model.dofs import DOF_INDEX, NUM_DOFS
 
@@ -35,6 +41,11 @@ class Step:
     name: str
     prompt: str
     angles_deg: Mapping[str, float] = field(default_factory=dict)
+
+    @property
+    def moved_dofs(self) -> frozenset[str]:
+        """The DOFs this pose moves away from the flat hand."""
+        return frozenset(d for d, v in self.angles_deg.items() if v != 0.0)
 
     def reference(self) -> FloatArray:
         out = np.zeros(NUM_DOFS)
@@ -66,6 +77,47 @@ DEFAULT_STEPS: tuple[Step, ...] = (
     ),
     Step("spread", "Fingers spread: hand flat, fingers spread as wide as they go", _SPREAD),
 )
+
+# Wrist poses at the limits the default calibrations span (WRIST_RANGES_DEG, from
+# hand_reference.yaml: flexion 80 / extension 70 AAOS, ulnar 35 / radial 20 Eaton), held with
+# the hand flat; flexion positive, ulnar deviation positive (interfaces.md). Like the spread
+# steps, "as far as it goes" is taken to reach those limits.
+_WRIST_FLEX_DEG = WRIST_RANGES_DEG["wrist_flex"]
+_WRIST_DEV_DEG = WRIST_RANGES_DEG["wrist_dev"]
+WRIST_STEPS: tuple[Step, ...] = (
+    Step(
+        "wrist_down",
+        "Wrist down: hand flat, bend the wrist down (palm towards the inside of the forearm) "
+        "as far as it goes",
+        {"wrist_flex": _WRIST_FLEX_DEG[1]},
+    ),
+    Step(
+        "wrist_up",
+        "Wrist up: hand flat, bend the wrist up (back of the hand towards the forearm) as far "
+        "as it goes",
+        {"wrist_flex": _WRIST_FLEX_DEG[0]},
+    ),
+    Step(
+        "wrist_ulnar",
+        "Wrist to the little-finger side: hand flat and level, bend the wrist sideways towards "
+        "the little finger as far as it goes",
+        {"wrist_dev": _WRIST_DEV_DEG[1]},
+    ),
+    Step(
+        "wrist_radial",
+        "Wrist to the thumb side: hand flat and level, bend the wrist sideways towards the "
+        "thumb as far as it goes",
+        {"wrist_dev": _WRIST_DEV_DEG[0]},
+    ),
+)
+ALL_STEPS: tuple[Step, ...] = DEFAULT_STEPS + WRIST_STEPS
+
+
+def steps_for(base: Calibration) -> tuple[Step, ...]:
+    """The steps that calibrate ``base``'s glove: the hand steps, plus each wrist step whose
+    DOF the glove senses (CyberGlove wrist pitch and yaw, the 5DT 16-sensor wrist)."""
+    mapped = set(base.mapped_dofs)
+    return DEFAULT_STEPS + tuple(s for s in WRIST_STEPS if s.moved_dofs <= mapped)
 
 
 def expected_normalised(base: Calibration, step: Step) -> FloatArray:

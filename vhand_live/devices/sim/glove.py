@@ -90,8 +90,8 @@ class SimulatedGlove:
     **protocol_options
         Format options: LucidGloves ``analog_max``, ``encoding`` ("alpha"/"legacy"),
         ``per_joint``, ``splay``, ``lockstep``; CyberGlove ``sensors``, ``status``, ``mode``
-        ("stream"/"stream16"), ``reported_sensors``; 5DT
-        ``variant`` ("glove5"/"glove16"/"ultra"), ``trailer``.
+        ("stream"/"stream16"), ``reported_sensors``, ``span``; 5DT
+        ``variant`` ("glove5"/"glove16"/"ultra"), ``trailer``, ``span``.
     """
 
     def __init__(

@@ -24,6 +24,19 @@ FloatArray = NDArray[np.float64]
 AnglesNow = Callable[[], FloatArray]
 
 
+def _check_span(span: tuple[float, float]) -> tuple[float, float]:
+    lo, hi = float(span[0]), float(span[1])
+    if not 0.0 <= lo < hi <= 1.0:
+        raise ConfigError(f"span must satisfy 0 <= lo < hi <= 1, got {span}")
+    return lo, hi
+
+
+def _in_span(u: FloatArray, span: tuple[float, float]) -> FloatArray:
+    """Normalised readings squeezed into the part ``span`` of the range the sensors use."""
+    lo, hi = span
+    return lo + np.asarray(u, dtype=np.float64) * (hi - lo)
+
+
 class SimProtocol:
     """Base: a streaming glove that ignores the host."""
 
@@ -152,7 +165,8 @@ class CyberGloveSim(SimProtocol):
     ``1eu`` then ``1S``, until ``^C``.
 
     ``reported_sensors`` is the count it answers to ``?S`` (default: its own; ``None``: it does
-    not answer, like a glove without the query).
+    not answer, like a glove without the query). ``span`` is the part of the sensor range the
+    sensors use (a glove that needs calibrating).
     """
 
     default_rate_hz = 100.0
@@ -166,8 +180,10 @@ class CyberGloveSim(SimProtocol):
         status: bool = True,
         mode: str = "stream",
         reported_sensors: int | Literal["own"] | None = "own",
+        span: tuple[float, float] = (0.0, 1.0),
     ) -> None:
         super().__init__()
+        self.span = _check_span(span)  # the fraction of the sensor range the sensors use
         if sensors not in (18, 22):
             raise ConfigError(f"CyberGlove has 18 or 22 sensors, got {sensors}")
         if mode not in ("stream", "stream16"):
@@ -185,7 +201,7 @@ class CyberGloveSim(SimProtocol):
         self._frames16 = 0
 
     def _body(self, angles_deg: FloatArray) -> bytes:
-        u = sensors.cyberglove_values(angles_deg, self.sensors)
+        u = _in_span(sensors.cyberglove_values(angles_deg, self.sensors), self.span)
         return cg.format_sensor_bytes(u)
 
     def _frame(self, header: bytes, angles_deg: FloatArray) -> bytes:
@@ -195,7 +211,8 @@ class CyberGloveSim(SimProtocol):
         return cg.format_frame(header, self._body(angles_deg), status=status)
 
     def _frame16(self, angles_deg: FloatArray) -> bytes:
-        values = cg.format_stream16_values(sensors.cyberglove_values(angles_deg, 22))
+        u = _in_span(sensors.cyberglove_values(angles_deg, 22), self.span)
+        values = cg.format_stream16_values(u)
         self._frames16 += 1
         return cg.format_stream16_frame(
             values, cg.format_stream16_timestamp(time.time(), self._frames16)
@@ -249,8 +266,11 @@ class CyberGloveSim(SimProtocol):
 class FiveDTSim(SimProtocol):
     """5DT gloves: Glove 5 (commands ``A``/``G``/``C``/``D``), Glove 16 and Ultra (streaming)."""
 
-    def __init__(self, *, variant: str = "glove5", trailer: bool = False) -> None:
+    def __init__(
+        self, *, variant: str = "glove5", trailer: bool = False, span: tuple[float, float] = (0, 1)
+    ) -> None:
         super().__init__()
+        self.span = _check_span(span)
         if variant not in ("glove5", "glove16", "ultra"):
             raise ConfigError(f"5DT variant must be glove5, glove16 or ultra, got {variant!r}")
         self.variant = variant
@@ -260,10 +280,10 @@ class FiveDTSim(SimProtocol):
 
     def encode(self, angles_deg: FloatArray) -> bytes:
         if self.variant == "glove5":
-            u = sensors.fivedt5_values(angles_deg)
+            u = _in_span(sensors.fivedt5_values(angles_deg), self.span)
             packet = fivedt.format_glove5([round(float(x) * 255) for x in u])
             return packet + (b"\x55" if self.trailer else b"")
-        u = sensors.fivedt16_values(angles_deg)
+        u = _in_span(sensors.fivedt16_values(angles_deg), self.span)
         values = [round(float(x) * 4095) for x in u]
         if self.variant == "glove16":
             return fivedt.format_glove16(values)

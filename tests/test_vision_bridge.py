@@ -13,6 +13,7 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -29,10 +30,12 @@ from vhand_live.vision.placement import camera_from_root, project, root_keypoint
 from vhand_live.wire import decode_observation, encode_pose
 
 GESTURES = ("basic/open", "basic/fist")
+# The frames folder, its camera's calibration file, the poses, that camera's world_from_camera.
+Clip = tuple[Path, Path, list[HandPose], np.ndarray]
 
 
 @pytest.fixture(scope="module")
-def clip(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, list[HandPose], np.ndarray]:
+def clip(tmp_path_factory: pytest.TempPathFactory) -> Clip:
     """Two rendered frames from camera 0, its calibration file, the poses, world_from_camera."""
     root = tmp_path_factory.mktemp("clip")
     folder = root / "frames"
@@ -85,28 +88,34 @@ class DaemonStandIn:
 
 
 @pytest.fixture
-def daemon(clip: tuple[Path, Path, list[HandPose], np.ndarray]) -> Iterator[DaemonStandIn]:
+def daemon(clip: Clip) -> Iterator[DaemonStandIn]:
     d = DaemonStandIn(clip[2])
     yield d
     d.close()
 
 
-def test_bridge_publishes_places_and_draws(
-    clip: tuple[Path, Path, list[HandPose], np.ndarray], daemon: DaemonStandIn, tmp_path: Path
-) -> None:
-    folder, calibration, poses, world_from_camera = clip
-    bridge = VisionBridge(
+def answered_bridge(clip: Clip, daemon: DaemonStandIn, **options: Any) -> VisionBridge:
+    """A bridge on the clip's frames and calibration, answered by ``daemon``; ``options`` are
+    the rest of its :class:`BridgeConfig`."""
+    folder, calibration, _, world_from_camera = clip
+    return VisionBridge(
         BridgeConfig(
             source=str(folder),
             observe=daemon.observe,
             poses=daemon.poses_endpoint,
             calibration=calibration,
             world_from_camera=world_from_camera,
-            overlay="wireframe",
-            out_dir=tmp_path / "overlay",
             wait_s=30.0,
+            **options,
         )
     )
+
+
+def test_bridge_publishes_places_and_draws(
+    clip: Clip, daemon: DaemonStandIn, tmp_path: Path
+) -> None:
+    _, calibration, poses, world_from_camera = clip
+    bridge = answered_bridge(clip, daemon, overlay="wireframe", out_dir=tmp_path / "overlay")
     results = list(bridge.frames())
     assert [r.detection is not None for r in results] == [True, True]
     assert [o.seq for o in daemon.observations] == [0, 1]
@@ -136,23 +145,9 @@ def test_bridge_publishes_places_and_draws(
     assert np.any(np.all(image == (60, 200, 255), axis=2))
 
 
-def test_translucent_side_by_side_video(
-    clip: tuple[Path, Path, list[HandPose], np.ndarray], daemon: DaemonStandIn, tmp_path: Path
-) -> None:
-    folder, calibration, _, world_from_camera = clip
-    bridge = VisionBridge(
-        BridgeConfig(
-            source=str(folder),
-            observe=daemon.observe,
-            poses=daemon.poses_endpoint,
-            calibration=calibration,
-            world_from_camera=world_from_camera,
-            overlay="translucent",
-            output="video",
-            side_by_side=True,
-            out_dir=tmp_path,
-            wait_s=30.0,
-        )
+def test_translucent_side_by_side_video(clip: Clip, daemon: DaemonStandIn, tmp_path: Path) -> None:
+    bridge = answered_bridge(
+        clip, daemon, overlay="translucent", output="video", side_by_side=True, out_dir=tmp_path
     )
     results = list(bridge.frames())
     assert all(r.overlay_bgr is not None and r.overlay_bgr.shape == (480, 1280, 3) for r in results)
@@ -166,9 +161,7 @@ def test_translucent_side_by_side_video(
     assert count == 2
 
 
-def test_mirrored_input_is_flipped_back(
-    clip: tuple[Path, Path, list[HandPose], np.ndarray], daemon: DaemonStandIn, tmp_path: Path
-) -> None:
+def test_mirrored_input_is_flipped_back(clip: Clip, daemon: DaemonStandIn, tmp_path: Path) -> None:
     folder = clip[0]
     mirrored = tmp_path / "selfie"
     mirrored.mkdir()
@@ -188,7 +181,7 @@ def test_mirrored_input_is_flipped_back(
 
 
 def test_cli_prints_a_line_per_frame_and_a_summary(
-    clip: tuple[Path, Path, list[HandPose], np.ndarray],
+    clip: Clip,
     daemon: DaemonStandIn,
     capsys: pytest.CaptureFixture[str],
 ) -> None:
@@ -255,23 +248,9 @@ def xvfb() -> Iterator[str]:
         proc.wait(timeout=10)
 
 
-def test_window_shows_the_side_by_side_view(
-    clip: tuple[Path, Path, list[HandPose], np.ndarray], daemon: DaemonStandIn, xvfb: str
-) -> None:
-    folder, calibration, _, world_from_camera = clip
-    bridge = VisionBridge(
-        BridgeConfig(
-            source=str(folder),
-            observe=daemon.observe,
-            poses=daemon.poses_endpoint,
-            calibration=calibration,
-            world_from_camera=world_from_camera,
-            overlay="wireframe",
-            side_by_side=True,
-            show=True,
-            out_dir=None,
-            wait_s=30.0,
-        )
+def test_window_shows_the_side_by_side_view(clip: Clip, daemon: DaemonStandIn, xvfb: str) -> None:
+    bridge = answered_bridge(
+        clip, daemon, overlay="wireframe", side_by_side=True, show=True, out_dir=None
     )
     shown = []
     for result in bridge.frames():
@@ -284,7 +263,7 @@ def test_window_shows_the_side_by_side_view(
 
 
 def test_cli_sends_the_camera_pose_from_a_file(
-    clip: tuple[Path, Path, list[HandPose], np.ndarray],
+    clip: Clip,
     daemon: DaemonStandIn,
     tmp_path: Path,
     capsys: pytest.CaptureFixture[str],

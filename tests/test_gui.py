@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import itertools
 import os
-import shutil
 import socket
 import subprocess
 import sys
@@ -24,6 +23,7 @@ import zmq
 from hypothesis import given
 from hypothesis import strategies as st
 
+from tests.xserver import private_xvfb
 from vhand_live.db import GestureDB
 from vhand_live.errors import ConfigError, DatabaseError, PoseError, ProtocolError
 from vhand_live.gui.actions import GuiActions
@@ -45,45 +45,11 @@ SHOTS = Path(os.environ.get("VHAND_GUI_SHOTS", "")) if os.environ.get("VHAND_GUI
 
 
 # ---------------------------------------------------------------------- fixtures
-def _free_display() -> int:
-    for number in range(90, 190):
-        if (
-            not Path(f"/tmp/.X{number}-lock").exists()
-            and not Path(f"/tmp/.X11-unix/X{number}").exists()
-        ):
-            return number
-    raise RuntimeError("no free X display number in 90..189")
-
-
 @pytest.fixture(scope="module")
 def xvfb() -> Iterator[str]:
     """A private X server for this module's windows; DISPLAY points at it meanwhile."""
-    if shutil.which("Xvfb") is None:
-        pytest.fail("Xvfb is required for the GUI tests (apt-get install xvfb)")
-    number = _free_display()
-    proc = subprocess.Popen(
-        ["Xvfb", f":{number}", "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    socket = Path(f"/tmp/.X11-unix/X{number}")
-    deadline = time.monotonic() + 10.0
-    while not socket.exists():
-        if proc.poll() is not None or time.monotonic() > deadline:
-            proc.kill()
-            pytest.fail(f"Xvfb :{number} did not start")
-        time.sleep(0.05)
-    previous = os.environ.get("DISPLAY")
-    os.environ["DISPLAY"] = f":{number}"
-    try:
-        yield f":{number}"
-    finally:
-        if previous is None:
-            os.environ.pop("DISPLAY", None)
-        else:
-            os.environ["DISPLAY"] = previous
-        proc.terminate()
-        proc.wait(timeout=10)
+    with private_xvfb("1280x800x24", range(90, 190)) as display:
+        yield display
 
 
 def _actions(**kwargs: object) -> GuiActions:

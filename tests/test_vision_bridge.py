@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 import zmq
 
+from tests.xserver import private_xvfb
 from vhand_live.cli import main
 from vhand_live.db import GestureDB
 from vhand_live.model.pose import HandPose
@@ -212,40 +213,9 @@ def test_cli_rejects_a_bad_input(capsys: pytest.CaptureFixture[str]) -> None:
 
 @pytest.fixture
 def xvfb() -> Iterator[str]:
-    """A private X server (free display number) for the preview window; DISPLAY meanwhile."""
-    import os
-    import shutil
-    import subprocess
-
-    if shutil.which("Xvfb") is None:
-        pytest.fail("Xvfb is required for the window test (apt-get install xvfb)")
-    number = next(
-        n
-        for n in range(190, 290)
-        if not Path(f"/tmp/.X{n}-lock").exists() and not Path(f"/tmp/.X11-unix/X{n}").exists()
-    )
-    proc = subprocess.Popen(
-        ["Xvfb", f":{number}", "-screen", "0", "1600x900x24", "-nolisten", "tcp"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.monotonic() + 10.0
-    while not Path(f"/tmp/.X11-unix/X{number}").exists():
-        if proc.poll() is not None or time.monotonic() > deadline:
-            proc.kill()
-            pytest.fail(f"Xvfb :{number} did not start")
-        time.sleep(0.05)
-    previous = os.environ.get("DISPLAY")
-    os.environ["DISPLAY"] = f":{number}"
-    try:
-        yield f":{number}"
-    finally:
-        if previous is None:
-            os.environ.pop("DISPLAY", None)
-        else:
-            os.environ["DISPLAY"] = previous
-        proc.terminate()
-        proc.wait(timeout=10)
+    """A private X server for the preview window; DISPLAY points at it meanwhile."""
+    with private_xvfb("1600x900x24", range(190, 290)) as display:
+        yield display
 
 
 def test_window_shows_the_side_by_side_view(clip: Clip, daemon: DaemonStandIn, xvfb: str) -> None:

@@ -60,20 +60,8 @@ def register(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
-def _window_size(text: str) -> tuple[int, int]:
-    from vhand_live.errors import ConfigError
-
-    try:
-        w_text, h_text = text.lower().split("x")
-        w, h = int(w_text), int(h_text)
-    except ValueError:
-        raise ConfigError(f"--size must be WIDTHxHEIGHT, e.g. 1280x800, got {text!r}") from None
-    if not (640 <= w <= 8192 and 480 <= h <= 8192):
-        raise ConfigError(f"--size must be between 640x480 and 8192x8192, got {text!r}")
-    return w, h
-
-
 def run(args: argparse.Namespace) -> int:
+    from vhand_live.commands.render import parse_size
     from vhand_live.db import GestureDB
     from vhand_live.errors import ConfigError
     from vhand_live.gui import GuiActions, GuiState
@@ -82,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     from vhand_live.render.camera import CameraRig
     from vhand_live.wire import DEFAULT_CONTROL, DEFAULT_PUB
 
-    size = _window_size(args.size)
+    size = parse_size(args.size, minimum=(640, 480), example="1280x800")
     try:
         import imgui_bundle  # noqa: F401  (the optional "gui" extra)
     except ImportError:

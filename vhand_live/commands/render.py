@@ -91,16 +91,23 @@ def register(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
-def parse_size(text: str) -> tuple[int, int]:
+def parse_size(
+    text: str, minimum: tuple[int, int] = (16, 16), example: str = "640x480"
+) -> tuple[int, int]:
+    """``(width, height)`` of a ``--size WIDTHxHEIGHT`` option, each in ``minimum``..8192.
+
+    Also ``vhand gui``'s window size; ``example`` is the form shown when the text is not one.
+    """
     from vhand_live.errors import ConfigError
 
     try:
         w_text, h_text = text.lower().split("x")
         w, h = int(w_text), int(h_text)
     except ValueError:
-        raise ConfigError(f"--size must be WIDTHxHEIGHT, e.g. 640x480, got {text!r}") from None
-    if not (16 <= w <= 8192 and 16 <= h <= 8192):
-        raise ConfigError(f"--size must be between 16x16 and 8192x8192, got {text!r}")
+        raise ConfigError(f"--size must be WIDTHxHEIGHT, e.g. {example}, got {text!r}") from None
+    min_w, min_h = minimum
+    if not (min_w <= w <= 8192 and min_h <= h <= 8192):
+        raise ConfigError(f"--size must be between {min_w}x{min_h} and 8192x8192, got {text!r}")
     return w, h
 
 

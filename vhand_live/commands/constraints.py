@@ -93,9 +93,9 @@ def _tables(config: Any) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from vhand_live.commands.kinematics import read_pose_arg
     from vhand_live.constraints import ConstraintEngine
     from vhand_live.errors import ConfigError
-    from vhand_live.model import HandPose
 
     config = _load_config(args)
     if args.action == "show":
@@ -129,15 +129,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.pose is None:
         raise ConfigError("project needs a pose: a vhand.pose/1 JSON file or '-' for stdin")
-    if args.pose == "-":
-        text = sys.stdin.read()
-    else:
-        try:
-            with open(args.pose, encoding="utf-8") as fh:
-                text = fh.read()
-        except OSError as exc:
-            raise ConfigError(f"cannot read pose file {args.pose!r}: {exc.strerror}") from None
-    pose = HandPose.from_json(text, partial=True)
+    pose = read_pose_arg(args.pose)
     engine = ConstraintEngine(config)
     result = engine.project(pose) if args.active is None else engine.apply(pose, args.active)
     out = result.pose.to_dict()

@@ -25,22 +25,27 @@ def register(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
+def read_pose_arg(path: str) -> Any:
+    """The :class:`HandPose` of a ``vhand.pose/1`` JSON file named on the command line, or of
+    stdin for ``-`` (missing angles are 0); also ``vhand constraints project``'s input."""
     from vhand_live.errors import ConfigError
+    from vhand_live.model import HandPose
+
+    if path == "-":
+        text = sys.stdin.read()
+    else:
+        try:
+            with open(path, encoding="utf-8") as fh:
+                text = fh.read()
+        except OSError as exc:
+            raise ConfigError(f"cannot read pose file {path!r}: {exc.strerror}") from None
+    return HandPose.from_json(text, partial=True)
+
+
+def run(args: argparse.Namespace) -> int:
     from vhand_live.model import KEYPOINT_NAMES, HandPose, kinematics_for
 
-    if args.pose is None:
-        pose = HandPose.rest()
-    else:
-        if args.pose == "-":
-            text = sys.stdin.read()
-        else:
-            try:
-                with open(args.pose, encoding="utf-8") as fh:
-                    text = fh.read()
-            except OSError as exc:
-                raise ConfigError(f"cannot read pose file {args.pose!r}: {exc.strerror}") from None
-        pose = HandPose.from_json(text, partial=True)
+    pose = HandPose.rest() if args.pose is None else read_pose_arg(args.pose)
     kp = kinematics_for(args.size).keypoints(pose)[0]
     if args.json:
         print(json.dumps({"keypoints_m": kp.round(6).tolist(), "names": list(KEYPOINT_NAMES)}))

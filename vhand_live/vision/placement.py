@@ -102,8 +102,7 @@ def place_hand(
 
 def project(K: FloatArray, camera_from_points: FloatArray, points_m: FloatArray) -> FloatArray:
     """(n, 2) pixels of (n, 3) points given in a frame placed by ``camera_from_points`` (4x4)."""
-    cam = points_m @ camera_from_points[:3, :3].T + camera_from_points[:3, 3]
-    uvw = cam @ K.T
+    uvw = transform_points(camera_from_points, points_m) @ K.T
     return np.asarray(uvw[:, :2] / uvw[:, 2:3], dtype=np.float64)
 
 

@@ -95,10 +95,18 @@ BIND_ANGLES_DEG: Final[dict[str, float]] = {
 # Thumb phalanges a little fuller than the UJI mean diameters (shape): an adult thumb is about
 # 22-24 mm across the IP joint, and a slim thumb is what a detector most often misplaces.
 THUMB_RADIUS_SCALE: Final = 1.15
-# Palm half-thickness at the heel and its decrease toward the knuckles, fractions of HB (shape):
-# about 30 mm thick at the heel and 27 mm at the metacarpal heads, so the palm does not thin to
-# a plate under the knuckles (a real hand is ~30 mm thick at metacarpale III).
-PALM_HALF_THICKNESS_HB: Final = (0.17, 0.02)
+# Palm surfaces as depths from the metacarpal plane, fractions of HB (shape): (dorsal, palmar)
+# at the heel of the hand and at the metacarpal heads: about 30 mm thick at the heel and 26 mm
+# under the knuckles, so the palm does not thin to a plate there (a real hand is ~30 mm thick
+# at metacarpale III).
+PALM_DEPTH_HEEL_HB: Final = (0.14, 0.20)
+PALM_DEPTH_MCP_HB: Final = (0.12, 0.18)
+# Finger phalanx radii as multiples of the UJI half-thicknesses (shape): (MCP, PIP) of the
+# proximal phalanx, DIP, fingertip. The base is fuller and the tip slimmer than the mean
+# diameters so the fingers taper as real ones do; mid-shaft each phalanx narrows to
+# SHAFT_WAIST of its end radii, so the joints read as knuckles.
+FINGER_RADII: Final = (1.18, 1.06, 1.04, 0.90)
+SHAFT_WAIST: Final = 0.93
 # Sampling step of the skin as a fraction of the hand breadth: about 8k triangles at any size.
 VOXEL_HB: Final = 0.046
 
@@ -256,10 +264,10 @@ def _layout(skeleton: HandSkeleton) -> _Layout:
     def palm(p: FloatArray) -> FloatArray:
         q = wrist_local(p)
         ty = np.clip(q[:, 1] / y_mcp, 0.0, 1.0)
-        half = (
-            PALM_HALF_THICKNESS_HB[0] - PALM_HALF_THICKNESS_HB[1] * ty
-        ) * hb - r_e  # thicker at the heel of the hand
-        zc = 0.03 * hb
+        dorsal = PALM_DEPTH_HEEL_HB[0] + (PALM_DEPTH_MCP_HB[0] - PALM_DEPTH_HEEL_HB[0]) * ty
+        palmar_depth = PALM_DEPTH_HEEL_HB[1] + (PALM_DEPTH_MCP_HB[1] - PALM_DEPTH_HEEL_HB[1]) * ty
+        half = 0.5 * (dorsal + palmar_depth) * hb - r_e
+        zc = 0.5 * (palmar_depth - dorsal) * hb
         # the palmar side runs on to the fingers' proximal creases, the back stops at the
         # knuckles: shift the outline distally with the depth toward the palm
         palmar = np.clip((q[:, 2] - zc) / (half + r_e), 0.0, 1.0) * np.clip(
@@ -286,7 +294,7 @@ def _layout(skeleton: HandSkeleton) -> _Layout:
             )
             depth_ratio = 0.95
         else:
-            radii = tuple(x for x in (1.08 * r[0], 1.06 * r[0], 1.06 * r[1], 0.95 * r[2]))
+            radii = tuple(f * r[i] for f, i in zip(FINGER_RADII, (0, 0, 1, 2), strict=True))
             depth_ratio = 0.9  # phalanges are wider than deep (shape)
         for s in range(3):
             node = base + s
@@ -300,18 +308,29 @@ def _layout(skeleton: HandSkeleton) -> _Layout:
             a = np.zeros(3)
             b = np.array([0.0, length, 0.0])
 
+            mid = 0.5 * (a + b)
+            r_mid = SHAFT_WAIST * 0.5 * (r0 + r1)
+
             def segment(
                 p: FloatArray,
                 local: Callable[[FloatArray], FloatArray] = local,
                 a: FloatArray = a,
                 b: FloatArray = b,
+                mid: FloatArray = mid,
                 r0: float = r0,
                 r1: float = r1,
+                r_mid: float = r_mid,
                 depth_ratio: float = depth_ratio,
             ) -> FloatArray:
                 q = local(p)
                 q[:, 2] /= depth_ratio
-                return sdf.round_cone(q, a, b, r0, r1) * depth_ratio
+                bone = sdf.smooth_min(  # a waisted shaft: two cones meeting mid-bone
+                    sdf.round_cone(q, a, mid, r0, r_mid),
+                    sdf.round_cone(q, mid, b, r_mid, r1),
+                    0.3 * r_mid,
+                )
+                out: FloatArray = bone * depth_ratio
+                return out
 
             parts.append(segment)
             scales.append(0.5 * (r0 + r1))
@@ -465,7 +484,7 @@ def _majority_last(faces: NDArray[np.int64], labels: NDArray[np.uint8]) -> NDArr
     return np.take_along_axis(faces, idx, axis=1)
 
 
-GRID_SHIFTS: Final = (0.0, 0.5)
+GRID_SHIFTS: Final = (0.0, 0.5, 0.25, 0.75)
 
 
 @lru_cache(maxsize=8)

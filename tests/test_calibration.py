@@ -258,6 +258,19 @@ def test_every_builtin_handshape_survives_the_lucidgloves_format() -> None:
         )
 
 
+def test_lucidgloves_per_joint_keys_drive_the_chosen_joints() -> None:
+    """The joint numbering of lucidgloves.JOINTS_PER_DIGIT: (xAA)..(xAD) = joints 0..3 counted
+    from the digit's base; the thumb's (AAD) and each finger's joint 0 map to no DOF."""
+    cal = Calibration.default_for("lucidgloves")
+    line = b"A0B0C0D0E0(AAA)4095(AAB)0(AAC)0(AAD)4095(BAA)4095(BAB)0(BAC)4095(BAD)0"
+    angles, mask = cal.to_angles(lg.parse_alpha(line)[0])
+    flexion = set(FLEX_RANGES_DEG)
+    assert all(mask[DOF_INDEX[n]] for n in flexion)  # no splay sent: only abduction is unset
+    at_max = {n for n in flexion if angles[DOF_INDEX[n]] != cal.dofs[n].offset_deg}
+    assert at_max == {"thumb_cmc_flex", "index_pip_flex"}
+    assert angles[DOF_INDEX["thumb_cmc_flex"]] == FLEX_RANGES_DEG["thumb_cmc_flex"][1]
+
+
 def test_lucidgloves_auto_ranging_default() -> None:
     cal = Calibration.default_for("lucidgloves", auto_range=True)
     col = lg.CHANNEL_INDEX["index_j2"]

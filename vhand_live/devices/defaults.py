@@ -113,8 +113,9 @@ def _lucidgloves(analog_max: int = 4095, auto_range: bool = False, **_: Any) -> 
     else:
         channels = {n: ChannelMap("minmax", 0.0, float(analog_max)) for n in CHANNEL_NAMES}
     dofs: dict[str, DofMap] = {}
-    # Per-joint curls: thumb j0..j2 = CMC, MCP, IP; finger j0 = metacarpal (no DOF in the
-    # model), j1..j3 = MCP, PIP, DIP.
+    # Per-joint curls, by the joint numbering chosen in lucidgloves.JOINTS_PER_DIGIT [I]:
+    # thumb j0..j2 = CMC, MCP, IP; finger j0 = metacarpal (no DOF in the model, unmapped),
+    # j1..j3 = MCP, PIP, DIP.
     for j, dof in enumerate(("thumb_cmc_flex", "thumb_mcp_flex", "thumb_ip_flex")):
         dofs.update([_range_term(dof, f"thumb_j{j}", FLEX_RANGES_DEG[dof])])
     for f in FINGERS:

@@ -4,9 +4,10 @@ Wire format (glove_protocols.md section 1): 115200 8N1, one ASCII line per sampl
 ``\\n``, integers 0..ANALOG_MAX (4095 on ESP32 boards, 1023 on AVR boards).
 
 - "Alpha" encoding: ``A``..``E`` whole-finger curl (thumb..pinky); ``(xAA)``..``(xAD)``
-  per-joint curl of finger x (missing joints fall back to the finger's curl, the thumb has
-  three); ``(AB)``..``(EB)`` splay; ``F``/``G`` joystick; ``P`` analog trigger (reaches
-  ANALOG_MAX + 1); flags ``H``..``O`` without a value.
+  per-joint curl of finger x, joint 0..3 (missing joints fall back to the finger's curl; the
+  thumb's ``(AAD)`` is unused; which anatomical joint each index is, see
+  :data:`JOINTS_PER_DIGIT`); ``(AB)``..``(EB)`` splay; ``F``/``G`` joystick; ``P`` analog
+  trigger (reaches ANALOG_MAX + 1); flags ``H``..``O`` without a value.
 - Legacy encoding: 13 ``&``-separated integers
   ``thumb&index&middle&ring&pinky&joyX&joyY&joyBtn&trigger&A&B&grab&pinch``.
 - Pacing: the firmware waits (up to its 1 s serial timeout) for a host line after each line it
@@ -33,7 +34,15 @@ from vhand_live.errors import DeviceError, ProtocolError
 
 DIGIT_NAMES: Final = ("thumb", "index", "middle", "ring", "pinky")
 DIGIT_KEYS: Final = "ABCDE"
-# Joints with a per-joint curl key: the thumb has three (its (AAD) is unused), fingers four.
+# Per-joint curl keys. Sourced (glove_protocols.md section 1): (xAA)..(xAD) are the curls of
+# joints 0..3 of digit x = A..E (thumb..pinky); a joint the line lacks falls back to the digit's
+# whole curl; the thumb's (AAD) is unused, so the thumb has joints 0..2 and the fingers 0..3.
+# Channel j<k> is joint k. Not sourced, a choice [I]: which anatomical joint k is. We count from
+# the base of the digit outward: thumb j0..j2 = CMC, MCP, IP; finger j0 = the metacarpal's own
+# (carpometacarpal) bend, which the hand model has no DOF for, and j1..j3 = MCP, PIP, DIP. This
+# is the numbering under which the thumb has one joint fewer than a finger, as (AAD) being
+# unused says; the default calibration (defaults.py) and the simulated glove (sim/sensors.py)
+# follow it.
 JOINTS_PER_DIGIT: Final = (3, 4, 4, 4, 4)
 
 CURL_CHANNELS: Final = tuple(f"{d}_curl" for d in DIGIT_NAMES)

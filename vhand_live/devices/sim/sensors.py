@@ -66,8 +66,11 @@ def lucidgloves_values(angles_deg: FloatArray) -> dict[str, FloatArray]:
     """Normalised LucidGloves readings in [0, 1] for one pose ``(24,)``.
 
     Returns ``curls`` (5,), ``joints`` (list of 5 arrays: 3 for the thumb, 4 for fingers) and
-    ``splay`` (5,). Finger joint 0 (the metacarpal, no DOF in the model) reports the finger's
-    whole curl, as the firmware does for a joint it has no sensor for.
+    ``splay`` (5,). Joints are numbered as chosen in
+    :data:`vhand_live.devices.lucidgloves.JOINTS_PER_DIGIT` [I] (thumb CMC, MCP, IP; finger
+    metacarpal, MCP, PIP, DIP). Finger joint 0 (the metacarpal, no DOF in the model) reports the
+    finger's whole curl: the value the host would fall back to if the key were missing
+    (glove_protocols.md section 1), a choice of the simulation, not firmware behaviour.
     """
     curls = np.array([whole_curl(angles_deg, LUCID_DIGIT_JOINTS[d]) for d in DIGITS])
     joints = [np.array([_flex(angles_deg, dof) for dof in LUCID_DIGIT_JOINTS["thumb"]])]

@@ -75,7 +75,8 @@ _FLIP_Y: Final = np.diag([1.0, -1.0, 1.0, 1.0])
 
 
 class _GLSync:
-    """``glFlush`` and ``glFinish`` called through ctypes, so that waiting lets go of the GIL.
+    """``glFlush`` and ``glFinish`` through ctypes, so that waiting for the rasteriser lets go of
+    the GIL.
 
     moderngl keeps the GIL through every call, ``read_into`` included; a ctypes foreign call
     releases it. The functions come from the GL dispatch library (libglvnd), which forwards to
@@ -94,9 +95,12 @@ class _GLSync:
         if name is None:
             return
         try:
-            lib = ctypes.CDLL(name)
-            self._flush, self._finish = lib.glFlush, lib.glFinish
+            # glFlush only hands work over: it keeps the GIL (PyDLL), or this thread would wait
+            # for it behind a thread busy in a long C call, once per camera.
+            self._flush = ctypes.PyDLL(name).glFlush
+            self._finish = ctypes.CDLL(name).glFinish
         except (OSError, AttributeError):
+            self._flush = self._finish = None
             return
         self._flush.restype = self._finish.restype = None
 

@@ -1,6 +1,7 @@
 """Device layer speed: parse throughput per format, and glove-write -> parsed-sample latency.
 
-Throughput: frames/s through framer + decoder (pure code, no I/O), per wire format.
+Throughput: frames/s through framer + decoder (pure code, no I/O), per wire format (the
+CyberGlove III 16-bit USB stream included).
 Latency: a simulated glove writes at 1,000 lines/s into a real pty; the driver's reader thread
 parses each line; latency = callback time - the simulator's write time (same clock). For
 LucidGloves this includes the lock-step reply the firmware waits for. Prints one JSON object.
@@ -31,7 +32,7 @@ def _frames(encode: Callable[[np.ndarray], bytes], n: int) -> bytes:
 
 
 def _throughput(make_framer: Callable[[], Framer], decode: Callable[[bytes], object],
-                stream: bytes, n: int) -> float:  # fmt: skip
+                stream: bytes, n: int, flush: bool = False) -> float:  # fmt: skip
     rates = []
     chunk = 4096
     for _ in range(3):
@@ -42,6 +43,9 @@ def _throughput(make_framer: Callable[[], Framer], decode: Callable[[bytes], obj
             for frame in framer.feed(stream[i : i + chunk], 0.0):
                 decode(frame.data)
                 count += 1
+        for frame in framer.flush() if flush else []:  # a last frame held for its tail
+            decode(frame.data)
+            count += 1
         rates.append(count / (time.perf_counter() - t0))
         assert count == n, (count, n)
     return float(np.median(rates))
@@ -51,6 +55,7 @@ def throughput() -> dict[str, float]:
     n = 20_000
     lucid = LucidGlovesSim()
     cyber = CyberGloveSim()
+    cyber16 = CyberGloveSim(mode="stream16")
     g5 = FiveDTSim(variant="glove5")
     g16 = FiveDTSim(variant="glove16")
     out = {
@@ -59,6 +64,13 @@ def throughput() -> dict[str, float]:
         ),
         "cyberglove_22": _throughput(
             lambda: cg.make_framer(22), lambda b: cg.parse_frame(b, 22), _frames(cyber.encode, n), n
+        ),
+        "cyberglove_iii_usb16": _throughput(
+            cg.make_stream16_framer,
+            cg.parse_stream16_frame,
+            _frames(cyber16.encode, n),
+            n,
+            flush=True,
         ),
         "5dt_glove5": _throughput(
             lambda: FixedPacketFramer(b"\x80", 9, lambda p: fivedt._sum_ok(p, 0)),
@@ -124,6 +136,7 @@ def main() -> None:
         "latency_write_to_sample": {
             "lucidgloves_lockstep_1000hz": latency("lucidgloves", 1000, 3.0),
             "cyberglove_stream_1000hz": latency("cyberglove", 1000, 3.0),
+            "cyberglove_iii_usb16_1000hz": latency("cyberglove", 1000, 3.0, mode="stream16"),
         },
         "target": {"latency_median_ms_max": 1.0},
         "note": "shared 2-core machine: numbers are noisy",

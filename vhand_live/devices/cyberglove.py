@@ -24,6 +24,7 @@ Wire formats (glove_protocols.md section 2): 115200 8N1, raw.
 from __future__ import annotations
 
 import logging
+import re
 import time
 from collections.abc import Sequence
 from typing import Any, Final, Literal
@@ -81,10 +82,13 @@ _STREAM16_HEADER: Final = tuple(
 )
 
 
+_STREAM16_HEADER_RE: Final = re.compile(rb"\r\n\x00\d\d:\d\d:\d\d:\d\d:\dS")
+
+
 def stream16_header_ok(prefix: bytes) -> bool:
     """Whether ``prefix`` (up to 17 bytes) can begin a 16-bit USB frame (sync + timestamp)."""
-    if len(prefix) > STREAM16_HEADER_BYTES:
-        prefix = prefix[:STREAM16_HEADER_BYTES]
+    if len(prefix) >= STREAM16_HEADER_BYTES:  # the common case, once per frame
+        return _STREAM16_HEADER_RE.match(prefix) is not None
     return all(b in allowed for b, allowed in zip(prefix, _STREAM16_HEADER, strict=False))
 
 

@@ -163,10 +163,13 @@ def test_observation_angles_are_published(tmp_path: Path, ctx: zmq.Context) -> N
         later = r.wait_pose(lambda m: m.pose.angle("ring_mcp_flex")[0] > 1)
         assert later.pose.angle("index_mcp_flex")[0] == pytest.approx(40.0)
         assert later.seq > msg.seq
-        st = r.stats()
+        # the pose is published before its latency is counted: wait for the count
+        deadline = time.monotonic() + 10
+        while (st := r.stats())["stats"]["latency_ms"]["n"] < 2:
+            assert time.monotonic() < deadline, st["stats"]
+            time.sleep(0.02)
         assert st["source"]["state"] == "connected"
         assert st["stats"]["published"] >= 2
-        assert st["stats"]["latency_ms"]["n"] >= 2
         assert st["stats"]["observations_missed"] == 10_000 - 1
 
 

@@ -7,7 +7,6 @@ import json
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
@@ -65,8 +64,13 @@ def aligned_pose(r: Running, camera: wire.CameraModel, px: np.ndarray) -> wire.P
     return r.wait_pose(lambda m: True, send=send)
 
 
-def twin_camera(status: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, list[int]]:
-    cam = status["twin"]["movable_camera"]
+def twin_camera(r: Running) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """Camera 0 as the twin process has it (asked again if a busy twin missed the status)."""
+    deadline = time.monotonic() + 30
+    while "movable_camera" not in (twin := r.stats()["twin"]):
+        assert time.monotonic() < deadline, twin
+        time.sleep(0.05)
+    cam = twin["movable_camera"]
     return np.array(cam["K"]), np.array(cam["world_from_camera"]), cam["size"]
 
 
@@ -100,7 +104,7 @@ def test_camera_0_is_aligned_and_the_hand_placed_in_the_world(
         msg = aligned_pose(r, camera, px)
         st = r.stats()
         assert st["aligned_camera"]["pose_from"] == pose_from
-        twin_K, twin_wfc, twin_size = twin_camera(st)
+        twin_K, twin_wfc, twin_size = twin_camera(r)
         # camera 0 of the twin is the vision camera: intrinsics, size and pose
         assert np.allclose(twin_K, K) and twin_size == list(SIZE)
         assert np.allclose(twin_wfc, wfc, atol=1e-9)
@@ -117,7 +121,7 @@ def test_camera_0_is_aligned_and_the_hand_placed_in_the_world(
         # a recording stores the aligned camera 0, scaled to its image size
         assert r.control.request("record_start", name="aligned", cameras=[0], max_frames=1)["ok"]
         deadline = time.monotonic() + 60
-        while (r.stats()["twin"]["recording"] or {}).get("written", 0) < 1:
+        while (r.stats()["twin"].get("recording") or {}).get("written", 0) < 1:
             assert time.monotonic() < deadline, r.stats()["twin"]
             time.sleep(0.05)
         assert r.control.request("record_stop")["ok"]

@@ -1,8 +1,9 @@
 """The hand renderer: one moderngl pipeline, two surfaces (offscreen EGL, glfw window).
 
-Offscreen, every requested camera is drawn into its own tile of one framebuffer, and each output
-(RGB, metric depth, part-label mask) is read back with a single ``glReadPixels`` straight into a
-numpy array; the tiles are drawn upside down so the rows come back top-down without a copy.
+Offscreen, every requested camera is drawn into its own tile of one framebuffer, and the outputs
+are read back with one ``glReadPixels`` each straight into a numpy array: RGBA, whose alpha
+holds the part label (so RGB and mask come in one read), and metric depth when asked for; the
+tiles are drawn upside down so the rows come back top-down without a copy.
 (A pixel-buffer-object path was measured too: on llvmpipe it only adds a copy, 0.9 ms against
 0.4 ms for nine RGBA views; the time a read waits is the rasterisation itself.)
 
@@ -229,22 +230,20 @@ class _Atlas:
     """The offscreen framebuffer holding one tile per camera."""
 
     size: tuple[int, int]
-    color: moderngl.Texture
+    color: moderngl.Texture  # RGBA8: sRGB colour, alpha = part label
     depth_m: moderngl.Texture
-    label: moderngl.Texture
     zbuffer: moderngl.Renderbuffer
     full: moderngl.Framebuffer
     color_only: moderngl.Framebuffer
-    aux_only: moderngl.Framebuffer
+    depth_only: moderngl.Framebuffer
 
     def release(self) -> None:
         for obj in (
             self.full,
             self.color_only,
-            self.aux_only,
+            self.depth_only,
             self.color,
             self.depth_m,
-            self.label,
             self.zbuffer,
         ):
             obj.release()
@@ -482,17 +481,15 @@ class Renderer:
         ctx = self.ctx
         color = ctx.texture(size, 4, dtype="f1")
         depth_m = ctx.texture(size, 1, dtype="f4")
-        label = ctx.texture(size, 1, dtype="f1")
         zbuffer = ctx.depth_renderbuffer(size)
         self._atlas = _Atlas(
             size,
             color,
             depth_m,
-            label,
             zbuffer,
-            ctx.framebuffer([color, depth_m, label], zbuffer),
+            ctx.framebuffer([color, depth_m], zbuffer),
             ctx.framebuffer([color], zbuffer),
-            ctx.framebuffer([depth_m, label]),
+            ctx.framebuffer([depth_m]),
         )
         return self._atlas
 
@@ -536,8 +533,8 @@ class Renderer:
         Returns
         -------
         ``{camera id: RenderOutput}``; the arrays are fresh each call: views into one block per
-        output (``rgb`` is a view of an RGBA block; ``np.ascontiguousarray`` it if a library
-        needs packed pixels).
+        read (``rgb`` and ``mask`` are views of one RGBA block, the mask its alpha;
+        ``np.ascontiguousarray`` them if a library needs packed pixels).
         """
         style = style or RenderStyle()
         wanted = tuple(outputs)
@@ -563,12 +560,14 @@ class Renderer:
         atlas_size, origins = self._tiles([c.size for c in chosen])
         atlas = self._ensure_atlas_at_least(atlas_size)
         used = (0, 0, *atlas_size)
-        atlas.color_only.clear(*style.background_rgb, 1.0, viewport=used)
-        # the fragment shader's depth and label writes cost time: skip them when not wanted
+        # alpha 0: the background's part label
+        atlas.color_only.clear(*style.background_rgb, 0.0, viewport=used)
+        # the fragment shader's depth write costs time: skip it when not wanted
         target = atlas.color_only
-        if "depth" in wanted or "mask" in wanted:
-            atlas.aux_only.clear(0.0, 0.0, 0.0, 0.0, viewport=used)
+        if "depth" in wanted:
+            atlas.depth_only.clear(0.0, 0.0, 0.0, 0.0, viewport=used)
             target = atlas.full
+        _uniform(self._program, "u_label_in_alpha").value = 1
         target.use()
         for cam, (x, y) in zip(chosen, origins, strict=True):
             w, h = cam.size
@@ -599,17 +598,15 @@ class Renderer:
         aw, ah = used
         viewport = (0, 0, aw, ah)
         rgb = depth = mask = None
-        if "rgb" in wanted:
+        if "rgb" in wanted or "mask" in wanted:
             # RGBA comes back as a plain copy; asking the driver for RGB converts per pixel
             rgba = np.empty((ah, aw, 4), dtype=np.uint8)
             atlas.full.read_into(rgba, viewport=viewport, components=4, attachment=0)
-            rgb = rgba[..., :3]
+            rgb = rgba[..., :3] if "rgb" in wanted else None
+            mask = rgba[..., 3] if "mask" in wanted else None
         if "depth" in wanted:
             depth = np.empty((ah, aw), dtype=np.float32)
             atlas.full.read_into(depth, viewport=viewport, components=1, attachment=1, dtype="f4")
-        if "mask" in wanted:
-            mask = np.empty((ah, aw), dtype=np.uint8)
-            atlas.full.read_into(mask, viewport=viewport, components=1, attachment=2, alignment=1)
         out: dict[int, RenderOutput] = {}
         for cam, (x, y) in zip(cams, origins, strict=True):
             w, h = cam.size
@@ -645,6 +642,7 @@ class Renderer:
         gl_rect = (x, fb_h - y - h, w, h)
         vaos = self._set_pose(pose, index)
         self._set_style(style)
+        _uniform(self._program, "u_label_in_alpha").value = 0
         fbo.use()
         fbo.viewport = gl_rect
         fbo.scissor = gl_rect

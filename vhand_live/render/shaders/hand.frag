@@ -1,6 +1,7 @@
 #version 330 core
 // Skin shading (Phong, or base colour with diffuse only) plus the metric depth and the
-// part-label outputs. Lights are fixed to the camera so every view of the rig is lit.
+// part label, which rides in the colour's alpha offscreen (one render target fewer to write
+// and one read gives colour and mask). Lights are fixed to the camera so every view is lit.
 // Kept lean on purpose: on llvmpipe the fragment stage is most of a frame's cost.
 
 uniform int u_lighting;           // 0 = Phong, 1 = base colour with diffuse only
@@ -9,6 +10,7 @@ uniform vec3 u_fill_dir;
 uniform float u_ambient;
 uniform float u_specular;
 uniform float u_shininess;
+uniform int u_label_in_alpha;     // 1: alpha = part label / 255 (offscreen); 0: alpha = 1
 
 in vec3 v_eye_position;
 in vec3 v_eye_normal;
@@ -18,7 +20,6 @@ flat in int v_label;
 
 layout(location = 0) out vec4 out_color;
 layout(location = 1) out float out_depth_m;
-layout(location = 2) out float out_label;
 
 void main() {
     vec3 n = normalize(v_eye_normal);
@@ -36,7 +37,7 @@ void main() {
     } else {
         color = v_base_color * (0.15 + 0.85 * key);
     }
-    out_color = vec4(pow(clamp(color, 0.0, 1.0), vec3(1.0 / 2.2)), 1.0);
+    float alpha = u_label_in_alpha == 1 ? float(v_label) * (1.0 / 255.0) : 1.0;
+    out_color = vec4(pow(clamp(color, 0.0, 1.0), vec3(1.0 / 2.2)), alpha);
     out_depth_m = -v_eye_position.z;
-    out_label = float(v_label) * (1.0 / 255.0);
 }

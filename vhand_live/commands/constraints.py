@@ -53,6 +53,8 @@ def _load_config(args: argparse.Namespace) -> Any:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config file {args.config!r} is not valid TOML: {exc}") from None
     table = dict(data.get("constraints", {}))
+    # a daemon config's on/off switch (vhand_live.daemon.config.ConstraintSection), not a rule
+    table.pop("enabled", None)
     table.setdefault("preset", args.preset)
     return ConstraintConfig.from_mapping(table)
 

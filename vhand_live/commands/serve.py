@@ -32,7 +32,7 @@ def register(sub: Any) -> None:
         "serve",
         help="run the live daemon",
         description="Run the daemon: a glove, the observation stream, a simulated glove or a "
-        "database playback -> calibration/fitting -> constraints -> smoothing -> vhand.pose/1 "
+        "database playback -> calibration/fitting -> smoothing -> constraints -> vhand.pose/1 "
         "on PUB, with control commands on REP. Stops cleanly on SIGINT/SIGTERM.",
     )
     p.add_argument("--config", default=None, help="TOML configuration (see examples/vhand.toml)")

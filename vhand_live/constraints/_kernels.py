@@ -242,21 +242,6 @@ def _mcp_violation(x: FloatArray, bounds: FloatArray, infl: FloatArray) -> float
     return worst
 
 
-@numba.njit(cache=True, inline="always")
-def _cell_code(sub: NDArray[np.int64]) -> int:
-    """The cell (0..80) of four fingers' subranges ``sub`` (4,): base-3 digits, index finger
-    first."""
-    return sub[0] + 3 * (sub[1] + 3 * (sub[2] + 3 * sub[3]))
-
-
-@numba.njit(cache=True, inline="always")
-def _cell_subranges(cell: int, sub: NDArray[np.int64]) -> None:
-    """``sub`` (4,) = the fingers' subranges of ``cell`` (the inverse of :func:`_cell_code`)."""
-    for k in range(4):
-        sub[k] = cell % 3
-        cell //= 3
-
-
 @numba.njit(cache=True)
 def _cell_interval(lo: float, hi: float, s: int, bounds: FloatArray) -> tuple[float, float]:
     if s == 0:
@@ -324,35 +309,6 @@ def _band_pair(
     out[0] = a
     out[1] = min(max(slope * a + c, blo), bhi)
     return True
-
-
-@numba.njit(cache=True, inline="always")
-def _project_band(
-    src: FloatArray,
-    w: FloatArray,
-    lim: FloatArray,
-    a: int,
-    b: int,
-    slope: float,
-    clo: float,
-    chi: float,
-    pinned: int,
-    pair: FloatArray,
-    out: FloatArray,
-) -> None:
-    """``out[a], out[b]`` = the weighted nearest point of ``src``'s pair in the DOFs' boxes and
-    the band ``clo <= x_b - slope * x_a <= chi`` (:func:`_band_pair`), keeping a ``pinned``
-    one of the two where the band allows (else the free nearest point); ``pair`` is scratch."""
-    hold = 0 if pinned == a else (1 if pinned == b else -1)
-    if not _band_pair(
-        src[a], src[b], w[a], w[b], lim[a, 0], lim[a, 1], lim[b, 0], lim[b, 1], slope, clo, chi,
-        hold, pair,
-    ):  # fmt: skip
-        _band_pair(
-            src[a], src[b], w[a], w[b], lim[a, 0], lim[a, 1], lim[b, 0], lim[b, 1], slope, clo,
-            chi, -1, pair,
-        )  # fmt: skip
-    out[a], out[b] = pair[0], pair[1]
 
 
 @numba.njit(cache=True)
@@ -474,6 +430,7 @@ def _project_mcp(
     # scratch carved from the caller's workspace (no allocation per pose)
     table = ws[0:36].reshape((3, 4, 3))  # cell_lo, cell_hi, box_lb per finger and subrange
     cell_lo, cell_hi, box_lb = table[0], table[1], table[2]
+    own = -1
     for k in range(4):
         for s in range(3):
             clo, chi = _cell_interval(lo[k], hi[k], s, bounds)
@@ -496,9 +453,12 @@ def _project_mcp(
     # Incumbent, first choice: the clipped input's own cell, when no pair of its intervals is
     # already too far apart (for inputs just outside the constraints it holds the optimum).
     best = np.inf
+    own = 0
+    scale = 1
     for k in range(4):
         sub[k] = _subrange(out[k], bounds)
-    own = _cell_code(sub)
+        own += sub[k] * scale
+        scale *= 3
     if _cell_pairs_possible(sub, cell_lo, cell_hi, infl):
         best = _solve_cell(x0, w, sub, cell_lo, cell_hi, infl, A, b, fws, iws, x)
         if best < np.inf:
@@ -527,11 +487,14 @@ def _project_mcp(
                 else:
                     infeasible_t = t
             best = 0.0
+            own = 0
+            scale = 1
             for k in range(4):
                 out[k] = centre + feasible_t * (out[k] - centre)
                 best += w[k] * (out[k] - x0[k]) ** 2
                 sub[k] = _subrange(out[k], bounds)
-            own = _cell_code(sub)
+                own += sub[k] * scale
+                scale *= 3
             cost = _solve_cell(x0, w, sub, cell_lo, cell_hi, infl, A, b, fws, iws, x)
             if cost < best:
                 best = cost
@@ -544,9 +507,11 @@ def _project_mcp(
     for cell in range(_NUM_CELLS):
         if cell == own:
             continue
-        _cell_subranges(cell, sub)
+        code = cell
         lb = 0.0
         for k in range(4):
+            sub[k] = code % 3
+            code //= 3
             lb += box_lb[k, sub[k]]
         if lb >= best:
             continue
@@ -577,7 +542,10 @@ def _project_mcp(
         if cell < 0:
             break
         cell_lb[cell] = np.inf
-        _cell_subranges(cell, sub)
+        code = cell
+        for k in range(4):
+            sub[k] = code % 3
+            code //= 3
         cost = _solve_cell(x0, w, sub, cell_lo, cell_hi, infl, A, b, fws, iws, x)
         if cost < best:
             best = cost
@@ -690,10 +658,32 @@ def project_one_ws(
         t = tol[k]
         if t == np.inf:
             continue
-        _project_band(src, w, lim, _PIP[k], _DIP[k], ratio, -t, t, pinned, pair, out)
+        p, d = _PIP[k], _DIP[k]
+        hold = 0 if pinned == p else (1 if pinned == d else -1)
+        ok = _band_pair(
+            src[p], src[d], w[p], w[d], lim[p, 0], lim[p, 1], lim[d, 0], lim[d, 1],
+            ratio, -t, t, hold, pair,
+        )  # fmt: skip
+        if not ok:
+            _band_pair(
+                src[p], src[d], w[p], w[d], lim[p, 0], lim[p, 1], lim[d, 0], lim[d, 1],
+                ratio, -t, t, -1, pair,
+            )  # fmt: skip
+        out[p], out[d] = pair[0], pair[1]
     # ring follows pinky in abduction: pinky - ring <= gap
     if gap != np.inf:
-        _project_band(src, w, lim, _RING_ABD, _PINKY_ABD, 1.0, -np.inf, gap, pinned, pair, out)
+        r, q = _RING_ABD, _PINKY_ABD
+        hold = 0 if pinned == r else (1 if pinned == q else -1)
+        ok = _band_pair(
+            src[r], src[q], w[r], w[q], lim[r, 0], lim[r, 1], lim[q, 0], lim[q, 1],
+            1.0, -np.inf, gap, hold, pair,
+        )  # fmt: skip
+        if not ok:
+            _band_pair(
+                src[r], src[q], w[r], w[q], lim[r, 0], lim[r, 1], lim[q, 0], lim[q, 1],
+                1.0, -np.inf, gap, -1, pair,
+            )  # fmt: skip
+        out[r], out[q] = pair[0], pair[1]
     # inter-finger MCP flexion
     if inter:
         held = -1

@@ -27,6 +27,7 @@ feeds ``corrections_deg`` of ``vhand.pose/1``. The root placement is never chang
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -93,6 +94,13 @@ class ConstraintEngine:
     def limits_deg(self) -> FloatArray:
         """(24, 2) static limits in use (``-inf, inf`` rows when limits are disabled)."""
         return self._lim.copy()
+
+    @property
+    def kernel_args(self) -> tuple[Any, ...]:
+        """The constraint set as the projection kernels take it (``_kernels.project_one_ws``):
+        ``(lim, ratio, tol, inter, bounds, infl, mid_max, gap)``, then ``weights`` (24,) last.
+        For code that calls the kernels itself (the keypoint fitter); read-only arrays."""
+        return (*self._args, self._weights)
 
     def project(self, pose: HandPose) -> Correction:
         """The nearest feasible pose to each pose of the batch (see the module docstring)."""

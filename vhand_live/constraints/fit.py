@@ -167,18 +167,9 @@ class KeypointFitter:
         self.max_iter_cold = int(max_iter_cold)
         self.max_iter_warm = int(max_iter_warm)
         self.max_iter_constrained = int(max_iter_constrained) + 1
-        c = self.engine.config
-        self._project_args = (
-            np.ascontiguousarray(c.effective_limits_deg()),
-            np.ascontiguousarray(c.dip_pip_tolerance_deg),
-            bool(c.inter_finger_enabled),
-            np.ascontiguousarray(c.subrange_bounds_deg),
-            np.ascontiguousarray(c.influence_deg),
-            float(c.middle_abd_max_deg),
-            float(c.ring_pinky_max_spread_deg),
-            np.ascontiguousarray(c.weights),
-        )
-        self._ratio = float(c.dip_pip_ratio)
+        # The engine's own kernel arguments; the LM kernel takes the ratio apart from the rest.
+        lim, self._ratio, *rest = self.engine.kernel_args
+        self._project_args = (lim, *rest)
         lim = self.engine.limits_deg[: fk.NUM_FIT_ANGLES]
         margin = float(stage1_margin_deg)
         # (wide where limits are off: the angles still must not wind up)

@@ -221,7 +221,40 @@ def test_draw_into_a_viewport_matches_render(renderer, rig):
     assert np.all(shot[:, :320] == (255, 0, 0))  # left half untouched
     expected = renderer.render(pose, rig, cameras=[3])[3].rgb
     assert np.mean(np.abs(shot[:, 320:].astype(int) - expected.astype(int)) > 8) < 0.002
+    # offscreen the alpha carries the part label; a window's alpha stays opaque
+    alpha = np.frombuffer(fbo.read(components=4), dtype=np.uint8).reshape(240, 640, 4)[..., 3]
+    assert np.all(alpha == 255)
     fbo.release()
+
+
+def test_every_output_set_gives_the_same_pixels(renderer, rig):
+    """RGB, depth and mask do not depend on which other outputs are read with them."""
+    pose = HandPose.from_angles(FIST)
+    full = renderer.render(pose, rig, cameras=[1, 6], outputs=("rgb", "depth", "mask"))
+    for outputs in (("rgb",), ("depth",), ("mask",), ("rgb", "depth"), ("rgb", "mask")):
+        part = renderer.render(pose, rig, cameras=[1, 6], outputs=outputs)
+        for cid in (1, 6):
+            for name, attr in (("rgb", "rgb"), ("depth", "depth_m"), ("mask", "mask")):
+                got = getattr(part[cid], attr)
+                if name in outputs:
+                    np.testing.assert_array_equal(got, getattr(full[cid], attr))
+                else:
+                    assert got is None
+
+
+def test_a_new_pose_is_drawn_after_the_same_one_twice(renderer, rig):
+    """The renderer skins a pose once for several views; a changed pose is skinned again."""
+    open_hand, fist = HandPose.from_angles(OPEN), HandPose.from_angles(FIST)
+    first = renderer.render(open_hand, rig, cameras=[0], outputs=("mask",))[0].mask.copy()
+    again = renderer.render(open_hand, rig, cameras=[0], outputs=("mask",))[0].mask
+    np.testing.assert_array_equal(first, again)
+    both = HandPose.concatenate([open_hand, fist])
+    closed = renderer.render(both, rig, cameras=[0], outputs=("mask",), index=1)[0].mask
+    assert (closed > 0).sum() < 0.8 * (first > 0).sum()
+    shift_m = np.array([0.02, 0.0, 0.0])
+    moved = open_hand.replace(root_position_m=open_hand.root_position_m + shift_m)
+    shifted = renderer.render(moved, rig, cameras=[0], outputs=("mask",))[0].mask
+    assert not np.array_equal(shifted, first)
 
 
 def test_default_layout_has_five_areas():

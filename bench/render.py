@@ -1,8 +1,8 @@
 """Offscreen rendering speed (EGL; llvmpipe on a CPU-only machine).
 
-Prints one JSON object: frames/s for the nine-camera rig at 640x480 with RGB readback, with all
-three outputs (RGB, depth, mask), and for a single 640x480 view; the median and the slowest 1%
-of frames, and the CPU time per frame. Targets on a 2-core machine: nine views >= 25 frames/s,
+Prints one JSON object: frames/s for the nine-camera rig at 640x480 with RGB readback, with RGB
+and depth (what a recording reads), with all three outputs (RGB, depth, mask), and for a single
+640x480 view; the median and the slowest 1% of frames, and the CPU time per frame. Targets on a 2-core machine: nine views >= 25 frames/s,
 one view >= 150 frames/s. Wall-clock rates drop when other processes share the cores.
 """
 
@@ -50,6 +50,11 @@ def main() -> None:
     def nine_rgb(i: int) -> object:
         return renderer.render(poses[i % 16], rig, cameras=nine, style=style)
 
+    def nine_rgb_depth(i: int) -> object:
+        return renderer.render(
+            poses[i % 16], rig, cameras=nine, style=style, outputs=("rgb", "depth")
+        )
+
     def nine_all(i: int) -> object:
         return renderer.render(
             poses[i % 16], rig, cameras=nine, style=style, outputs=("rgb", "depth", "mask")
@@ -64,6 +69,8 @@ def main() -> None:
         "triangles": mesh.num_triangles,
         "mesh_build_and_context_s": round(build_s, 2),
         "nine_views_640x480_rgb": {**rates(nine_rgb, 60), "target_min_fps": 25},
+        # what a recording reads (depth decides the keypoints' visibility), without masks
+        "nine_views_640x480_rgb_depth": rates(nine_rgb_depth, 40),
         "nine_views_640x480_rgb_depth_mask": rates(nine_all, 40),
         "one_view_640x480_rgb": {**rates(one_rgb, 300), "target_min_fps": 150},
     }

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import inspect
 import logging
+import time
 from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
@@ -131,3 +132,77 @@ def test_source_options_and_backoff_load() -> None:
     )
     assert cfg.source.reconnect_max_s == 0.8 and cfg.source.reconnect_min_s is None
     assert cfg.source.options == {"sensors": 18, "variant": "glove16"}
+
+
+CYBERGLOVE_POSE = {
+    "index_mcp_flex": 40.0,
+    "index_pip_flex": 50.0,
+    "middle_mcp_flex": 30.0,
+    "ring_pip_flex": 60.0,
+    "pinky_mcp_flex": 25.0,
+    "thumb_mcp_flex": 20.0,
+    "wrist_flex": 10.0,
+}
+
+
+def _cyberglove_daemon(tmp_path: Path, port: str, **source: object) -> Daemon:
+    """A daemon reading a CyberGlove at ``port`` with no constraints (angles come out as the
+    calibration reads them)."""
+    cfg = daemon_config(tmp_path, spec=f"cyberglove:{port}", **source)
+    return Daemon(replace(cfg, constraints=replace(cfg.constraints, enabled=False)))
+
+
+def test_an_18_sensor_cyberglove_is_calibrated_for_the_sensors_it_reports(
+    tmp_path: Path, ctx: zmq.Context
+) -> None:
+    """The driver asks ``?S`` and reads 18 sensors; the default calibration follows it (a
+    22-channel one would drop every sample)."""
+    from vhand_live.devices.defaults import CYBERGLOVE_18
+    from vhand_live.devices.sim import SimulatedGlove
+
+    pose = HandPose.from_angles(CYBERGLOVE_POSE)
+    with SimulatedGlove("cyberglove", pose, rate_hz=200.0, sensors=18, reported_sensors=18) as sim:
+        r = Running(_cyberglove_daemon(tmp_path, sim.port_path).start(), ctx)
+        try:
+            msg = r.wait_pose(lambda m: m.pose.angle("ring_pip_flex")[0] > 10)
+            device = r.daemon.source.device  # type: ignore[union-attr]
+            assert device.reported_sensors == 18 and device.channel_names == CYBERGLOVE_18
+            _, mask = Calibration.default_for("cyberglove", sensors=18).to_angles(
+                np.full(18, 128.0)
+            )
+            got, want = msg.pose.angles_deg[0], pose.angles_deg[0]
+            # 8-bit sensors: one step is under 0.6 degrees of any mapped range
+            assert np.all(np.abs(got - want)[mask] < 1.0), (got - want)[mask]
+            assert np.all(got[~mask] == 0.0)  # the DIP joints: no sensor, nothing measured
+            st = r.stats()
+            assert st["source"]["calibration"] == {
+                "profile": "default",
+                "channels": 18,
+                "error": None,
+            }
+            assert st["stats"]["dropped"].get("calibration", 0) == 0
+        finally:
+            r.close()
+
+
+def test_a_profile_for_other_channels_is_reported_not_applied(
+    tmp_path: Path, ctx: zmq.Context
+) -> None:
+    from vhand_live.devices.calibration import save_profile
+    from vhand_live.devices.sim import SimulatedGlove
+
+    profile = save_profile(Calibration.default_for("cyberglove"), tmp_path / "cg22.toml")
+    pose = HandPose.from_angles(CYBERGLOVE_POSE)
+    with SimulatedGlove("cyberglove", pose, rate_hz=200.0, sensors=18, reported_sensors=18) as sim:
+        daemon = _cyberglove_daemon(tmp_path, sim.port_path, calibration=str(profile))
+        r = Running(daemon.start(), ctx)
+        try:
+            deadline = time.monotonic() + 10
+            while not r.stats()["stats"]["dropped"].get("calibration"):
+                assert time.monotonic() < deadline, r.stats()
+                time.sleep(0.05)
+            error = r.stats()["source"]["calibration"]["error"]
+            assert "cg22.toml is for 22 channels" in error and "sends 18" in error
+            assert r.daemon.pipeline is not None and r.daemon.pipeline.latest() is None
+        finally:
+            r.close()

@@ -212,12 +212,66 @@ class DeviceSource(Source):
         self._calibration_file = calibration_file
         self.device: Any | None = None
         self.calibration: Any | None = None
+        self.calibration_error = ""  # why samples are not calibrated (status), "" when they are
+        self._to_angles: Any = None  # the calibration's to_angles, bound once
+        self._calibrated_names: tuple[str, ...] = ()
+        self._rejected_names: tuple[str, ...] | None = None
 
-    def _calibration(self) -> Any:
+    def _calibration(self, names: tuple[str, ...] | None = None) -> Any:
+        """The configured profile, or the driver's default calibration for ``names`` (the
+        device's channels: a CyberGlove reads as many sensors as the glove reports)."""
         calibration = _part("vhand_live.devices.calibration")
         if self._calibration_file:
             return calibration.load_profile(self._calibration_file)
-        return calibration.Calibration.default_for(self.driver, **self._options)
+        options = dict(self._options)
+        if names is not None:
+            defaults = _part("vhand_live.devices.defaults")
+            options.update(defaults.options_for_channels(self.driver, names))
+        return calibration.Calibration.default_for(self.driver, **options)
+
+    def _use_calibration(self, calibration: Any) -> None:
+        self.calibration = calibration
+        self._to_angles = calibration.to_angles
+        self._calibrated_names = tuple(calibration.channel_names)
+
+    def _follow_channels(self, names: tuple[str, ...]) -> bool:
+        """The device now sends ``names`` (first sample, or the glove reported another sensor
+        count on a reconnect): rebuild the default calibration for them; a configured profile
+        must name the same channels. False (with :attr:`calibration_error` set) when the
+        samples cannot be calibrated."""
+        if names == self._calibrated_names:
+            self.calibration_error = ""
+            self._calibrated_names = names  # the device's own tuple: identity checks from now
+            return True
+        if names == self._rejected_names:
+            return False
+        if self._calibration_file:
+            error = (
+                f"calibration profile {self._calibration_file} is for "
+                f"{len(self._calibrated_names)} channels ({', '.join(self._calibrated_names)}); "
+                f"the device sends {len(names)} ({', '.join(names)}): make a profile for this "
+                "glove with `vhand calibrate`"
+            )
+        else:
+            try:
+                rebuilt = self._calibration(names)
+            except VHandError as exc:
+                rebuilt, error = None, f"no default calibration for the device's channels: {exc}"
+            if rebuilt is not None and tuple(rebuilt.channel_names) == names:
+                log.info("%s: calibration rebuilt for %d channels", self.label, len(names))
+                self._use_calibration(rebuilt)
+                self._calibrated_names = names
+                self.calibration_error = ""
+                return True
+            if rebuilt is not None:
+                error = (
+                    f"the default {self.driver} calibration has channels "
+                    f"{', '.join(rebuilt.channel_names)}; the device sends {', '.join(names)}"
+                )
+        self.calibration_error = error
+        self._rejected_names = names
+        log.error("%s: %s", self.label, error)
+        return False
 
     def start(self, pipeline: Pipeline) -> None:
         driver_options = {
@@ -227,17 +281,23 @@ class DeviceSource(Source):
         device = _part("vhand_live.devices").open_device(
             self.driver, self.url, **driver_options, **self._backoff
         )
-        calibration = self._calibration()
-        self.calibration = calibration
-        to_angles: Callable[[FloatArray], tuple[FloatArray, Any]] = calibration.to_angles
+        self._use_calibration(self._calibration(tuple(device.channel_names)))
         label = self.label
         stats, rlog = self.stats, self.rlog
 
         def on_sample(sample: Any) -> None:
             # runs on the driver's reader thread: calibration -> pipeline, no hand-off
             t0 = stage_clock()
+            if sample.names is not self._calibrated_names and not self._follow_channels(
+                sample.names
+            ):
+                stats.drop("calibration")
+                rlog.warning(
+                    "calibration", f"{label}: sample not calibrated: {self.calibration_error}"
+                )
+                return
             try:
-                angles, mask = to_angles(sample.channels)
+                angles, mask = self._to_angles(sample.channels)
             except VHandError as exc:
                 stats.drop("calibration")
                 rlog.warning("calibration", f"{label}: sample not calibrated: {exc}")
@@ -266,6 +326,12 @@ class DeviceSource(Source):
         if self.device is not None:
             out["state"] = self.device.state
             out["device"] = {"driver": self.driver, "url": self.url, **self.device.counters}
+        if self.calibration is not None:
+            out["calibration"] = {
+                "profile": self._calibration_file or "default",
+                "channels": len(self._calibrated_names),
+                "error": self.calibration_error or None,
+            }
         return out
 
 

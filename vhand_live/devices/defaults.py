@@ -97,6 +97,18 @@ def channel_names(driver: str, **options: Any) -> tuple[str, ...]:
     raise ConfigError(f"no built-in channel list for driver {driver!r}")
 
 
+def options_for_channels(driver: str, names: tuple[str, ...]) -> dict[str, Any]:
+    """The default-calibration options that a connected device's channel list implies.
+
+    A CyberGlove driver left to ask the glove (``sensors`` unset) reads 18 or 22 sensors,
+    whichever the glove reports (glove_protocols.md section 2); its default calibration must
+    be built for the same count. Other built-in drivers fix their channels by their options.
+    """
+    if driver == "cyberglove" and names in (CYBERGLOVE_18, CYBERGLOVE_22):
+        return {"sensors": len(names)}
+    return {}
+
+
 def _range_term(dof: str, channel: str, lo_hi: tuple[float, float]) -> tuple[str, DofMap]:
     lo, hi = lo_hi
     return dof, DofMap(lo, {channel: hi - lo})

@@ -299,3 +299,104 @@ def test_hid_profile_calibrations() -> None:
     assert five.channel_names == load_hid_profile("5dt-ultra5-usb").channel_names
     angles, mask = five.to_angles([0.0, 1.0, 0.0, 0.0, 0.0])
     assert angles[DOF_INDEX["index_dip_flex"]] == pytest.approx(90.0)
+
+
+# ------------------------------------------------------------------ the folded fast path
+def _reference_angles(
+    cal: Calibration, maps: dict[str, ChannelMap], raw: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The calibration by its definition, channel by channel (``ChannelMap.observe`` and
+    ``apply``), DOF by DOF: what the folded matrix form must equal. ``maps`` are the
+    reference's own copies (auto-ranging state)."""
+    u = {}
+    for col, name in enumerate(cal.channel_names):
+        cm = maps.get(name)
+        if cm is not None and cm.auto:
+            cm.observe(raw[..., col])
+        u[name] = raw[..., col] if cm is None else cm.apply(raw[..., col])
+    angles = np.zeros((*raw.shape[:-1], NUM_DOFS))
+    mask = np.zeros((*raw.shape[:-1], NUM_DOFS), dtype=bool)
+    for dof, m in cal.dofs.items():
+        j = DOF_INDEX[dof]
+        valid = np.all([np.isfinite(u[ch]) for ch in m.terms if m.terms[ch] != 0.0], axis=0)
+        total = m.offset_deg + sum(g * np.where(np.isfinite(u[ch]), u[ch], 0.0)
+                                   for ch, g in m.terms.items())  # fmt: skip
+        angles[..., j] = np.where(valid, total, 0.0)
+        mask[..., j] = valid
+    return angles, mask
+
+
+def _mixed_profile() -> Calibration:
+    """A profile with every channel kind: table (rising and falling), auto-ranging, linear,
+    fixed min/max, and a channel used raw; with cross-coupled DOFs."""
+    nan = float("nan")
+    channels = {
+        "t_up": ChannelMap("table", x=(100.0, 900.0, 3000.0), y=(0.0, 0.7, 1.0)),
+        "t_down": ChannelMap("table", x=(4000.0, 50.0), y=(0.0, 1.0)),
+        "auto_a": ChannelMap("minmax", nan, nan, auto=True),
+        "auto_b": ChannelMap("minmax", nan, nan, auto=True),
+        "lin": ChannelMap("linear", gain=0.002, offset=-0.1),
+        "mm": ChannelMap("minmax", 200.0, 3800.0),
+    }
+    dofs = {
+        "index_mcp_flex": DofMap(0.0, {"t_up": 90.0}),
+        "index_pip_flex": DofMap(5.0, {"t_down": 100.0, "lin": 3.0}),
+        "middle_mcp_flex": DofMap(0.0, {"auto_a": 90.0}),
+        "thumb_cmc_flex": DofMap(-25.0, {"auto_a": 40.0, "auto_b": 20.0, "mm": -5.0}),
+        "wrist_flex": DofMap(-70.0, {"mm": 150.0}),
+        "ring_mcp_abd": DofMap(1.0, {"raw": 0.01}),
+    }
+    names = ("t_up", "t_down", "auto_a", "auto_b", "lin", "mm", "raw", "unused")
+    return Calibration("test", names, channels, dofs)
+
+
+def _all_calibrations() -> list[tuple[str, Calibration]]:
+    """Every built-in default calibration, and the mixed profile."""
+    return [
+        ("lucidgloves", Calibration.default_for("lucidgloves")),
+        ("lucidgloves auto", Calibration.default_for("lucidgloves", auto_range=True)),
+        ("cyberglove 22", Calibration.default_for("cyberglove", sensors=22)),
+        ("cyberglove 18", Calibration.default_for("cyberglove", sensors=18)),
+        ("cyberglove stream16", Calibration.default_for("cyberglove", mode="stream16")),
+        *(
+            (f"5dt {v}", Calibration.default_for("5dt", variant=v))
+            for v in ("glove5", "glove16", "ultra")
+        ),
+        ("5dt-usb", Calibration.default_for("5dt-usb")),
+        ("5dt-usb ultra5", Calibration.default_for("5dt-usb", profile="5dt-ultra5-usb")),
+        ("hid bifrost-pulse", Calibration.default_for("hid", profile="bifrost-pulse")),
+        ("mixed profile", _mixed_profile()),
+    ]
+
+
+@given(seed=st.integers(0, 2**32 - 1), nan_fraction=st.sampled_from([0.0, 0.0, 0.05, 0.3]))
+def test_the_folded_calibration_equals_the_per_channel_definition(
+    seed: int, nan_fraction: float
+) -> None:
+    rng = np.random.default_rng(seed)
+    for label, cal in _all_calibrations():
+        maps = {n: ChannelMap.from_dict(n, cm.to_dict()) for n, cm in cal.channels.items()}
+        count = len(cal.channel_names)
+        batches = [rng.uniform(-100.0, 4200.0, count) for _ in range(6)]
+        batches.append(rng.uniform(-100.0, 4200.0, (5, count)))
+        for raw in batches:
+            raw[rng.random(raw.shape) < nan_fraction] = np.nan
+            got, got_mask = cal.to_angles(raw)
+            want, want_mask = _reference_angles(cal, maps, raw)
+            assert np.array_equal(got_mask, want_mask), label
+            assert np.allclose(got, want, rtol=1e-9, atol=1e-9), (label, got - want)
+        for name, cm in maps.items():  # the running ranges are the profile's as well
+            if cm.auto:
+                got_range = [cal.channels[name].min, cal.channels[name].max]
+                assert got_range == pytest.approx([cm.min, cm.max], nan_ok=True), name
+
+
+def test_the_finite_sample_mask_is_shared_and_read_only() -> None:
+    cal = Calibration.default_for("cyberglove")
+    raw = np.full(len(cal.channel_names), 100.0)
+    (a1, m1), (a2, m2) = cal.to_angles(raw), cal.to_angles(raw)
+    assert m1 is m2 and not m1.flags.writeable
+    assert a1 is not a2  # the angles are fresh per sample (the pipeline keeps them)
+    raw[0] = np.nan
+    _, partial = cal.to_angles(raw)
+    assert partial.flags.writeable and partial.sum() < m1.sum()

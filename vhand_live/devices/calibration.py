@@ -249,23 +249,51 @@ class Calibration:
         self._compile_channels()
 
     def _compile_channels(self) -> None:
-        """Stage 1 as arrays: ``u = a * raw + c`` for affine kinds; tables and auto apart."""
+        """Stage 1 as arrays, folded into stage 2 where it is affine.
+
+        ``u = a * raw + c`` for the linear and fixed min/max kinds (and raw channels), so their
+        share of the angles is ``raw @ (a * gain) + c @ gain``: one matrix multiply per sample.
+        Tables and auto-ranging channels are normalised on their own (their ``u`` is not affine
+        in ``raw``) and added through their rows of the gain matrix.
+        """
         count = len(self.channel_names)
         self._a = np.ones(count)
         self._c = np.zeros(count)
-        self._tables: list[tuple[int, ChannelMap]] = []
-        self._auto: list[tuple[int, ChannelMap]] = []
+        tables: list[tuple[int, ChannelMap]] = []
+        auto: list[tuple[int, ChannelMap]] = []
         for name, cm in self.channels.items():
             col = self._column[name]
             if cm.kind == "linear":
                 self._a[col], self._c[col] = cm.gain, cm.offset
             elif cm.kind == "table":
-                self._tables.append((col, cm))
+                tables.append((col, cm))
             elif cm.auto:
-                self._auto.append((col, cm))
+                auto.append((col, cm))
             else:
                 span = cm.max - cm.min
                 self._a[col], self._c[col] = 1.0 / span, -cm.min / span
+        # tables as increasing (x, y) arrays, sorted once here rather than per sample
+        self._tables = []
+        for col, cm in tables:
+            xs, ys = np.asarray(cm.x, np.float64), np.asarray(cm.y, np.float64)
+            if xs[0] > xs[-1]:
+                xs, ys = xs[::-1].copy(), ys[::-1].copy()
+            self._tables.append((col, xs, ys))
+        self._auto_maps = [cm for _, cm in auto]
+        self._auto_cols = np.array([col for col, _ in auto], dtype=np.intp)
+        self._auto_min = np.array([cm.min for cm in self._auto_maps], dtype=np.float64)
+        self._auto_max = np.array([cm.max for cm in self._auto_maps], dtype=np.float64)
+        self._special_cols = np.array(
+            [col for col, _, _ in self._tables] + self._auto_cols.tolist(), dtype=np.intp
+        )
+        affine = np.ones(count, dtype=bool)
+        affine[self._special_cols] = False
+        self._fold_gain = np.where(affine[:, None], self._a[:, None] * self._gain_t, 0.0)
+        self._fold_offset = self._offset + np.where(affine, self._c, 0.0) @ self._gain_t
+        self._special_gain = np.ascontiguousarray(self._gain_t[self._special_cols])
+        # what every sample with finite channels returns as its mask (never written to)
+        self._mask_all = self._mapped.copy()
+        self._mask_all.flags.writeable = False
 
     def set_channel(self, name: str, channel_map: ChannelMap) -> None:
         """Replace one channel's normalisation (use this rather than editing ``channels``)."""
@@ -285,17 +313,40 @@ class Calibration:
         """Stage 1 only: ``u`` per channel, same shape as ``channels``."""
         raw = np.asarray(channels, dtype=np.float64)
         u = raw * self._a + self._c
-        for col, cm in self._tables:
-            u[..., col] = cm.apply(raw[..., col])
-        for col, cm in self._auto:
-            u[..., col] = cm.apply(raw[..., col])
+        if self._special_cols.size:
+            u[..., self._special_cols] = self._special_u(raw)
         return u
 
+    def _special_u(self, raw: FloatArray) -> FloatArray:
+        """``u`` of the table and auto-ranging channels, ``(..., S)`` in ``_special_cols``
+        order (auto-ranging channels use the range seen so far: call :meth:`observe` first)."""
+        tables = [np.interp(raw[..., col], xs, ys) for col, xs, ys in self._tables]
+        auto = raw[..., self._auto_cols]
+        span = self._auto_max - self._auto_min
+        # an auto-ranging channel that has seen one value so far reads 0
+        zero = span == 0
+        auto_u = np.where(zero, 0.0, (auto - self._auto_min) / np.where(zero, 1.0, span))
+        if not tables:
+            return auto_u
+        return np.concatenate([np.stack(tables, axis=-1), auto_u], axis=-1)
+
     def observe(self, channels: ArrayLike) -> None:
-        """Feed raw samples ``(C,)`` or ``(N, C)`` to the auto-ranging channels."""
-        raw = np.asarray(channels, dtype=np.float64)
-        for col, cm in self._auto:
-            cm.observe(raw[..., col])
+        """Feed raw samples ``(C,)`` or ``(N, C)`` to the auto-ranging channels (NaN and
+        infinite readings are ignored)."""
+        if not self._auto_maps:
+            return
+        raw = np.asarray(channels, dtype=np.float64)[..., self._auto_cols]
+        raw = np.where(np.isfinite(raw), raw, np.nan)
+        lo = np.fmin.reduce(raw, axis=0) if raw.ndim == 2 else raw
+        hi = np.fmax.reduce(raw, axis=0) if raw.ndim == 2 else raw
+        new_min, new_max = np.fmin(self._auto_min, lo), np.fmax(self._auto_max, hi)
+        # unchanged once every channel has seen its extremes (a range not yet seen is NaN,
+        # never equal: written until the first reading)
+        if np.array_equal(new_min, self._auto_min) and np.array_equal(new_max, self._auto_max):
+            return
+        self._auto_min, self._auto_max = new_min, new_max
+        for cm, low, high in zip(self._auto_maps, new_min, new_max, strict=True):
+            cm.min, cm.max = float(low), float(high)  # the profile's view of the range
 
     def to_angles(self, channels: ArrayLike) -> tuple[FloatArray, BoolArray]:
         """Joint angles from raw channels.
@@ -310,7 +361,8 @@ class Calibration:
         angles_deg : (24,) or (N, 24) float64
             Angles in DOF order; 0 where ``mask`` is False.
         mask : (24,) or (N, 24) bool
-            True for the DOFs this calibration set from finite channels.
+            True for the DOFs this calibration set from finite channels; read-only (one
+            shared array) when every channel was finite.
         """
         raw = np.asarray(channels, dtype=np.float64)
         if raw.shape[-1] != len(self.channel_names) or raw.ndim not in (1, 2):
@@ -318,17 +370,24 @@ class Calibration:
                 f"calibration for {self.driver!r} expects ({len(self.channel_names)},) or "
                 f"(N, {len(self.channel_names)}) channels, got shape {raw.shape}"
             )
-        if self._auto:
+        if self._auto_maps:
             self.observe(raw)
+        angles = raw @ self._fold_gain + self._fold_offset
+        if self._special_cols.size:
+            angles += self._special_u(raw) @ self._special_gain
+        # A non-finite channel makes the angles it feeds non-finite (and, through the zero
+        # rows of the folded gain, all of them for an affine channel): then the mask is
+        # worked out per DOF below. A finite sum means every channel was usable (an overflow
+        # only sends a sample down the exact path below).
+        if math.isfinite(angles.sum()):
+            if raw.ndim == 1:
+                return angles, self._mask_all
+            return angles, np.broadcast_to(self._mask_all, angles.shape)
         u = self.normalise(raw)
         finite = np.isfinite(u)
-        if finite.all():
-            angles = u @ self._gain_t + self._offset
-            mask = np.broadcast_to(self._mapped, angles.shape).copy()
-        else:
-            angles = np.where(finite, u, 0.0) @ self._gain_t + self._offset
-            # A DOF is valid when every channel it reads is finite.
-            mask = self._mapped & ((~finite).astype(np.float64) @ self._uses == 0)
+        angles = np.where(finite, u, 0.0) @ self._gain_t + self._offset
+        # A DOF is valid when every channel it reads is finite.
+        mask = self._mapped & ((~finite).astype(np.float64) @ self._uses == 0)
         angles[~mask] = 0.0
         return angles, mask
 

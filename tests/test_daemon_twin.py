@@ -60,6 +60,9 @@ def test_twin_renders_and_records_offscreen(tmp_path: Path, ctx: zmq.Context) ->
     assert len(manifest["frames"]) == 4
     assert len(list(folder.glob("*.png"))) == 12
     validate_recording(folder)
+    # no depth images asked for, but depth was rendered: visibility is the depth test's
+    text = json.loads((folder / manifest["frames"][0]["text"]).read_text())
+    assert {view["visibility_rule"] for view in text["cameras"]} == {"depth"}
 
 
 def test_recording_finalised_on_close(tmp_path: Path, ctx: zmq.Context) -> None:
@@ -170,3 +173,39 @@ def free_endpoints() -> dict[str, str]:
             s.bind(("127.0.0.1", 0))
             out[name] = f"tcp://127.0.0.1:{s.getsockname()[1]}"
     return out
+
+
+def test_live_recording_decides_visibility_by_depth(tmp_path: Path, ctx: zmq.Context) -> None:
+    """``record_start`` with ``depth`` and ``masks``: those images are written, and a keypoint
+    hidden behind the hand (the thumb tip of a fist, from a back corner camera) is marked not
+    visible although it projects inside the image."""
+    cfg = daemon_config(tmp_path, spec="playback:basic/fist")
+    cfg = replace(cfg, recording=replace(cfg.recording, dir=str(tmp_path / "rec"), size=(96, 72)))
+    with running(cfg, ctx) as r:
+        bad = r.control.request("record_start", name="x", depth="yes")
+        assert not bad["ok"] and "depth must be true or false" in bad["error"]
+        start = r.control.request(
+            "record_start", name="fist", cameras=[0, 5], max_frames=2, depth=True, masks=True
+        )
+        assert start["ok"], start
+        deadline = time.monotonic() + 60
+        while (r.stats()["twin"].get("recording") or {}).get("written", 0) < 2:
+            assert time.monotonic() < deadline, r.stats()["twin"]
+            time.sleep(0.05)
+        assert r.control.request("record_stop")["ok"]
+    folder = tmp_path / "rec" / "fist"
+    validate_recording(folder)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["outputs"]["depth"] is True and manifest["outputs"]["masks"] is True
+    frame = manifest["frames"][0]
+    for kind in ("depth", "masks"):
+        assert sorted(frame[kind]) == ["0", "5"], frame
+        assert all((folder / name).is_file() for name in frame[kind].values())
+    text = json.loads((folder / frame["text"]).read_text())
+    assert [view["visibility_rule"] for view in text["cameras"]] == ["depth", "depth"]
+    thumb_tip = 4  # MediaPipe order
+    back = frame["keypoints_px"]["5"]
+    u, v = back["uv"][thumb_tip]
+    assert 0 <= u < 96 and 0 <= v < 72  # inside the image: only the depth test hides it
+    assert back["visible"][thumb_tip] is False
+    assert frame["keypoints_px"]["0"]["visible"][thumb_tip] is True  # seen from the front

@@ -163,6 +163,8 @@ class RecordingConfig:
     size: tuple[int, int] = (320, 240)
     fps: float = 10.0
     max_frames: int = 0
+    depth: bool = False  # also write depth images (16-bit PNG, mm)
+    masks: bool = False  # also write part-label masks
 
 
 @dataclass(frozen=True)

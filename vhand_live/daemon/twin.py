@@ -150,7 +150,9 @@ class LiveTwin:
 
 def recording_params(cfg: RecordingConfig, fields: dict[str, Any]) -> dict[str, Any]:
     """The ``record_start`` fields checked and completed from the ``[recording]`` section."""
-    known = {"dir", "name", "cameras", "size", "fps", "max_frames", "prefix", "force"}
+    known = {
+        "dir", "name", "cameras", "size", "fps", "max_frames", "prefix", "force", "depth", "masks",
+    }  # fmt: skip
     unknown = sorted(set(fields) - known)
     if unknown:
         raise ConfigError(f"record_start: unknown field(s) {unknown}; expected {sorted(known)}")
@@ -182,6 +184,12 @@ def recording_params(cfg: RecordingConfig, fields: dict[str, Any]) -> dict[str, 
     if not isinstance(name, str) or "/" in name or name in (".", ".."):
         raise ConfigError(f"record_start: name must be a folder name, got {name!r}")
     folder = Path(str(fields.get("dir", cfg.dir))) / name
+    images = {}
+    for key in ("depth", "masks"):
+        value = fields.get(key, getattr(cfg, key))
+        if not isinstance(value, bool):
+            raise ConfigError(f"record_start: {key} must be true or false, got {value!r}")
+        images[key] = value
     return {
         "folder": str(folder.resolve()),
         "cameras": cameras,
@@ -190,6 +198,7 @@ def recording_params(cfg: RecordingConfig, fields: dict[str, Any]) -> dict[str, 
         "max_frames": max_frames,
         "prefix": str(fields.get("prefix", "live")),
         "force": bool(fields.get("force", False)),
+        **images,
     }
 
 
@@ -335,7 +344,11 @@ class _TwinProcess:
         max_frames: int,
         prefix: str,
         force: bool,
+        depth: bool = False,
+        masks: bool = False,
     ) -> dict[str, Any]:
+        """Start a recording; ``depth`` and ``masks`` also write those images (depth is always
+        rendered: the keypoints' visibility is decided against it, as offline)."""
         from vhand_live.model.skeleton import HAND_SIZE_PRESETS
         from vhand_live.recorder import LiveRecorder
 
@@ -352,6 +365,8 @@ class _TwinProcess:
             prefix,
             hand_size=HAND_SIZE_PRESETS[self.hand_size],
             source={"daemon": "vhand serve"},
+            depth=depth,
+            masks=masks,
             force=force,
         )
         self.recording = {
@@ -364,6 +379,7 @@ class _TwinProcess:
             "max_frames": max_frames,
             "last_seq": -1,
             "moved": False,
+            "outputs": ("rgb", "depth", "mask") if masks else ("rgb", "depth"),
         }
         return {"path": str(recorder.folder)}
 
@@ -375,7 +391,9 @@ class _TwinProcess:
             return
         msg = self.latest
         rec["next_s"] = now + rec["period_s"]
-        outputs = self.renderer.render(msg.pose, rec["rig"], cameras=rec["cameras"])
+        outputs = self.renderer.render(
+            msg.pose, rec["rig"], cameras=rec["cameras"], outputs=rec["outputs"]
+        )
         rec["recorder"].submit(
             None,  # the recorder's live clock stamps the frame
             msg.pose,

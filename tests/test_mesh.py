@@ -152,6 +152,34 @@ def test_left_hand_is_the_mirror_image(mesh):
     np.testing.assert_allclose(l_, r * (-1, 1, 1), atol=1e-9)
 
 
+def phalanx_width_m(mesh, digit: int, segment: int) -> float:
+    """Radial-ulnar width of one phalanx's skin around its mid-shaft, in the bind pose."""
+    frames = kinematics_for().frames(bind_pose())
+    node = 1 + 4 * digit + segment
+    start, end = frames.position_m[0, node], frames.position_m[0, node + 1]
+    local = (mesh.vertices_m - start) @ frames.rotation[0, node]
+    length = float(np.linalg.norm(end - start))
+    near_mid = (mesh.part_label == 2 + 3 * digit + segment) & (
+        np.abs(local[:, 1] - 0.5 * length) < 0.1 * length
+    )
+    return float(np.ptp(local[near_mid, 0]))
+
+
+def test_fingers_taper_the_thumb_is_stout_and_the_palm_keeps_its_thickness(mesh):
+    hb = mesh.size.breadth_mm / 1000.0
+    for digit in range(1, 5):  # every finger narrows from its base to its tip
+        widths = [phalanx_width_m(mesh, digit, s) for s in range(3)]
+        assert widths[0] > widths[1] > widths[2], (digit, widths)
+    # an adult thumb is ~22 mm across its distal phalanx, a good fifth wider than the index's
+    assert phalanx_width_m(mesh, 0, 2) > 1.15 * phalanx_width_m(mesh, 1, 2)
+    # the palm toward the knuckles stays ~30 mm thick (not a thin plate under the knuckles)
+    frames = kinematics_for().frames(bind_pose())
+    wrist = (mesh.vertices_m - frames.position_m[0, 0]) @ frames.rotation[0, 0]
+    y_mcp = frames.position_m[0, [5, 9, 13, 17], 1].mean()
+    band = (mesh.part_label == 1) & (np.abs(wrist[:, 1] - 0.7 * y_mcp) < 0.03 * y_mcp)
+    assert np.ptp(wrist[band, 2]) > 0.3 * hb
+
+
 def test_bad_arguments_are_rejected():
     with pytest.raises(ConfigError, match="voxel_m"):
         build_hand_mesh(voxel_m=0.1)

@@ -106,7 +106,7 @@ PALM_DEPTH_MCP_HB: Final = (0.12, 0.18)
 # diameters so the fingers taper as real ones do; mid-shaft each phalanx narrows to
 # SHAFT_WAIST of its end radii, so the joints read as knuckles.
 FINGER_RADII: Final = (1.18, 1.06, 1.04, 0.90)
-SHAFT_WAIST: Final = 0.93
+SHAFT_WAIST: Final = 0.90
 # Sampling step of the skin as a fraction of the hand breadth: about 8k triangles at any size.
 VOXEL_HB: Final = 0.046
 
@@ -324,10 +324,9 @@ def _layout(skeleton: HandSkeleton) -> _Layout:
             ) -> FloatArray:
                 q = local(p)
                 q[:, 2] /= depth_ratio
-                bone = sdf.smooth_min(  # a waisted shaft: two cones meeting mid-bone
-                    sdf.round_cone(q, a, mid, r0, r_mid),
-                    sdf.round_cone(q, mid, b, r_mid, r1),
-                    0.3 * r_mid,
+                # a waisted shaft: two round cones sharing the mid-bone sphere (a smooth union)
+                bone = np.minimum(
+                    sdf.round_cone(q, a, mid, r0, r_mid), sdf.round_cone(q, mid, b, r_mid, r1)
                 )
                 out: FloatArray = bone * depth_ratio
                 return out

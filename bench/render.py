@@ -2,8 +2,9 @@
 
 Prints one JSON object: frames/s for the nine-camera rig at 640x480 with RGB readback, with RGB
 and depth (what a recording reads), with all three outputs (RGB, depth, mask), and for a single
-640x480 view; the median and the slowest 1% of frames, and the CPU time per frame. Targets on a 2-core machine: nine views >= 25 frames/s,
-one view >= 150 frames/s. Wall-clock rates drop when other processes share the cores.
+640x480 view; the median and the slowest 1% of frames, and the CPU time per frame. Targets on a
+2-core machine: nine views >= 25 frames/s, one view >= 150 frames/s. Wall-clock rates drop when
+other processes share the cores.
 """
 
 from __future__ import annotations

@@ -498,6 +498,42 @@ def test_attached_mode_shows_the_stream_and_sends_commands(fake_daemon: tuple) -
         link.close()
 
 
+def test_attached_edits_drive_the_daemon_when_not_following(fake_daemon: tuple) -> None:
+    """Follow the stream off: joint edits become ``set_pose`` requests, at most one per
+    interval, the latest edit winning; following the stream, edits stay local."""
+    from vhand_live.gui.daemon_link import DaemonLink
+
+    pub_endpoint, control_endpoint, _pub, requests = fake_daemon
+    link = DaemonLink(pub_endpoint, control_endpoint, timeout_s=2.0)
+    actions = _actions(link=link)
+    try:
+        actions.set_joint("index_pip_flex", 30.0)  # following: nothing is sent
+        assert requests == []
+        actions.state.follow_stream = False
+        actions.set_joint("index_pip_flex", 40.0)
+        assert [c for c, _ in requests] == ["set_pose"]
+        sent = HandPose.from_dict(requests[0][1])
+        assert sent.allclose(actions.state.pose)
+        assert sent.angle("index_pip_flex")[0] == 40.0
+        # within the interval (held there: the test must not depend on the clock): edits wait,
+        # and only the newest is sent once the interval has passed
+        link._last_pose_sent = float("inf")
+        for value in (50.0, 60.0, 70.0):
+            actions.set_joint("index_pip_flex", value)
+        actions.set_displacement("y", 15.0)
+        assert len(requests) == 1
+        link._last_pose_sent = -float("inf")
+        link.poll(actions)
+        assert [c for c, _ in requests] == ["set_pose", "set_pose"]
+        latest = HandPose.from_dict(requests[1][1])
+        assert latest.angle("index_pip_flex")[0] == 70.0
+        assert latest.root_position_m[0, 1] == pytest.approx(0.015)
+        link.poll(actions)  # nothing new waits: nothing more is sent
+        assert len(requests) == 2 and link.poses_sent == 2
+    finally:
+        link.close()
+
+
 def _free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))

@@ -27,7 +27,7 @@ if sys.version_info >= (3, 11):
 else:  # Python 3.10: the same parser, packaged separately
     import tomli as tomllib
 
-SourceKind = Literal["observation", "device", "playback", "sim", "none"]
+SourceKind = Literal["observation", "device", "playback", "sim", "manual", "none"]
 
 
 @dataclass(frozen=True)
@@ -36,7 +36,9 @@ class SourceSpec:
 
     ``observation`` -> the ZeroMQ observation stream; ``DRIVER:URL`` -> a glove driver on a port
     or URL; ``playback:GROUP/NAME`` -> a database gesture or animation; ``sim:DRIVER`` -> a
-    simulated glove of that driver behind a pseudo-terminal; ``none`` -> no source (control only).
+    simulated glove of that driver behind a pseudo-terminal; ``manual`` -> a pose held by hand
+    (the ``set_pose`` control command; starts from the last published pose); ``none`` -> no
+    source (control only).
     """
 
     kind: SourceKind
@@ -46,7 +48,7 @@ class SourceSpec:
     @property
     def label(self) -> str:
         """The ``source`` field of published poses."""
-        if self.kind in ("observation", "none"):
+        if self.kind in ("observation", "manual", "none"):
             return self.kind
         if self.kind == "device":
             return f"{self.driver}:{self.target}"
@@ -59,17 +61,17 @@ def parse_source(spec: str, key: str = "source.spec") -> SourceSpec:
     """Parse a source string (see :class:`SourceSpec`); a :class:`ConfigError` names ``key``."""
     if not isinstance(spec, str) or not spec.strip():
         raise ConfigError(
-            f"{key}: expected 'observation', 'DRIVER:URL', 'playback:GROUP/NAME' or "
-            f"'sim:DRIVER', got {spec!r}"
+            f"{key}: expected 'observation', 'DRIVER:URL', 'playback:GROUP/NAME', "
+            f"'sim:DRIVER' or 'manual', got {spec!r}"
         )
     spec = spec.strip()
-    if spec in ("observation", "none"):
+    if spec in ("observation", "manual", "none"):
         return SourceSpec(spec)  # type: ignore[arg-type]
     head, sep, rest = spec.partition(":")
     if not sep or not head or not rest:
         raise ConfigError(
-            f"{key}: expected 'observation', 'DRIVER:URL', 'playback:GROUP/NAME' or "
-            f"'sim:DRIVER', got {spec!r}"
+            f"{key}: expected 'observation', 'DRIVER:URL', 'playback:GROUP/NAME', "
+            f"'sim:DRIVER' or 'manual', got {spec!r}"
         )
     if head == "playback":
         if rest.count("/") != 1 or rest.startswith("/") or rest.endswith("/"):

@@ -33,7 +33,7 @@ from vhand_live.daemon.sources import (
     Source,
 )
 from vhand_live.daemon.status import DaemonStats, RateLimitedLog
-from vhand_live.errors import ConfigError, DatabaseError, VHandError
+from vhand_live.errors import ConfigError, DatabaseError, PoseError, VHandError
 from vhand_live.model.pose import HandPose
 
 log = logging.getLogger("vhand_live.daemon")
@@ -48,6 +48,7 @@ COMMANDS = (
     "record_start",
     "record_stop",
     "set_camera",
+    "set_pose",
     "shutdown",
 )
 
@@ -257,6 +258,10 @@ class Daemon:
             return None
         if spec.kind == "observation":
             return ObservationSource(self.factory, self.stats, self.rlog)
+        if spec.kind == "manual":
+            from vhand_live.daemon.manual import ManualSource
+
+            return ManualSource(self._current_pose(), hold_fps=src.playback_fps)
         if spec.kind == "device":
             return DeviceSource(
                 spec.driver,
@@ -281,6 +286,11 @@ class Daemon:
                 calibration_file=src.calibration,
             )
         return self._playback(spec.target, loop=src.playback_loop, speed=src.playback_speed)
+
+    def _current_pose(self) -> HandPose:
+        """The last published pose (what a manual source starts from), or the rest pose."""
+        latest = self.pipeline.latest() if self.pipeline is not None else None
+        return latest.pose if latest is not None else HandPose.rest(hand=self.cfg.source.hand)
 
     def _playback(self, key: str, *, loop: bool, speed: float) -> PlaybackSource:
         db = self.db
@@ -467,6 +477,27 @@ class Daemon:
             raise ConfigError("no recording is running")
         self.recording = None
         return self.twin.record_stop()
+
+    def cmd_set_pose(self, **fields: Any) -> dict[str, Any]:
+        """Hold a pose set by hand (see :mod:`vhand_live.daemon.manual`); switches to the
+        ``manual`` source unless it is active. Replies with the published (projected) pose."""
+        from vhand_live.daemon.manual import ManualSource, manual_pose
+
+        assert self.pipeline is not None
+        manual = self.source if isinstance(self.source, ManualSource) else None
+        pose = manual_pose(fields, manual.pose if manual is not None else self._current_pose())
+        if manual is None:
+            manual = ManualSource(pose, hold_fps=self.cfg.source.playback_fps)
+            self.set_source(SourceSpec("manual"), source=manual)
+        latest = self.pipeline.latest() if manual.set_pose(pose, self.pipeline) else None
+        if latest is None:
+            raise PoseError("set_pose: the pipeline dropped the pose (see the daemon's log)")
+        return {
+            "source": manual.label,
+            "seq": latest.seq,
+            "angles_deg": latest.pose.to_dict()["angles_deg"],
+            "corrections_deg": dict(latest.corrections_deg),
+        }
 
     def cmd_set_camera(self, id: int, **fields: Any) -> dict[str, Any]:
         if self.twin is None:

@@ -148,6 +148,7 @@ class GuiActions:
         else:
             self.state.status.corrections = {}
         self.state.pose = pose
+        self._drive_daemon()
 
     def set_joint(self, dof: str, value_deg: float) -> float:
         """Set one joint angle (a dial, slider or typed value); returns the value kept.
@@ -178,11 +179,19 @@ class GuiActions:
         pos = self.state.pose.root_position_m.copy()
         pos[0, DISPLACEMENT_AXES.index(axis)] = min(max(value, lo), hi) / 1000.0
         self.state.pose = self.state.pose.replace(root_position_m=pos)
+        self._drive_daemon()
 
     def reset_pose(self) -> None:
         """Back to the flat rest hand (same side)."""
         self.state.pose = HandPose.rest(hand=self.state.pose.hand)
         self.state.status.corrections = {}
+        self._drive_daemon()
+
+    def _drive_daemon(self) -> None:
+        """Attached with "Follow the stream" off: an edited pose becomes the daemon's held
+        pose (``set_pose``; the link limits the rate, the latest edit wins)."""
+        if self.link is not None and not self.state.follow_stream:
+            self.link.send_pose(self.state.pose)
 
     def select_finger(self, finger: str) -> None:
         """Choose the finger the Finger control panel drives."""

@@ -15,7 +15,8 @@ from typing import TYPE_CHECKING, Any
 
 import zmq
 
-from vhand_live.errors import ProtocolError
+from vhand_live.errors import ProtocolError, VHandError
+from vhand_live.model.pose import HandPose
 from vhand_live.wire import DEFAULT_CONTROL, DEFAULT_PUB, POSE_TOPIC, PoseMessage, decode_pose
 
 if TYPE_CHECKING:
@@ -28,6 +29,9 @@ MAX_MESSAGES_PER_POLL = 100
 RATE_SMOOTHING = 0.1  # weight of the newest interval in the rate estimate
 LOG_INTERVAL_S = 5.0
 SILENT_AFTER_S = 2.0  # the status bar says the stream went quiet after this long
+# set_pose requests at most this often: a dragged slider changes the pose every frame, and
+# each request is a round trip the daemon answers on its control thread
+POSE_SEND_INTERVAL_S = 1.0 / 30.0
 
 
 class DaemonLink:
@@ -64,9 +68,20 @@ class DaemonLink:
         self._last_published: float | None = None
         self._last_seen = time.monotonic()
         self._last_log = 0.0
+        self.poses_sent = 0
+        self._pending_pose: HandPose | None = None
+        self._last_pose_sent = -float("inf")
 
     def poll(self, actions: GuiActions) -> int:
-        """Read what arrived since the last frame; show the newest pose. Returns messages read."""
+        """Read what arrived since the last frame; show the newest pose. Returns messages read.
+
+        Also sends an edited pose that :meth:`send_pose` held back (a failure goes to the
+        status bar: the frame must go on).
+        """
+        try:
+            self.flush_pose()
+        except VHandError as exc:
+            actions.state.status.message = f"error: {exc}"
         newest: PoseMessage | None = None
         count = 0
         while count < MAX_MESSAGES_PER_POLL:
@@ -135,6 +150,24 @@ class DaemonLink:
         if not reply.get("ok"):
             raise ProtocolError(f"daemon refused {cmd}: {reply.get('error', 'no reason given')}")
         return reply
+
+    def send_pose(self, pose: HandPose) -> bool:
+        """Make ``pose`` the daemon's held pose (``set_pose``), at most once per
+        :data:`POSE_SEND_INTERVAL_S`: a pose that comes sooner waits for :meth:`poll` and is
+        replaced by any newer one (the latest wins). True when sent now."""
+        self._pending_pose = pose
+        return self.flush_pose()
+
+    def flush_pose(self) -> bool:
+        """Send the waiting pose if its interval has passed; True when one was sent."""
+        now = time.monotonic()
+        if self._pending_pose is None or now - self._last_pose_sent < POSE_SEND_INTERVAL_S:
+            return False
+        pose, self._pending_pose = self._pending_pose, None
+        self._last_pose_sent = now
+        self.request("set_pose", **pose.to_dict())
+        self.poses_sent += 1
+        return True
 
     def close(self) -> None:
         """Close both sockets and the context."""

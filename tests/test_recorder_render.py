@@ -20,8 +20,15 @@ import numpy as np
 import pytest
 
 from vhand_live.model import HandPose
+from vhand_live.model.skeleton import HandSkeleton
 from vhand_live.recorder import frame_times, load_recording, record_offline, validate_recording
-from vhand_live.recorder.groundtruth import project_opencv, project_opengl
+from vhand_live.recorder.groundtruth import (
+    keypoint_tolerance_m,
+    nearest_pixels,
+    project_opencv,
+    project_opengl,
+    visibility,
+)
 from vhand_live.recorder.png import decode
 from vhand_live.render import Renderer
 from vhand_live.render.camera import CameraRig
@@ -35,11 +42,8 @@ FIST = {
 }
 
 
-@pytest.fixture(scope="module")
-def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Three poses (flat, fist, turned point) from all nine cameras, with depth and masks."""
-    rig = CameraRig.default(size=SIZE)
-    poses = HandPose.concatenate(
+def three_poses() -> HandPose:
+    return HandPose.concatenate(
         [
             HandPose.rest(),
             HandPose.from_angles(FIST, position_m=(0.01, -0.01, 0.02)),
@@ -49,6 +53,13 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
             ),
         ]
     )
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Three poses (flat, fist, turned point) from all nine cameras, with depth and masks."""
+    rig = CameraRig.default(size=SIZE)
+    poses = three_poses()
     out = tmp_path_factory.mktemp("rendered") / "rec"
     done: list[int] = []
     with Renderer.offscreen(size=SIZE) as renderer:
@@ -67,6 +78,43 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
         )
     assert done == [1, 2, 3]
     return out
+
+
+def test_visibility_without_depth_files_is_the_same(recording: Path, tmp_path: Path) -> None:
+    """Without depth files the renderer reads depth only at the keypoints (from its depth
+    buffer): the same colour images, and the visibility a full depth image gives, except for
+    keypoints within 10 um of the tolerance (the two depths differ by about 1 um)."""
+    rec = load_recording(recording)
+    rig = CameraRig.default(size=SIZE)
+    poses = three_poses()
+    out = tmp_path / "no-depth"
+    hidden = 0
+    with Renderer.offscreen(size=SIZE) as renderer:
+        record_offline(
+            poses, frame_times(3, 10.0), renderer, rig, list(range(9)), out, fps=10.0, prefix="hand"
+        )
+        tol = keypoint_tolerance_m(HandSkeleton.from_size(renderer.hand_size))
+        other = load_recording(out)
+        for i, (a, b) in enumerate(
+            zip(rec.manifest["frames"], other.manifest["frames"], strict=True)
+        ):
+            depth = renderer.render(poses[i], rig, outputs=("depth",))
+            keypoints = np.array(json.loads(other.path(b["text"]).read_text())["keypoints_m"])
+            for cam in rig:
+                key = str(cam.id)
+                assert (
+                    other.path(b["images"][key]).read_bytes()
+                    == rec.path(a["images"][key]).read_bytes()
+                )
+                px, kp_cam = project_opencv(keypoints, cam.K, cam.world_from_camera)
+                col, row = nearest_pixels(px, cam.size)
+                full = visibility(px, kp_cam[:, 2], cam.size, depth[cam.id].depth_m, tol)
+                margin = np.abs(kp_cam[:, 2] - depth[cam.id].depth_m[row, col] - tol)
+                got = np.array(b["keypoints_px"][key]["visible"])
+                clear = margin > 1e-5
+                np.testing.assert_array_equal(got[clear], full[clear])
+                hidden += int((~got).sum())
+    assert hidden > 0  # the rule was exercised: some keypoints are hidden
 
 
 def test_manifest_validates_and_every_file_decodes(recording: Path) -> None:

@@ -242,6 +242,24 @@ def test_every_output_set_gives_the_same_pixels(renderer, rig):
                     assert got is None
 
 
+def test_depth_at_reads_what_the_depth_output_holds(renderer, rig):
+    pose = HandPose.from_angles(FIST)
+    full = renderer.render(pose, rig, cameras=[2, 5], outputs=("depth",))
+    renderer.render(pose, rig, cameras=[2, 5], outputs=("rgb",))
+    rng = np.random.default_rng(3)
+    for cid in (2, 5):
+        cols, rows = rng.integers(0, 320, 3000), rng.integers(0, 240, 3000)
+        got = renderer.depth_at(cid, cols, rows)
+        want = full[cid].depth_m[rows, cols]
+        np.testing.assert_array_equal(got > 0, want > 0)  # background is 0 in both
+        assert 0 < (want > 0).mean() < 0.6
+        np.testing.assert_allclose(got, want, atol=2e-5)
+    with pytest.raises(ConfigError, match="camera 7"):
+        renderer.depth_at(7, [0], [0])
+    with pytest.raises(ConfigError, match="inside 320x240"):
+        renderer.depth_at(2, [320], [0])
+
+
 def test_a_new_pose_is_drawn_after_the_same_one_twice(renderer, rig):
     """The renderer skins a pose once for several views; a changed pose is skinned again."""
     open_hand, fist = HandPose.from_angles(OPEN), HandPose.from_angles(FIST)

@@ -1,13 +1,13 @@
 """Where a frame's images are encoded and written: in the writer thread, or in worker processes.
 
-The OpenGL thread holds Python's GIL through most of a render (moderngl does not release it
-while llvmpipe rasterises and ``glReadPixels`` waits), and fpng holds it while it encodes, so
-writer *threads* cannot overlap encoding with rendering. :class:`ProcessEncoder` moves the PNG
-encoding and the file writes into worker processes: the writer thread copies the frame's arrays
-into a slot of one shared-memory block, hands the worker the slot and the file names, and waits
-(without the GIL) for the files to be on disk. :class:`InlineEncoder` does the same work in the
-calling thread; it is what the tests use to inject a failing file sink, and the only choice when
-processes are unwanted.
+moderngl holds Python's GIL through its calls (the renderer lets go of it only while it waits
+for llvmpipe's raster threads, in ``glFinish``), and fpng holds it while it encodes (about
+0.3 ms a 640x480 frame), so writer *threads* overlap encoding with the rasterisation only.
+:class:`ProcessEncoder` moves the PNG encoding and the file writes into worker processes: the
+writer thread copies the frame's arrays into a slot of one shared-memory block, hands the worker
+the slot and the file names, and waits (without the GIL) for the files to be on disk.
+:class:`InlineEncoder` does the same work in the calling thread; it is what the tests use to
+inject a failing file sink, and the only choice when processes are unwanted.
 
 Each image is ``(name, kind, array)`` with ``kind`` ``"rgb"`` (H, W, 3) uint8 or ``"grey"``
 (H, W) uint8/uint16; every file goes through :class:`~vhand_live.recorder.storage.FileSink`.

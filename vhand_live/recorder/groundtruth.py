@@ -92,12 +92,27 @@ def keypoint_tolerance_m(skeleton: HandSkeleton) -> FloatArray:
     return tol + VISIBILITY_MARGIN_M
 
 
+def nearest_pixels(
+    pixels: FloatArray, size: tuple[int, int]
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """(N,) columns and (N,) rows of the pixels nearest to projections, clamped to the image
+    (non-finite projections give pixel 0): where :func:`visibility` reads the rendered depth."""
+    width, height = size
+    finite = np.all(np.isfinite(pixels), axis=1)
+    u = np.where(finite, pixels[:, 0], -1.0)
+    v = np.where(finite, pixels[:, 1], -1.0)
+    col = np.clip(np.rint(u).astype(np.int64), 0, width - 1)
+    row = np.clip(np.rint(v).astype(np.int64), 0, height - 1)
+    return col, row
+
+
 def visibility(
     pixels: FloatArray,
     depth_m: FloatArray,
     size: tuple[int, int],
     depth_buffer_m: NDArray[np.floating] | None = None,
     tolerance_m: FloatArray | float = 0.0,
+    surface_m: NDArray[np.floating] | None = None,
 ) -> BoolArray:
     """(N,) visibility of projected points (the rule in the module docstring).
 
@@ -107,8 +122,10 @@ def visibility(
     depth_m : (N,) the points' depth along the optical axis.
     size : image ``(width, height)``.
     depth_buffer_m : (H, W) rendered depth, metres; 0, inf or NaN where no surface. ``None``
-        uses the bounds-only rule.
+        (and no ``surface_m``) uses the bounds-only rule.
     tolerance_m : scalar or (N,) how far a surface may lie in front of a point that is visible.
+    surface_m : (N,) the rendered depth already read at :func:`nearest_pixels`, instead of a
+        whole ``depth_buffer_m``.
     """
     width, height = size
     finite = np.all(np.isfinite(pixels), axis=1) & np.isfinite(depth_m)
@@ -116,11 +133,13 @@ def visibility(
     v = np.where(finite, pixels[:, 1], -1.0)
     inside = finite & (depth_m > 0) & (u > -0.5) & (u < width - 0.5) & (v > -0.5)
     inside &= v < height - 0.5
-    if depth_buffer_m is None:
+    if surface_m is not None:
+        surface = np.asarray(surface_m, np.float64).reshape(-1)
+    elif depth_buffer_m is not None:
+        col, row = nearest_pixels(pixels, size)
+        surface = np.asarray(depth_buffer_m)[row, col].astype(np.float64)
+    else:
         return inside
-    col = np.clip(np.rint(u).astype(np.int64), 0, width - 1)
-    row = np.clip(np.rint(v).astype(np.int64), 0, height - 1)
-    surface = np.asarray(depth_buffer_m)[row, col].astype(np.float64)
     background = ~np.isfinite(surface) | (surface <= 0)
     unoccluded = background | (depth_m - surface <= tolerance_m)
     return inside & unoccluded

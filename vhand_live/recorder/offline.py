@@ -18,7 +18,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from vhand_live.errors import RecordingError
+from vhand_live.model.kinematics import kinematics_for
 from vhand_live.model.pose import HandPose
+from vhand_live.recorder.groundtruth import nearest_pixels, project_opencv
 from vhand_live.recorder.writer import RecorderStats, RecordingWriter
 
 log = logging.getLogger(__name__)
@@ -119,21 +121,36 @@ def record_offline(
         force=force,
         sink=sink,
     )
-    # Depth is always read back: the keypoints' visibility is decided against it.
-    outputs = ("rgb", "depth", "mask") if masks else ("rgb", "depth")
+    # The keypoints' visibility is decided against the rendered depth. Without depth files
+    # the renderer only reads it at the 21 keypoints' pixels of each camera (a full-image
+    # depth output costs a render about a fifth more on llvmpipe).
+    sample_depth = not depth and hasattr(renderer, "depth_at")
+    outputs = (
+        ("rgb",) + (("depth",) if depth or not sample_depth else ()) + (("mask",) if masks else ())
+    )
+    kin = kinematics_for(hand_size)
     ids = list(cameras)
     total = len(poses)
     try:
         for i in range(total):
             pose = poses[i]
             rendered = renderer.render(pose, rig, cameras=ids, style=style, outputs=outputs)
+            surfaces = _keypoint_surfaces(renderer, kin, pose, cams) if sample_depth else None
             finger_images = None
             if fingers:
                 styled = renderer.render(
                     pose, rig, cameras=ids, style=finger_style, outputs=("rgb",)
                 )
                 finger_images = {c: styled[c].rgb for c in ids}
-            writer.add_frame(i, float(times[i]), pose, rendered, fingers=finger_images, block=True)
+            writer.add_frame(
+                i,
+                float(times[i]),
+                pose,
+                rendered,
+                fingers=finger_images,
+                keypoint_surface_m=surfaces,
+                block=True,
+            )
             if progress is not None:
                 progress(i + 1, total)
     except BaseException:
@@ -142,6 +159,19 @@ def record_offline(
             writer.close(interrupted=True)
         raise
     return writer.close()
+
+
+def _keypoint_surfaces(
+    renderer: Any, kin: Any, pose: HandPose, cams: Sequence[Any]
+) -> dict[int, np.ndarray]:
+    """camera id -> (21,) the last render's depth at each keypoint's nearest pixel."""
+    keypoints_m = kin.keypoints(pose)[0]
+    out = {}
+    for cam in cams:
+        px, _ = project_opencv(keypoints_m, cam.K, cam.world_from_camera)
+        cols, rows = nearest_pixels(px, cam.size)
+        out[cam.id] = renderer.depth_at(cam.id, cols, rows)
+    return out
 
 
 def _size(value: Any) -> Any:

@@ -143,6 +143,7 @@ class _Job:
     cameras: list[dict[str, Any]]
     fingers: Mapping[int, NDArray[np.uint8]] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    keypoint_surface_m: Mapping[int, NDArray[np.floating]] | None = None
 
 
 _STOP = object()
@@ -311,6 +312,7 @@ class RecordingWriter:
         cameras: Sequence[CameraLike] | None = None,
         fingers: Mapping[int, NDArray[np.uint8]] | None = None,
         extra: Mapping[str, Any] | None = None,
+        keypoint_surface_m: Mapping[int, NDArray[np.floating]] | None = None,
         block: bool = True,
     ) -> bool:
         """Queue one frame; returns False if it was dropped (``block=False`` and queue full).
@@ -324,6 +326,9 @@ class RecordingWriter:
         cameras : the cameras as they were for this frame, when they moved since the start.
         fingers : camera id -> finger-colour RGB image, when ``fingers`` is on.
         extra : more JSON fields for the frame (``corrections_deg``, ``seq``, ``stamp``).
+        keypoint_surface_m : camera id -> (21,) rendered depth at each keypoint's nearest pixel
+            (:func:`~vhand_live.recorder.groundtruth.nearest_pixels`), for the visibility rule
+            when the outputs carry no depth image (a recording without depth files).
         """
         if self._error is not None:
             raise self._error
@@ -336,7 +341,16 @@ class RecordingWriter:
         if missing:
             raise RecordingError(f"frame {index} has no render output for camera(s) {missing}")
         cams = self._camera_dicts if cameras is None else [c.to_dict() for c in cameras]
-        job = _Job(int(index), float(time_s), pose, outputs, cams, fingers, dict(extra or {}))
+        job = _Job(
+            int(index),
+            float(time_s),
+            pose,
+            outputs,
+            cams,
+            fingers,
+            dict(extra or {}),
+            keypoint_surface_m,
+        )
         with self._lock:
             self.stats.submitted += 1
         if block:
@@ -478,7 +492,12 @@ class RecordingWriter:
             K = np.asarray(cam["K"], np.float64)
             world_from_camera = np.asarray(cam["world_from_camera"], np.float64)
             px, kp_cam = project_opencv(keypoints_m, K, world_from_camera)
-            visible = visibility(px, kp_cam[:, 2], size, depth_buffer, self._tolerance_m)
+            surface = None
+            if depth_buffer is None and job.keypoint_surface_m is not None:
+                surface = job.keypoint_surface_m.get(cam_id)
+            visible = visibility(
+                px, kp_cam[:, 2], size, depth_buffer, self._tolerance_m, surface_m=surface
+            )
             uv = _round(np.nan_to_num(px, nan=-1.0, posinf=-1.0, neginf=-1.0), _PX_DECIMALS)
             vis = [bool(v) for v in visible]
             keypoints_px[key] = {"uv": uv, "visible": vis}
@@ -490,7 +509,9 @@ class RecordingWriter:
                     "keypoints_camera_m": _round(kp_cam, _M_DECIMALS),
                     "keypoints_px": uv,
                     "visible": vis,
-                    "visibility_rule": "depth" if depth_buffer is not None else "bounds",
+                    "visibility_rule": "bounds"
+                    if depth_buffer is None and surface is None
+                    else "depth",
                 }
             )
         written.extend(name for name, _, _ in to_encode)

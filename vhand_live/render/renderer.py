@@ -278,6 +278,8 @@ class Renderer:
         # What the program's uniforms hold now: the last pose (hand, angles + root) and style.
         self._posed: tuple[Hand, FloatArray] | None = None
         self._styled: RenderStyle | None = None
+        # The last render()'s tiles: camera id -> (camera, tile origin x, y), for depth_at().
+        self._tiles_drawn: dict[int, tuple[Camera, int, int]] = {}
         self._size = HandSkeleton.from_size(hand_size).size
         self._set_static_uniforms()
 
@@ -574,8 +576,48 @@ class Renderer:
             target.viewport = (x, y, w, h)
             self._draw_mesh(vaos, cam, style, flip_y=True)
             self._sync.flush()
+        self._tiles_drawn = {c.id: (c, x, y) for c, (x, y) in zip(chosen, origins, strict=True)}
         self._sync.finish()
         return self._read(atlas, atlas_size, chosen, origins, wanted)
+
+    def depth_at(
+        self, camera_id: int, cols: NDArray[np.integer], rows: NDArray[np.integer]
+    ) -> NDArray[np.float32]:
+        """Depth of the last :meth:`render` at some pixels of one camera, as ``depth_m`` gives it
+        (camera-frame ``z``, metres; 0 where there is no hand), from the depth buffer.
+
+        For a few pixels (the keypoints' visibility) this spares a render its full-image depth
+        output. The 24-bit depth buffer resolves about 1 um at half a metre (znear 5 cm).
+
+        Parameters
+        ----------
+        camera_id : a camera of the last :meth:`render`.
+        cols, rows : (K,) integer pixel coordinates inside the image (OpenCV: row 0 = top).
+        """
+        if camera_id not in self._tiles_drawn or self._atlas is None:
+            raise ConfigError(f"camera {camera_id!r} was not in the last render")
+        cam, x, y = self._tiles_drawn[camera_id]
+        cols = np.asarray(cols, np.int64).reshape(-1)
+        rows = np.asarray(rows, np.int64).reshape(-1)
+        w, h = cam.size
+        if cols.shape != rows.shape or np.any((cols < 0) | (cols >= w) | (rows < 0) | (rows >= h)):
+            raise ConfigError(f"pixels must be (K,) columns and rows inside {w}x{h}")
+        out = np.zeros(cols.shape, np.float32)
+        if cols.size == 0:
+            return out
+        c0, r0 = int(cols.min()), int(rows.min())
+        bw, bh = int(cols.max()) - c0 + 1, int(rows.max()) - r0 + 1
+        window = np.empty((bh, bw), np.float32)
+        # tiles are drawn upside down: image row r is framebuffer row y + r
+        self._atlas.color_only.read_into(
+            window, viewport=(x + c0, y + r0, bw, bh), components=1, attachment=-1, dtype="f4"
+        )
+        d = window[rows - r0, cols - c0].astype(np.float64)
+        proj = cam.projection_gl
+        hit = d < 1.0
+        # window depth -> NDC z -> eye distance, inverting the projection's third row
+        out[hit] = proj[2, 3] / ((2.0 * d[hit] - 1.0) + proj[2, 2])
+        return out
 
     def _ensure_atlas_at_least(self, size: tuple[int, int]) -> _Atlas:
         if (

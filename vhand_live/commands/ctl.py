@@ -34,7 +34,7 @@ def register(sub: Any) -> None:
     p.add_argument(
         "cmd",
         help="status, set_source, play, snapshot, take_start, take_stop, "
-        "record_start, record_stop, set_camera, shutdown",
+        "record_start, record_stop, set_camera, set_pose, shutdown",
     )
     p.add_argument("fields", nargs=argparse.REMAINDER, help="--field value pairs")
     p.set_defaults(func=run)

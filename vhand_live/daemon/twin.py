@@ -38,6 +38,7 @@ from vhand_live.errors import ConfigError, RenderError, VHandError
 log = logging.getLogger(__name__)
 
 REPLY_TIMEOUT_S = 5.0
+TWIN_NICENESS = 5  # lower scheduling priority of the twin process (os.nice increment)
 
 
 def has_display() -> bool:
@@ -582,6 +583,10 @@ def twin_main(
 
     # the daemon handles Ctrl-C and tells the twin to stop; the twin must not die first
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # The pose stream is the product and the twin only shows it: on a machine with few cores,
+    # let the scheduler run the daemon's hot path first when both want a core.
+    with contextlib.suppress(OSError):
+        os.nice(TWIN_NICENESS)
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s twin: %(message)s")
     proc = _TwinProcess(cfg, pub, hand_size, display, conn, curve)
     try:

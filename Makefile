@@ -15,11 +15,15 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
+# `make demo` ends after 30 s (about three passes through the signs); `make demo ARGS=` runs
+# until Ctrl-C, `make demo ARGS="--seconds 120 --headless"` passes any flags.
+DEMO_ARGS := $(if $(filter undefined,$(origin ARGS)),--seconds 30,$(ARGS))
+
 demo: $(STAMP)
-	$(BIN)/vhand demo $(ARGS)
+	$(BIN)/vhand demo $(DEMO_ARGS)
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q $(ARGS)
+	$(BIN)/python -m pytest -q $(TEST_ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check vhand_live tests bench

@@ -2,7 +2,7 @@
 
 Every stream message is a two-frame multipart ``[topic, msgpack payload]`` (topics ``pose`` and
 ``observation``); control requests and replies are single msgpack maps with ``cmd`` / ``ok``.
-The field lists are the public interface (``shared/spec/interfaces.md``); extra fields are allowed
+The field lists are the public interface (README, "Wire schemas"); extra fields are allowed
 and ignored by the decoders.
 
 Decoders validate once, at the boundary: a message larger than its limit, bytes that are not

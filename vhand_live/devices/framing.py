@@ -222,6 +222,28 @@ class FixedPacketFramer(Framer):
         before = [(0, t) for s, t in shifted if s <= 0]
         self._times = before[-1:] + keep
 
+    def _skip_to_header(self, skipping: bool) -> bool | None:
+        """Drop the bytes before the next header, one resync per run of garbage.
+
+        Returns None when no header is buffered (a possible partial header at the end is
+        kept), True when garbage before a header was dropped, False when a header starts the
+        buffer. ``skipping`` says the previous bytes were already counted as garbage.
+        """
+        idx = self._buf.find(self.header)
+        if idx < 0:
+            drop = max(0, len(self._buf) - (len(self.header) - 1))
+            if drop:
+                if not skipping:
+                    self.resyncs += 1
+                self._consume(drop)
+            return None
+        if idx > 0:
+            if not skipping:
+                self.resyncs += 1
+            self._consume(idx)
+            return True
+        return False
+
     def feed(self, data: bytes, t_s: float) -> list[Frame]:
         out: list[Frame] = []
         if data:
@@ -232,21 +254,11 @@ class FixedPacketFramer(Framer):
             if self.optional_trailer and self._buf.startswith(self.optional_trailer):
                 self._consume(len(self.optional_trailer))
                 continue
-            idx = self._buf.find(self.header)
-            if idx < 0:
-                # Keep a possible partial header at the end; drop the rest.
-                keep = len(self.header) - 1
-                drop = max(0, len(self._buf) - keep)
-                if drop:
-                    if not skipping:
-                        self.resyncs += 1
-                    self._consume(drop)
+            skipped = self._skip_to_header(skipping)
+            if skipped is None:
                 break
-            if idx > 0:
-                if not skipping:
-                    self.resyncs += 1
-                    skipping = True
-                self._consume(idx)
+            if skipped:
+                skipping = True
                 continue
             if len(self._buf) < self.length:
                 break
@@ -304,20 +316,11 @@ class SyncPacketFramer(FixedPacketFramer):
         out: list[Frame] = []
         skipping = False
         while True:
-            idx = self._buf.find(self.header)
-            if idx < 0:
-                keep = len(self.header) - 1
-                drop = max(0, len(self._buf) - keep)
-                if drop:
-                    if not skipping:
-                        self.resyncs += 1
-                    self._consume(drop)
+            skipped = self._skip_to_header(skipping)
+            if skipped is None:
                 break
-            if idx > 0:
-                if not skipping:
-                    self.resyncs += 1
-                    skipping = True
-                self._consume(idx)
+            if skipped:
+                skipping = True
                 continue
             head = bytes(self._buf[: self.header_length])
             if not self.header_ok(head):  # sync bytes inside data or noise: not a packet

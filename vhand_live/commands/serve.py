@@ -12,7 +12,7 @@ def add_daemon_arguments(p: argparse.ArgumentParser) -> None:
         "--source",
         default=None,
         help="observation | DRIVER:URL (e.g. lucidgloves:/dev/ttyUSB0) | playback:GROUP/NAME | "
-        "sim:DRIVER | none",
+        "sim:DRIVER | manual | none",
     )
     p.add_argument("--pub", default=None, help="PUB endpoint of poses (tcp://127.0.0.1:5557)")
     p.add_argument(

@@ -62,7 +62,7 @@ def parse_source(spec: str, key: str = "source.spec") -> SourceSpec:
     if not isinstance(spec, str) or not spec.strip():
         raise ConfigError(
             f"{key}: expected 'observation', 'DRIVER:URL', 'playback:GROUP/NAME', "
-            f"'sim:DRIVER' or 'manual', got {spec!r}"
+            f"'sim:DRIVER', 'manual' or 'none', got {spec!r}"
         )
     spec = spec.strip()
     if spec in ("observation", "manual", "none"):
@@ -71,7 +71,7 @@ def parse_source(spec: str, key: str = "source.spec") -> SourceSpec:
     if not sep or not head or not rest:
         raise ConfigError(
             f"{key}: expected 'observation', 'DRIVER:URL', 'playback:GROUP/NAME', "
-            f"'sim:DRIVER' or 'manual', got {spec!r}"
+            f"'sim:DRIVER', 'manual' or 'none', got {spec!r}"
         )
     if head == "playback":
         if rest.count("/") != 1 or rest.startswith("/") or rest.endswith("/"):

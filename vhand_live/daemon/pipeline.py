@@ -526,8 +526,3 @@ class Pipeline:
             self.stats.stale_events += 1
             self._publish(held)
             return True
-
-    @property
-    def is_stale(self) -> bool:
-        last = self._latest
-        return last is not None and last.stale

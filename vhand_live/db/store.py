@@ -1068,15 +1068,6 @@ class _Writer:
         )
         self.insert_animation(group, name, keyframes, notes=notes, hand_size=size, builtin=True)
 
-    def gesture_json(self, key: str) -> str | None:
-        group, name = split_key(key)
-        row = self.cur.execute(
-            "SELECT g.pose_json FROM gestures g JOIN groups gr ON gr.id = g.group_id "
-            "WHERE gr.name = ? AND g.name = ?",
-            (group, name),
-        ).fetchone()
-        return None if row is None else str(row[0])
-
 
 def dumps_pretty(document: dict[str, Any]) -> str:
     """JSON text of a document, stable key order, for export files."""

@@ -153,15 +153,16 @@ class Daemon:
                 break
             self._push_camera_alignment()
             pipeline = self.pipeline
-            if (
-                pipeline is not None
-                and self.source is not None
-                and pipeline.seconds_since_input > stale_after
-                and pipeline.mark_stale()
-            ):
-                if isinstance(self.source, ObservationSource):
-                    # a silent stream is as good as an unplugged glove
-                    self.source.state = "disconnected"
+            if pipeline is None or self.source is None:
+                continue
+            held = pipeline.latest()
+            if held is None or held.stale or pipeline.seconds_since_input <= stale_after:
+                continue
+            if isinstance(self.source, ObservationSource):
+                # a silent stream is as good as an unplugged glove; set before the stale pose
+                # is published, so a client that receives it reads a matching status
+                self.source.state = "disconnected"
+            if pipeline.mark_stale():
                 log.warning(
                     "%s: no data for %.1f s; holding the last pose (stale)",
                     self.source.label,

@@ -119,7 +119,15 @@ class ControlClient:
         self._own_context = context is None
         self._ctx = context or zmq.Context()
         self._curve = (curve_server_key, curve_client_keys)
-        self._sock = self._connect()
+        try:
+            self._sock = self._connect()
+        except zmq.ZMQError as exc:
+            if self._own_context:
+                self._ctx.term()
+            raise ConfigError(
+                "control endpoint: expected 'tcp://HOST:PORT' (or ipc://, inproc://), "
+                f"got {endpoint!r} ({exc.strerror})"
+            ) from None
 
     def _connect(self) -> zmq.Socket[bytes]:
         sock: zmq.Socket[bytes] = self._ctx.socket(zmq.REQ)
@@ -128,7 +136,11 @@ class ControlClient:
         if server_key is not None and client_keys is not None:
             sock.curve_serverkey = server_key
             sock.curve_publickey, sock.curve_secretkey = client_keys
-        sock.connect(self.endpoint)
+        try:
+            sock.connect(self.endpoint)
+        except zmq.ZMQError:
+            sock.close(linger=0)
+            raise
         return sock
 
     def request(self, cmd: str, **fields: Any) -> dict[str, Any]:

@@ -1,6 +1,6 @@
 """The built-in groups, gestures and animations, and their idempotent seeding.
 
-Groups (public names, ``interfaces.md``): ``asl-letters`` (``A``..``Z`` gestures, plus ``J``
+Groups (public names, see the README): ``asl-letters`` (``A``..``Z`` gestures, plus ``J``
 and ``Z`` animations with their motion), ``asl-numbers`` (``0``..``9``), ``asl-words``
 (``good-bye`` and ``green`` animations, the paper's two examples in section 5) and ``basic``
 (``open``, ``fist``, ``point``, ``ok``, ``thumbs-up``, ``pinch``, ``grasp``).

@@ -80,8 +80,8 @@ DEFAULT_STEPS: tuple[Step, ...] = (
 
 # Wrist poses at the limits the default calibrations span (WRIST_RANGES_DEG, from
 # hand_reference.yaml: flexion 80 / extension 70 AAOS, ulnar 35 / radial 20 Eaton), held with
-# the hand flat; flexion positive, ulnar deviation positive (interfaces.md). Like the spread
-# steps, "as far as it goes" is taken to reach those limits.
+# the hand flat; flexion positive, ulnar deviation positive (README, "The hand model"). Like
+# the spread steps, "as far as it goes" is taken to reach those limits.
 _WRIST_FLEX_DEG = WRIST_RANGES_DEG["wrist_flex"]
 _WRIST_DEV_DEG = WRIST_RANGES_DEG["wrist_dev"]
 WRIST_STEPS: tuple[Step, ...] = (

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import zmq
 
-from vhand_live.errors import ProtocolError, VHandError
+from vhand_live.errors import ConfigError, ProtocolError, VHandError
 from vhand_live.model.pose import HandPose
 from vhand_live.wire import DEFAULT_CONTROL, DEFAULT_PUB, POSE_TOPIC, PoseMessage, decode_pose
 
@@ -59,8 +59,18 @@ class DaemonLink:
         self._sub.setsockopt(zmq.LINGER, 0)
         self._sub.setsockopt(zmq.RCVHWM, 1000)
         self._sub.setsockopt(zmq.SUBSCRIBE, POSE_TOPIC)
-        self._sub.connect(pub)
-        self.control = ControlClient(control, timeout_s=timeout_s, context=self._ctx)
+        try:
+            self._sub.connect(pub)
+            self.control = ControlClient(control, timeout_s=timeout_s, context=self._ctx)
+        except (zmq.ZMQError, VHandError) as exc:
+            self._sub.close(linger=0)
+            self._ctx.term()
+            if isinstance(exc, VHandError):
+                raise
+            raise ConfigError(
+                "--pub: expected 'tcp://HOST:PORT' (or ipc://, inproc://), "
+                f"got {pub!r} ({exc.strerror})"
+            ) from None
         self.received = 0
         self.dropped = 0
         self.last: PoseMessage | None = None

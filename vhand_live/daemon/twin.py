@@ -159,7 +159,10 @@ def recording_params(cfg: RecordingConfig, fields: dict[str, Any]) -> dict[str, 
         raise ConfigError(f"record_start: unknown field(s) {unknown}; expected {sorted(known)}")
     cameras = fields.get("cameras", list(cfg.cameras))
     if isinstance(cameras, str):
-        cameras = [int(c) for c in cameras.split(",") if c.strip()]
+        try:
+            cameras = [int(c) for c in cameras.split(",") if c.strip()]
+        except ValueError:
+            raise ConfigError(f"record_start: cameras must be ids 0..8, got {cameras!r}") from None
     if (
         not isinstance(cameras, list)
         or not cameras
@@ -168,7 +171,12 @@ def recording_params(cfg: RecordingConfig, fields: dict[str, Any]) -> dict[str, 
         raise ConfigError(f"record_start: cameras must be ids 0..8, got {cameras!r}")
     size = fields.get("size", list(cfg.size))
     if isinstance(size, str):
-        size = [int(v) for v in size.lower().split("x")]
+        try:
+            size = [int(v) for v in size.lower().split("x")]
+        except ValueError:
+            raise ConfigError(
+                f"record_start: size must be [width, height] or 'WxH', got {size!r}"
+            ) from None
     if not (
         isinstance(size, list)
         and len(size) == 2

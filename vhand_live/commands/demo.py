@@ -22,7 +22,7 @@ def register(sub: Any) -> None:
 
     p = sub.add_parser(
         "demo",
-        help="run the main job on its embedded default",
+        help="a simulated glove spells the ASL set through the whole live pipeline",
         description="A simulated LucidGloves glove (pty) spells the ASL alphabet, GOOD-BYE and "
         "GREEN through the driver, calibration, constraints and publisher; the twin renders "
         f"it; a short recording goes to ./{DEMO_DIR}/ and a take into the database.",

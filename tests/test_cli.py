@@ -46,3 +46,12 @@ def test_a_closed_pipe_is_not_a_traceback() -> None:
     )  # fmt: skip
     assert proc.stdout.strip() == "static limits (deg)"
     assert "Traceback" not in proc.stderr
+
+
+def test_vision_rejects_a_bad_endpoint_before_loading_anything(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    code = main(["vision", str(REPO / "no-such-clip.mp4"), "--observe", "bogus"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert "--observe" in err and "tcp://HOST:PORT" in err

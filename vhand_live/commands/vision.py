@@ -242,10 +242,24 @@ def run_closed_loop(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_endpoints(args: argparse.Namespace) -> None:
+    """Reject malformed endpoints before MediaPipe and the renderer take seconds to load.
+
+    The bridge connects rather than binds, so a remote daemon's address is fine.
+    """
+    from vhand_live.daemon.config import check_endpoint
+
+    for key in ("observe", "poses", "control"):
+        value = getattr(args, key, None)
+        if value is not None:
+            check_endpoint(value, f"--{key}", allow_remote=True)
+
+
 def run(args: argparse.Namespace) -> int:
     from vhand_live.errors import ConfigError
     from vhand_live.vision.bridge import BridgeConfig, VisionBridge
 
+    _check_endpoints(args)
     if args.closed_loop:
         return run_closed_loop(args)
     if args.input is None:

@@ -47,17 +47,17 @@ class Framer(ABC):
         return []
 
 
-class LineFramer(Framer):
-    """Lines terminated by ``\\n`` (a trailing ``\\r`` is dropped), at most ``max_len`` bytes.
+class _DelimitedFramer(Framer):
+    """Units that end with a terminator, at most ``max_len`` bytes; subclasses judge each unit.
 
-    An overlong line is discarded up to its terminator and counted as one bad frame; empty
-    lines are ignored. ``keep_empty=True`` returns empty lines too (a host's bare reply).
+    An overlong unit is discarded up to its terminator and counted as one bad frame, so memory
+    stays bounded whatever arrives.
     """
 
-    def __init__(self, max_len: int = 256, *, keep_empty: bool = False) -> None:
+    def __init__(self, terminator: bytes, max_len: int) -> None:
         super().__init__()
         self.max_len = max_len
-        self.keep_empty = keep_empty
+        self._terminator = terminator
         self._buf = bytearray()
         self._start_t = 0.0
         self._discarding = False
@@ -66,41 +66,57 @@ class LineFramer(Framer):
         self._buf.clear()
         self._discarding = False
 
+    @abstractmethod
+    def _unit(self, unit: bytes) -> bytes | None:
+        """The frame in one terminated unit (terminator removed), or None to drop it."""
+
     def feed(self, data: bytes, t_s: float) -> list[Frame]:
         out: list[Frame] = []
         pos = 0
         n = len(data)
         while pos < n:
-            nl = data.find(b"\n", pos)
-            end = n if nl < 0 else nl
-            piece = data[pos:end]
-            if self._discarding:
-                pass
-            else:
+            end_idx = data.find(self._terminator, pos)
+            end = n if end_idx < 0 else end_idx
+            if not self._discarding:
                 if not self._buf:
                     self._start_t = t_s
-                self._buf += piece
+                self._buf += data[pos:end]
                 if len(self._buf) > self.max_len:
                     # Overlong: drop it now (bounded memory) and skip to the next terminator.
                     self.bad_frames += 1
                     self._buf.clear()
                     self._discarding = True
-            if nl < 0:
+            if end_idx < 0:
                 break
             if self._discarding:
                 self._discarding = False
             else:
-                line = bytes(self._buf)
+                frame = self._unit(bytes(self._buf))
                 self._buf.clear()
-                if line.endswith(b"\r"):
-                    line = line[:-1]
-                if line or self.keep_empty:
-                    out.append(Frame(self._start_t, line))
-            pos = nl + 1
+                if frame is not None:
+                    out.append(Frame(self._start_t, frame))
+            pos = end_idx + 1
         return out
 
 
-class TerminatedPacketFramer(Framer):
+class LineFramer(_DelimitedFramer):
+    """Lines terminated by ``\\n`` (a trailing ``\\r`` is dropped), at most ``max_len`` bytes.
+
+    An overlong line is discarded up to its terminator and counted as one bad frame; empty
+    lines are ignored. ``keep_empty=True`` returns empty lines too (a host's bare reply).
+    """
+
+    def __init__(self, max_len: int = 256, *, keep_empty: bool = False) -> None:
+        super().__init__(b"\n", max_len)
+        self.keep_empty = keep_empty
+
+    def _unit(self, unit: bytes) -> bytes | None:
+        if unit.endswith(b"\r"):
+            unit = unit[:-1]
+        return unit if unit or self.keep_empty else None
+
+
+class TerminatedPacketFramer(_DelimitedFramer):
     """Packets that end with a terminator byte and start with one of ``headers``.
 
     Used for the CyberGlove (``'S'``/``'G'`` ... ``0x00``). ``valid_lengths`` lists the lengths
@@ -118,50 +134,13 @@ class TerminatedPacketFramer(Framer):
         terminator: int = 0x00,
         accept_short: Callable[[bytes], bool] | None = None,
     ) -> None:
-        super().__init__()
+        super().__init__(bytes([terminator]), max(valid_lengths) * 4)
         self.headers = headers
         self.valid_lengths = tuple(sorted(valid_lengths, reverse=True))
         self.terminator = terminator
         self.accept_short = accept_short
-        self.max_len = max(valid_lengths) * 4
-        self._buf = bytearray()
-        self._start_t = 0.0
-        self._discarding = False
 
-    def reset(self) -> None:
-        self._buf.clear()
-        self._discarding = False
-
-    def feed(self, data: bytes, t_s: float) -> list[Frame]:
-        out: list[Frame] = []
-        term = bytes([self.terminator])
-        pos = 0
-        n = len(data)
-        while pos < n:
-            end_idx = data.find(term, pos)
-            end = n if end_idx < 0 else end_idx
-            if not self._discarding:
-                if not self._buf:
-                    self._start_t = t_s
-                self._buf += data[pos:end]
-                if len(self._buf) > self.max_len:
-                    self.bad_frames += 1
-                    self._buf.clear()
-                    self._discarding = True
-            if end_idx < 0:
-                break
-            if self._discarding:
-                self._discarding = False
-            else:
-                unit = bytes(self._buf)
-                self._buf.clear()
-                frame = self._cut(unit)
-                if frame is not None:
-                    out.append(Frame(self._start_t, frame))
-            pos = end_idx + 1
-        return out
-
-    def _cut(self, unit: bytes) -> bytes | None:
+    def _unit(self, unit: bytes) -> bytes | None:
         if not unit:
             return None
         for length in self.valid_lengths:

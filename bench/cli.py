@@ -99,7 +99,8 @@ def main() -> None:
         "floor_python_c_pass": base,
     }
     for name, walls in results.items():
-        s = summary(walls, rss[name])
+        name_rss = rss[name]
+        s = summary(walls, name_rss)
         out[name] = {
             **s,
             "median_ratio_to_floor": round(
@@ -109,7 +110,7 @@ def main() -> None:
                 float(s["median_ms"] or 0) - float(base["median_ms"] or 0), 1
             ),
             "rss_ratio_to_floor": (
-                None if rss[name] is None or base_rss is None else round(rss[name] / base_rss, 2)
+                None if name_rss is None or base_rss is None else round(name_rss / base_rss, 2)
             ),
         }
     print(json.dumps(out))

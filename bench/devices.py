@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import time
+from typing import Any
 from collections.abc import Callable
 
 import numpy as np
@@ -94,7 +95,7 @@ def throughput() -> dict[str, float]:
     return {k: round(v) for k, v in out.items()}
 
 
-def latency(driver: str, rate_hz: float, seconds: float, **options: object) -> dict[str, float]:
+def latency(driver: str, rate_hz: float, seconds: float, **options: Any) -> dict[str, float]:
     received: list[tuple[float, float]] = []  # (callback time, sample first-byte time)
 
     def on_sample(s: GloveSample) -> None:

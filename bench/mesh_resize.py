@@ -14,7 +14,7 @@ import json
 import time
 
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial import cKDTree  # type: ignore[import-untyped]
 
 from vhand_live.model.skeleton import HandSize, HandSkeleton
 from vhand_live.render.mesh import _build_right, _layout, build_hand_mesh

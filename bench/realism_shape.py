@@ -17,7 +17,7 @@ import argparse
 import json
 import time
 
-from realism import MAIN_GESTURES, measure, summary  # type: ignore[import-not-found]
+from realism import MAIN_GESTURES, measure, summary
 
 from vhand_live.db.builtins import builtin_gestures
 from vhand_live.render import CameraRig, Renderer, RenderStyle

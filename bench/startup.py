@@ -75,7 +75,8 @@ def first_pose_s(ctx: zmq.Context, env: dict[str, str], workdir: str) -> float:
         deadline = started + FIRST_POSE_TIMEOUT_S
         while not sub.poll(50):
             if proc.poll() is not None:
-                raise RuntimeError(f"vhand serve exited {proc.returncode}: {proc.stderr.read()}")
+                err = proc.stderr.read() if proc.stderr else ""
+                raise RuntimeError(f"vhand serve exited {proc.returncode}: {err}")
             if time.perf_counter() > deadline:
                 raise RuntimeError(f"no pose within {FIRST_POSE_TIMEOUT_S:g} s")
         took = time.perf_counter() - started

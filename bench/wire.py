@@ -61,7 +61,7 @@ def main() -> None:
     ]
     flat = [0.0] * 99
     # the arguments of sample i, as the daemon passes them (published: now)
-    samples = [
+    samples: list[tuple[tuple[np.ndarray, ...], dict[str, Any]]] = [
         (
             (angles[i], positions[i], quaternions[i], keypoints[i]),
             {
@@ -78,7 +78,7 @@ def main() -> None:
     def through(encoder: Any) -> Callable[[int], bytes]:
         def encode(i: int) -> bytes:
             arrays, fields = samples[i]
-            return encoder.encode(*arrays, **fields)  # type: ignore[no-any-return]
+            return encoder.encode(*arrays, **fields)
 
         return encode
 
@@ -87,7 +87,7 @@ def main() -> None:
         return wire.pose_payload(a, p, q, keypoints_m=k, **fields)
 
     def floor(i: int) -> bytes:
-        return msgpack.packb(flat, use_bin_type=True)  # type: ignore[no-any-return]
+        return msgpack.packb(flat, use_bin_type=True)
 
     encoders: dict[str, Callable[[int], bytes]] = {
         "fast": through(wire.PosePayloadEncoder()),

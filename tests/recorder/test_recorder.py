@@ -295,7 +295,9 @@ def test_full_disk_stops_with_a_clear_error_and_keeps_earlier_frames(tmp_path: P
     assert not list(folder.glob(f"f_{last + 1:06d}*"))
 
 
-def test_live_recorder_never_blocks_and_counts_drops(tmp_path: Path) -> None:
+def test_live_recorder_never_blocks_and_counts_drops(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
     rig = small_rig()
     folder = tmp_path / "live"
     folder.mkdir()
@@ -307,6 +309,9 @@ def test_live_recorder_never_blocks_and_counts_drops(tmp_path: Path) -> None:
     taken += [rec.submit(i, HandPose.rest(), synthetic_outputs([0, 1], i)) for i in range(1, 20)]
     # One frame in the writer, three queued: the rest were dropped without waiting.
     assert taken.count(True) == 4 and rec.stats.dropped == 16
+    # the drops are logged once per period with the project's rate-limited log, not 16 times
+    behind = [r.getMessage() for r in caplog.records if "writers behind" in r.getMessage()]
+    assert behind == [f"writers behind: recording {folder}: 1 frame(s) dropped"]
     sink.gate.set()
     stats = rec.close()
     assert stats.written == 4 and stats.dropped == 16

@@ -43,6 +43,7 @@ from vhand_live.model.dofs import KEYPOINT_NAMES
 from vhand_live.model.kinematics import kinematics_for
 from vhand_live.model.pose import HANDS, Hand, HandPose
 from vhand_live.model.skeleton import HandSize, HandSkeleton, hand_sizes
+from vhand_live.rate_limited_log import RateLimitedLog
 from vhand_live.recorder import png
 from vhand_live.recorder.encoder import Image, InlineEncoder, ProcessEncoder
 from vhand_live.recorder.groundtruth import (
@@ -63,6 +64,9 @@ from vhand_live.recorder.storage import (
 )
 
 log = logging.getLogger(__name__)
+
+# a recording that falls behind drops frames at the camera rate: say so every few seconds
+DROP_LOG_PERIOD_S = 5.0
 
 # Decimal places kept in the text files: 0.1 um and 1e-4 px are far below any use, and the
 # files stay about half the size of full float repr.
@@ -327,7 +331,7 @@ class RecordingWriter:
         self._last_flush = 0.0
         self._error: RecordingError | None = None
         self._closed = False
-        self._last_drop_log = 0.0
+        self._rlog = RateLimitedLog(log, DROP_LOG_PERIOD_S)
         self._queue: queue.Queue[_Job | object] = queue.Queue(maxsize=queue_size)
         self._flush_interval_s = flush_interval_s
         self._next_flush_after_s = flush_interval_s
@@ -424,12 +428,9 @@ class RecordingWriter:
             with self._lock:
                 self.stats.dropped += 1
                 dropped = self.stats.dropped
-            now = time.monotonic()
-            if now - self._last_drop_log > 5.0:
-                self._last_drop_log = now
-                log.warning(
-                    "recording %s: writers behind, %d frame(s) dropped", self.folder, dropped
-                )
+            self._rlog.warning(
+                "writers behind", "recording %s: %d frame(s) dropped", self.folder, dropped
+            )
             return False
 
     def reject(self, index: int, reason: str) -> None:
@@ -437,16 +438,14 @@ class RecordingWriter:
         with self._lock:
             self.stats.failed += 1
             failed = self.stats.failed
-        now = time.monotonic()
-        if now - self._last_drop_log > 5.0:
-            self._last_drop_log = now
-            log.warning(
-                "recording %s: frame %d not recorded (%s); %d so far",
-                self.folder,
-                index,
-                reason,
-                failed,
-            )
+        self._rlog.warning(
+            "frame not recorded",
+            "recording %s: frame %d (%s); %d so far",
+            self.folder,
+            index,
+            reason,
+            failed,
+        )
 
     # ------------------------------------------------------------------ workers
     def _work(self) -> None:

@@ -36,24 +36,6 @@ def _rotation_error_deg(a: FloatArray, b: FloatArray) -> FloatArray:
     return np.degrees(2.0 * np.arccos(dot))
 
 
-def interpolation_error(
-    times_s: FloatArray, poses: HandPose, keep: IntArray
-) -> tuple[FloatArray, FloatArray]:
-    """Per-frame error of playing back only the frames ``keep``.
-
-    Returns
-    -------
-    angle_error_deg : (N,) the largest of the 24 joint-angle errors and the root rotation
-        error, degrees.
-    position_error_m : (N,) root position error, metres.
-    """
-    replay = interpolate_keyframes(times_s[keep], select_poses(poses, keep), times_s)
-    angle = np.max(np.abs(replay.angles_deg - poses.angles_deg), axis=1)
-    rot = _rotation_error_deg(replay.root_quaternion_wxyz, poses.root_quaternion_wxyz)
-    pos = np.linalg.norm(replay.root_position_m - poses.root_position_m, axis=1)
-    return np.maximum(angle, rot), pos
-
-
 def reduce_keyframes(
     times_s: FloatArray,
     poses: HandPose | Sequence[HandPose],

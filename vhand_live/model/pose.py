@@ -223,10 +223,6 @@ class HandPose:
             ),
         }
 
-    def to_dicts(self) -> list[dict[str, Any]]:
-        """One ``vhand.pose/1`` map per pose in the batch."""
-        return [self.to_dict(i) for i in range(len(self))]
-
     @classmethod
     def from_dict(
         cls,

@@ -33,6 +33,7 @@ import contextlib
 import json
 import multiprocessing as mp
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -330,6 +331,11 @@ def write_config(directory: str) -> str:
     return str(config)
 
 
+# a hang detector for the daemon's start (a cold numba cache compiles first), not a measured time
+SERVE_READY_S = 300.0
+SERVE_LOG_TAIL_LINES = 40
+
+
 @contextlib.contextmanager
 def running_serve(
     sources: Sequence[str], topics: Sequence[bytes], config: str | None = None
@@ -340,21 +346,27 @@ def running_serve(
     config``), once its twin renders; yields (process, context, a SUB on ``topics``, a control
     client) and closes them all.
 
+    The daemon's log goes to a file, not a pipe: a pipe nobody reads fills up, and a daemon
+    that logs into a full pipe blocks. When the daemon fails to come up, or the bench fails
+    while it runs, the log's last lines go to stderr.
+
     The SUB is a bare socket, not :class:`vhand_live.client.PoseStream`: the benches stamp each
     message's arrival before decoding it, and decode after the measured window."""
     endpoints = {name: free_endpoint() for name in ("pub", "observe", "control")}
-    tmp = tempfile.mkdtemp(prefix="vhand-bench-")
-    proc = subprocess.Popen(
-        [
-            sys.executable, "-m", "vhand_live.cli", "serve",
-            *(a for source in sources for a in ("--source", source)), "--headless",
-            *(("--config", config) if config else ()),
-            "--database", str(Path(tmp) / "bench.sqlite"),
-            *(a for name, ep in endpoints.items() for a in (f"--{name}", ep)),
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )  # fmt: skip
+    tmp = Path(tempfile.mkdtemp(prefix="vhand-bench-"))
+    log_path = tmp / "serve.log"
+    with log_path.open("wb") as log_file:
+        proc = subprocess.Popen(
+            [
+                sys.executable, "-m", "vhand_live.cli", "serve",
+                *(a for source in sources for a in ("--source", source)), "--headless",
+                *(("--config", config) if config else ()),
+                "--database", str(tmp / "bench.sqlite"),
+                *(a for name, ep in endpoints.items() for a in (f"--{name}", ep)),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=log_file,
+        )  # fmt: skip
     ctx: zmq.Context[zmq.Socket[bytes]] = zmq.Context()
     sub = ctx.socket(zmq.SUB)
     sub.setsockopt(zmq.LINGER, 0)
@@ -364,24 +376,50 @@ def running_serve(
     sub.connect(endpoints["pub"])
     control = ControlClient(endpoints["control"], context=ctx, timeout_s=2.0)
     try:
-        deadline = time.monotonic() + 90
-        while True:
-            try:
-                if control.request("status")["ok"]:
-                    break
-            except TimeoutError:
-                if time.monotonic() > deadline or proc.poll() is not None:
-                    raise
+        deadline = time.monotonic() + SERVE_READY_S
         # the twin process needs a few seconds to build its mesh before it renders
-        while (control.request("status")["twin"] or {}).get("state") not in ("offscreen", "window"):
+        while _twin_state(control) not in ("offscreen", "window"):
+            if proc.poll() is not None:
+                raise RuntimeError(f"vhand serve exited with status {proc.returncode}")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"vhand serve did not render within {SERVE_READY_S:g} s")
             time.sleep(0.2)
         yield proc, ctx, sub, control
+    except BaseException:
+        _print_log_tail(log_path)
+        raise
     finally:
         control.close()
         sub.close(linger=0)
         ctx.term()
         if proc.poll() is None:
             proc.kill()
+        proc.wait()
+    shutil.rmtree(tmp, ignore_errors=True)  # kept after a failure: the log is worth reading
+
+
+def _twin_state(control: ControlClient) -> str | None:
+    """The daemon's twin state, or None while the daemon does not answer yet."""
+    try:
+        return (control.request("status").get("twin") or {}).get("state")
+    except TimeoutError:
+        return None
+
+
+def _print_log_tail(log_path: Path) -> None:
+    """The last lines the daemon logged, on stderr (stdout is the bench's JSON)."""
+    try:
+        lines = log_path.read_text(encoding="utf-8", errors="replace").splitlines()
+    except OSError as exc:
+        print(f"vhand serve's log {log_path}: {exc}", file=sys.stderr)
+        return
+    tail = lines[-SERVE_LOG_TAIL_LINES:]
+    print(
+        f"--- vhand serve's log {log_path} (last {len(tail)} of {len(lines)} lines) ---",
+        *tail,
+        sep="\n",
+        file=sys.stderr,
+    )
 
 
 def main() -> None:

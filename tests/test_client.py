@@ -168,9 +168,49 @@ def test_a_one_hand_stream_follows_its_hand_among_both_interleaved(
         pub.send_multipart(on_topic(HAND_POSE_TOPICS["right"], pose_of("right", 13.0), 4, 9.0))
         msg = both.wait_for_stamp(9.0, 5.0, hand="right")
         assert msg is not None and (msg.pose.hand, msg.seq) == ("right", 4)
+        # the left pose it read on the way is held, not lost: it comes out next
+        held = both.receive(0.0)
+        assert held is not None and (held.pose.hand, held.seq) == ("left", 3)
+        assert both.receive(0.2) is None
     finally:
         left.close()
         both.close()
+
+
+def test_asking_a_two_hand_stream_for_one_hand_holds_the_other_hands_newest_pose(
+    context: zmq.Context, publisher: tuple[zmq.Socket, str]
+) -> None:
+    """``receive_hand`` reads past the other hand's poses; it keeps the newest of them (the
+    older ones it counts in ``held_replaced``) for the next call that asks for that hand."""
+    pub, endpoint = publisher
+    with PoseStream(endpoint, context=context) as stream:
+        subscribed(pub)
+        for seq in (1, 2, 3):
+            pub.send_multipart(on_topic(HAND_POSE_TOPICS["left"], pose_of("left", seq), seq, seq))
+        pub.send_multipart(on_topic(HAND_POSE_TOPICS["right"], pose_of("right", 50), 1, 4.0))
+        right = stream.receive_hand(5.0, "right")
+        assert right is not None and (right.pose.hand, right.seq) == ("right", 1)
+        assert stream.held_replaced == 2 and stream.wait(0.0)
+        left = stream.receive_hand(0.0, "left")  # held: no waiting
+        assert left is not None and (left.pose.hand, left.seq) == ("left", 3)
+        assert left.pose.angle("index_pip_flex")[0] == 3.0
+        assert stream.receive_hand(0.2, "left") is None and not stream.wait(0.0)
+        # a held pose also leads what drain and newest return
+        pub.send_multipart(on_topic(HAND_POSE_TOPICS["left"], pose_of("left", 4), 4, 5.0))
+        pub.send_multipart(on_topic(HAND_POSE_TOPICS["right"], pose_of("right", 51), 2, 5.0))
+        pub.send_multipart(on_topic(HAND_POSE_TOPICS["left"], pose_of("left", 5), 5, 6.0))
+        assert stream.receive_hand(5.0, "right") is not None
+        deadline = time.monotonic() + 5.0
+        drained: list = []
+        while len(drained) < 2 and time.monotonic() < deadline:
+            stream.wait(0.1)
+            drained += stream.drain()
+        assert [(m.pose.hand, m.seq) for m in drained] == [("left", 4), ("left", 5)]
+        pub.send_multipart(on_topic(HAND_POSE_TOPICS["left"], pose_of("left", 6), 6, 7.0))
+        pub.send_multipart(on_topic(HAND_POSE_TOPICS["right"], pose_of("right", 52), 3, 7.0))
+        assert stream.receive_hand(5.0, "right") is not None
+        assert {h: m.seq for h, m in stream.newest().items()} == {"left": 6}
+        assert stream.received == 9 and stream.held_replaced == 2  # every one sent
 
 
 def test_newest_keeps_the_latest_pose_of_each_hand(

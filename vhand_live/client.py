@@ -193,15 +193,19 @@ class _Subscription(ABC, Generic[M]):
         self.received += 1
         return message
 
+    def _readable(self, timeout_s: float) -> bool:
+        """Block until the socket has a message (or ``timeout_s`` passed); True when it has."""
+        return bool(self._socket.poll(max(0, int(timeout_s * 1000)), zmq.POLLIN))
+
     def wait(self, timeout_s: float) -> bool:
         """Block until a message can be read (or ``timeout_s`` passed); True when one can."""
-        return bool(self._socket.poll(max(0, int(timeout_s * 1000)), zmq.POLLIN))
+        return self._readable(timeout_s)
 
     def receive(self, timeout_s: float) -> M | None:
         """The next valid message, or None when none came within ``timeout_s``."""
         deadline = time.monotonic() + timeout_s
         while True:
-            if not self.wait(deadline - time.monotonic()):
+            if not self._readable(deadline - time.monotonic()):
                 return None
             message = self._decoded(self._socket.recv_multipart())
             if message is not None:
@@ -248,6 +252,12 @@ class PoseStream(_Subscription[PoseMessage]):
     Malformed messages are counted per fault kind in :attr:`dropped`, logged at most every few
     seconds, and skipped; :attr:`other_hand` counts the other hand's messages a one-hand stream
     skipped.
+
+    A stream of both hands that is asked for one (:meth:`receive_hand`, :meth:`wait_for_stamp`
+    with ``hand``) holds the newest pose of the other hand it reads meanwhile instead of losing
+    it: the next :meth:`receive_hand` of that hand, :meth:`receive`, :meth:`drain` or
+    :meth:`newest` hands it out first. A held pose replaced by a newer one of its hand before
+    anyone asked is counted in :attr:`held_replaced`.
     """
 
     # the ``pose`` prefix also with ``hand``: a sender on the bare ``pose`` topic names its hand
@@ -263,6 +273,9 @@ class PoseStream(_Subscription[PoseMessage]):
     ) -> None:
         self.hand = None if hand is None else check_hand(hand)
         self.other_hand = 0
+        # the newest pose of each hand read while another hand was asked for, oldest first
+        self._held: dict[Hand, PoseMessage] = {}
+        self.held_replaced = 0
         super().__init__(endpoint, **options)
 
     def _decode(self, frames: Frames) -> PoseMessage:
@@ -280,13 +293,44 @@ class PoseStream(_Subscription[PoseMessage]):
             return False
         return True
 
+    def _hold(self, message: PoseMessage) -> None:
+        hand = message.pose.hand
+        if self._held.pop(hand, None) is not None:
+            self.held_replaced += 1
+        self._held[hand] = message
+
+    def wait(self, timeout_s: float) -> bool:
+        """As :meth:`_Subscription.wait`; at once True while a pose is held."""
+        return bool(self._held) or self._readable(timeout_s)
+
+    def receive(self, timeout_s: float) -> PoseMessage | None:
+        """The next valid pose of either hand this stream follows (a held one first), or None
+        when none came within ``timeout_s``."""
+        if self._held:
+            return self._held.pop(next(iter(self._held)))
+        return super().receive(timeout_s)
+
     def receive_hand(self, timeout_s: float, hand: Hand | None) -> PoseMessage | None:
-        """The next valid pose of ``hand`` (any hand this stream follows when None)."""
+        """The next valid pose of ``hand`` (any hand this stream follows when None); the other
+        hand's poses read meanwhile are held, the newest of them, for the next call."""
+        if hand is None:
+            return self.receive(timeout_s)
+        held = self._held.pop(hand, None)
+        if held is not None:
+            return held
         deadline = time.monotonic() + timeout_s
         while True:
-            message = self.receive(max(0.0, deadline - time.monotonic()))
-            if message is None or hand is None or message.pose.hand == hand:
+            message = super().receive(max(0.0, deadline - time.monotonic()))
+            if message is None or message.pose.hand == hand:
                 return message
+            self._hold(message)
+
+    def drain(self, max_messages: int | None = None) -> list[PoseMessage]:
+        """Every valid pose waiting now (held ones first), oldest first (at most
+        ``max_messages`` read from the socket); never blocks."""
+        held = list(self._held.values())
+        self._held.clear()
+        return held + super().drain(max_messages)
 
     def wait_for_stamp(
         self, stamp: float, timeout_s: float, hand: Hand | None = None
@@ -319,7 +363,8 @@ class PoseStream(_Subscription[PoseMessage]):
                 newest[bytes(frames[0])] = frames
             else:
                 self._decoded(frames)  # counted as malformed
-        out: dict[Hand, PoseMessage] = {}
+        out: dict[Hand, PoseMessage] = dict(self._held)  # older than anything read now
+        self._held.clear()
         for frames in newest.values():
             message = self._decoded(frames)
             if message is not None:

@@ -179,8 +179,9 @@ def test_a_two_hand_play_on_a_one_hand_daemon_says_what_it_left_out(
     capsys: pytest.CaptureFixture[str],
     caplog: pytest.LogCaptureFixture,
 ) -> None:
-    """Only the right hand runs: playing a two-hand gesture plays its right side, and the reply,
-    the daemon's log and ``vhand ctl`` each say the left side was not played."""
+    """Only the right hand runs: playing a two-hand gesture (``play`` or ``set_source``) plays
+    its right side, and the reply, the daemon's log (once) and ``vhand ctl`` each say the left
+    side was not played."""
     with running(daemon_config(tmp_path), ctx) as r:
         ep = r.daemon.endpoints["control"]
         with caplog.at_level("WARNING", logger="vhand_live.daemon"):
@@ -191,8 +192,21 @@ def test_a_two_hand_play_on_a_one_hand_daemon_says_what_it_left_out(
         assert reply["hands"] == ["right"]
         assert "left side is not played" in reply["note"]
         assert err.strip().splitlines() == [f"vhand ctl: note: {reply['note']}"]
-        assert [rec.getMessage() for rec in caplog.records if "left side" in rec.getMessage()]
-        # a one-hand gesture has nothing left out: no note
-        assert cli.main(["ctl", "--control", ep, "play", "--name", "asl-letters/C"]) == 0
+        logged = [rec.getMessage() for rec in caplog.records if "left side" in rec.getMessage()]
+        assert logged == [f"play: {reply['note']}"]
+        # set_source of the same playback says so too; the log has said it already (once)
+        source = "playback:asl-two-handed/book"
+        with caplog.at_level("WARNING", logger="vhand_live.daemon"):
+            assert cli.main(["ctl", "--control", ep, "set_source", "--source", source]) == 0
+            assert cli.main(["ctl", "--control", ep, "play", "--name", "asl-two-handed/book"]) == 0
         out, err = capsys.readouterr()
-        assert "note" not in json.loads(out) and err == ""
+        assert err.strip().splitlines() == [f"vhand ctl: note: {reply['note']}"] * 2
+        again = [rec.getMessage() for rec in caplog.records if "left side" in rec.getMessage()]
+        assert again == logged
+        status = r.daemon.status()
+        assert status["source"]["name"] == "playback:asl-two-handed/book", status["source"]
+        # a one-hand gesture has nothing left out: no note
+        for args in (["play", "--name", "asl-letters/C"], ["set_source", "--source", "none"]):
+            assert cli.main(["ctl", "--control", ep, *args]) == 0
+            out, err = capsys.readouterr()
+            assert "note" not in json.loads(out) and err == ""

@@ -189,6 +189,8 @@ class Daemon:
         self.router: ObservationRouter | None = None
         self.control: ControlServer | None = None
         self._sim_motions: dict[Hand, Callable[[float], HandPose]] = {}
+        # the two-hand playbacks already logged as played one-sided (each logged once)
+        self._one_sided_logged: set[str] = set()
         self.twin: Any | None = None
         self.take: Take | None = None
         self.recording: str | None = None
@@ -790,7 +792,10 @@ class Daemon:
             return {"source": spec.label, "hand": None, "hands": list(self.channels)}
         channel = self.channel(hand, "set_source")
         self.set_source(spec, hand=channel.hand)
-        return {"source": channel.source_spec.label, "hand": channel.hand}
+        reply: dict[str, Any] = {"source": channel.source_spec.label, "hand": channel.hand}
+        if hand is None and isinstance(channel.source, PlaybackSource):
+            self._note_one_sided(reply, channel.source, "set_source")
+        return reply
 
     def cmd_play(
         self, name: str, loop: bool | None = None, speed: float = 1.0, hand: str | None = None
@@ -820,15 +825,26 @@ class Daemon:
             "frames": len(src.times_s),
             "duration_s": src.duration_s,
         }
-        if hand is None and len(src.playing_hands) < len(src.hands):
-            # a two-hand playback on a one-hand daemon: say so, or the missing side goes unseen
-            skipped = " and ".join(h for h in src.hands if h not in src.playing_hands)
-            reply["note"] = (
-                f"{src.label} holds both hands but only the {channel.hand} hand runs: the "
-                f"{skipped} side is not played (run both hands, [hands.left], to see it)"
-            )
-            log.warning("play: %s", reply["note"])
+        if hand is None:
+            self._note_one_sided(reply, src, "play")
         return reply
+
+    def _note_one_sided(self, reply: dict[str, Any], src: PlaybackSource, cmd: str) -> None:
+        """A two-hand playback started on a one-hand daemon: ``reply``'s ``note`` says which
+        side is not played (else the missing hand goes unseen); the log says it once per
+        playback, so a client that repeats the command does not flood it."""
+        skipped = [h for h in src.hands if h not in src.playing_hands]
+        if not skipped:
+            return
+        playing = " and ".join(src.playing_hands)
+        reply["note"] = (
+            f"{src.label} holds both hands but only the {playing} hand runs: the "
+            f"{' and '.join(skipped)} side is not played (run both hands, [hands.{skipped[0]}], "
+            "to see it)"
+        )
+        if src.label not in self._one_sided_logged:
+            self._one_sided_logged.add(src.label)
+            log.warning("%s: %s", cmd, reply["note"])
 
     def cmd_snapshot(
         self, group: str, name: str, overwrite: bool = False, hand: str | None = None

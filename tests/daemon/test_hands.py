@@ -291,7 +291,6 @@ def test_hand_specific_commands_take_hand_and_refuse_to_guess_with_two_running(
     with serving(cfg, ctx) as (daemon, listener, control):
         for cmd, fields in (
             ("set_pose", {"angles_deg": {"index_pip_flex": 30.0}}),
-            ("snapshot", {"group": "g", "name": "n"}),
             ("set_source", {"source": "none"}),
             ("play", {"name": "asl-words/green"}),
             ("haptics", {"force_feedback": [0, 0, 0, 0, 0]}),
@@ -319,6 +318,54 @@ def test_hand_specific_commands_take_hand_and_refuse_to_guess_with_two_running(
         reply = control.request("snapshot", group="g", name="left", hand="left")
         assert reply["ok"], reply
         assert abs(reply["angles_deg"]["index_pip_flex"] - held) < 1e-6
+
+
+def test_a_snapshot_without_hand_stores_both_running_hands_as_one_two_hand_gesture(
+    tmp_path: Path, ctx: zmq.Context[zmq.Socket[bytes]]
+) -> None:
+    cfg = two_hands(tmp_path, "manual", "manual")
+    with serving(cfg, ctx) as (daemon, listener, control):
+        held = {}
+        for hand, flex in (("right", 20.0), ("left", 60.0)):
+            reply = control.request("set_pose", hand=hand, angles_deg={"index_pip_flex": flex})
+            assert reply["ok"], reply
+            held[hand] = reply["angles_deg"]["index_pip_flex"]
+            listener.wait(hand, lambda m, seq=reply["seq"]: m.seq >= seq)
+        reply = control.request("snapshot", group="mine", name="pair")
+        assert reply["ok"], reply
+        assert reply["hand"] is None and reply["hands"] == ["right", "left"]
+        assert set(reply["seq"]) == {"right", "left"}
+        gesture = daemon.db.get_gesture("mine/pair")
+        assert gesture.hands == ("right", "left")
+        for hand in ("right", "left"):
+            stored = gesture.poses[hand]
+            assert stored.hand == hand
+            assert abs(stored.angle("index_pip_flex")[0] - held[hand]) < 1e-6
+            assert reply["angles_deg"][hand]["index_pip_flex"] == pytest.approx(held[hand])
+        # the same name again needs overwrite; one hand alone is still a one-hand gesture
+        again = control.request("snapshot", group="mine", name="pair")
+        assert not again["ok"] and "already exists" in again["error"]
+        reply = control.request("snapshot", group="mine", name="lefty", hand="left")
+        assert reply["ok"] and reply["hand"] == "left", reply
+        assert daemon.db.get_gesture("mine/lefty").hands == ("left",)
+
+
+def test_a_two_hand_snapshot_refuses_while_one_hand_has_published_nothing(
+    tmp_path: Path, ctx: zmq.Context[zmq.Socket[bytes]]
+) -> None:
+    cfg = two_hands(tmp_path, "manual", "none")
+    with serving(cfg, ctx) as (daemon, listener, control):
+        listener.wait("right", lambda m: True)
+        reply = control.request("snapshot", group="mine", name="half")
+        assert not reply["ok"]
+        assert reply["error"] == (
+            "no pose of the left hand has been published yet; nothing to snapshot of both "
+            "hands (hand = 'right' stores the right hand alone)"
+        )
+        assert not daemon.db.has_gesture("mine/half")  # refused: nothing stored
+        reply = control.request("snapshot", group="mine", name="half", hand="right")
+        assert reply["ok"], reply
+        assert daemon.db.get_gesture("mine/half").hands == ("right",)
 
 
 def test_one_hand_status_keeps_its_fields_and_adds_hands(

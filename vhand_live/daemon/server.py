@@ -849,15 +849,40 @@ class Daemon:
     def cmd_snapshot(
         self, group: str, name: str, overwrite: bool = False, hand: str | None = None
     ) -> dict[str, Any]:
-        latest = self.channel(hand, "snapshot").pipeline.latest()
-        if latest is None:
-            raise DatabaseError("no pose has been published yet; nothing to snapshot")
+        """Store the last published pose of the hand named as a gesture, or, without ``hand``
+        while two hands run, both hands' as one two-hand gesture."""
         overwrite = check_bool(overwrite, "snapshot: overwrite", error=CONFIG_ERROR)
-        gesture = self.db.save_gesture(group, name, latest.pose, overwrite=overwrite)
+        both = hand is None and len(self.channels) == 2
+        channels = list(self.channels.values()) if both else [self.channel(hand, "snapshot")]
+        latest = {c.hand: c.pipeline.latest() for c in channels}
+        published = {h: p for h, p in latest.items() if p is not None}
+        if not published:
+            raise DatabaseError("no pose has been published yet; nothing to snapshot")
+        if len(published) < len(latest):
+            (silent,) = set(latest) - set(published)
+            (other,) = published
+            raise DatabaseError(
+                f"no pose of the {silent} hand has been published yet; nothing to snapshot "
+                f"of both hands (hand = {other!r} stores the {other} hand alone)"
+            )
+        poses = {h: p.pose for h, p in published.items()}
+        seqs = {h: p.seq for h, p in published.items()}
+        if not both:
+            (only,) = poses
+            gesture = self.db.save_gesture(group, name, poses[only], overwrite=overwrite)
+            return {
+                "gesture": gesture.key,
+                "hand": only,
+                "seq": seqs[only],
+                "angles_deg": gesture.pose.to_dict()["angles_deg"],
+            }
+        gesture = self.db.save_gesture(group, name, poses, overwrite=overwrite)
         return {
-            "gesture": f"{group}/{name}",
-            "seq": latest.seq,
-            "angles_deg": gesture.pose.to_dict()["angles_deg"],
+            "gesture": gesture.key,
+            "hand": None,
+            "hands": list(gesture.hands),
+            "seq": seqs,
+            "angles_deg": {h: p.to_dict()["angles_deg"] for h, p in gesture.poses.items()},
         }
 
     def cmd_take_start(

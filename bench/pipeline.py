@@ -30,6 +30,7 @@ RSS <= 300 MB.
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import json
 import multiprocessing as mp
 import os
@@ -37,7 +38,9 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from collections import deque
 from collections.abc import Iterator, Sequence
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -55,6 +58,15 @@ RATES_HZ = (100, 1000)  # or the rates given as arguments: ``python bench/pipeli
 WARMUP_S = 1.5
 MEASURE_S = 4.0
 FLOOR_START_S = 60.0
+# ``vhand serve`` answers once its kernels are compiled and its twin once its mesh is built:
+# seconds with a warm numba cache, minutes with a cold one (the first run after a change)
+SERVE_START_S = 300.0
+# a glove process (a Python start and an import of the device layer) starts and stops in this
+GLOVE_START_S = 60.0
+GLOVE_STOP_S = 20.0
+# the whole run's limit beyond the start-up: one rate takes ~20 s (two gloves, the floor's
+# reader process, warm-ups and windows); past this the run fails naming what it waited for
+PER_RATE_S = 120.0
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 # the simulated firmware and the daemon's driver without lock-step (see the module docstring)
 GLOVE_OPTIONS: dict[str, Any] = {"lockstep": False}
@@ -72,8 +84,73 @@ def glove_process(rate_hz: float, conn: Connection) -> None:
         conn.recv()
     finally:
         sim.stop()
-    conn.send((list(sim.write_times_s), sim.dropped_writes))
+    conn.send((list(sim.write_times_s), sim.dropped_writes, sim.schedule_restarts))
     conn.close()
+
+
+class BenchFailed(RuntimeError):
+    """A part of the bench did not do what it should within its time (the message says which)."""
+
+
+class RunLimit:
+    """The bench's own watchdog: each wait names itself (:meth:`phase`), and a run still going
+    after its limit prints what it was waiting for (and every thread's stack) and exits with
+    status 2, after killing the processes it started. So the bench finishes or fails with a
+    message; it never hangs until an outer timeout kills it silently."""
+
+    def __init__(self) -> None:
+        self.current = "starting"
+        self.children: list[Any] = []  # subprocess.Popen or multiprocessing.Process
+        self._timer: threading.Timer | None = None
+
+    def phase(self, what: str) -> None:
+        self.current = what
+        print(f"{Path(sys.argv[0]).stem}: {what}", file=sys.stderr, flush=True)
+
+    def arm(self, seconds: float) -> None:
+        self.disarm()
+        self._timer = threading.Timer(seconds, self._expired, args=(seconds,))
+        self._timer.daemon = True
+        self._timer.start()
+
+    def disarm(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+
+    def _expired(self, seconds: float) -> None:
+        print(
+            f"{Path(sys.argv[0]).stem}: FAILED: still {self.current} after the run's limit of "
+            f"{seconds:.0f} s; the threads' stacks follow",
+            file=sys.stderr,
+            flush=True,
+        )
+        faulthandler.dump_traceback(file=sys.stderr)
+        for child in self.children:
+            with contextlib.suppress(Exception):
+                end_process(child)
+        os._exit(2)
+
+
+LIMIT = RunLimit()
+
+
+def end_process(proc: Any, grace_s: float = 10.0) -> None:
+    """SIGTERM (the daemon then stops its twin and closes its sockets), SIGKILL after
+    ``grace_s``; ``proc`` a ``subprocess.Popen`` or a ``multiprocessing.Process``."""
+    if isinstance(proc, subprocess.Popen):
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(grace_s)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+    elif proc.is_alive():
+        proc.terminate()
+        proc.join(grace_s)
+        if proc.is_alive():
+            proc.kill()
 
 
 class GloveProcess:
@@ -87,17 +164,39 @@ class GloveProcess:
             target=glove_process, args=(rate_hz, child), daemon=True
         )
         self._proc.start()
+        LIMIT.children.append(self._proc)
         child.close()
-        if not self._conn.poll(60):
-            raise RuntimeError("the simulated glove process did not start")
+        if not self._conn.poll(GLOVE_START_S):
+            self._proc.kill()
+            raise BenchFailed(f"the simulated glove process did not start in {GLOVE_START_S} s")
         self.port_path: str = self._conn.recv()
+        self.schedule_restarts = 0
 
     def stop(self) -> tuple[np.ndarray, int]:
-        """Stops the glove: its write times and the writes its pty dropped."""
-        self._conn.send("stop")
-        writes, dropped = self._conn.recv()
-        self._proc.join(timeout=10)
+        """Stops the glove: its write times and the writes its pty dropped (its schedule
+        restarts in :attr:`schedule_restarts`)."""
+        try:
+            self._conn.send("stop")
+            if not self._conn.poll(GLOVE_STOP_S):
+                raise BenchFailed(f"the simulated glove did not stop in {GLOVE_STOP_S} s")
+            writes, dropped, self.schedule_restarts = self._conn.recv()
+        except (OSError, EOFError) as exc:
+            raise BenchFailed(
+                f"lost the simulated glove process (exit code {self._proc.exitcode}): {exc}"
+            ) from None
+        finally:
+            self._proc.join(timeout=10)
+            if self._proc.is_alive():
+                self._proc.kill()
         return np.array(writes), int(dropped)
+
+
+def drain(sub: zmq.Socket[bytes], seconds: float) -> None:
+    """Receive and discard for ``seconds`` (a warm-up), however fast messages come."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if sub.poll(10):
+            sub.recv_multipart()
 
 
 def free_endpoint() -> str:
@@ -184,6 +283,7 @@ def measure_floor(rate_hz: int, ctx: zmq.Context[zmq.Socket[bytes]]) -> dict[str
     writes = np.empty(0)
     dropped = 0
     forwarder, pub = start_floor(glove.port_path)
+    LIMIT.children.append(forwarder)
     sub = ctx.socket(zmq.SUB)
     sub.setsockopt(zmq.LINGER, 0)
     sub.setsockopt(zmq.RCVHWM, 100_000)
@@ -192,14 +292,16 @@ def measure_floor(rate_hz: int, ctx: zmq.Context[zmq.Socket[bytes]]) -> dict[str
     try:
         # the reader's process starts Python first (seconds on a loaded machine): the warm-up
         # begins at its first message, so that no measured line waits for it to open the pty
+        LIMIT.phase(f"{rate_hz}/s: waiting for the floor's reader")
         started = time.monotonic() + FLOOR_START_S
         while not sub.poll(50):
             if time.monotonic() > started or forwarder.poll() is not None:
-                raise RuntimeError("the floor's reader did not forward a line")
-        deadline = time.monotonic() + WARMUP_S
-        while time.monotonic() < deadline:
-            while sub.poll(10):
-                sub.recv_multipart()
+                raise BenchFailed(
+                    f"the floor's reader did not forward a line in {FLOOR_START_S} s (exit "
+                    f"code {forwarder.poll()})"
+                )
+        LIMIT.phase(f"{rate_hz}/s: measuring the floor")
+        drain(sub, WARMUP_S)
         t0 = time.time()
         t_end = time.monotonic() + MEASURE_S
         raw: list[tuple[float, bytes]] = []
@@ -216,10 +318,13 @@ def measure_floor(rate_hz: int, ctx: zmq.Context[zmq.Socket[bytes]]) -> dict[str
         forwarder.wait()
         sub.close(0)
         writes, dropped = glove.stop()
+    if not raw:
+        raise BenchFailed("the floor's subscriber received nothing in the measured window")
     messages = [msgpack.unpackb(payload) for _, payload in raw]
     recv = np.array([(t, m["stamp"], m["seq"]) for (t, _), m in zip(raw, messages, strict=True)])
     result = line_latencies(recv[:, 0], recv[:, 1], recv[:, 2].astype(np.int64), writes, t0, t1)
     result["dropped_writes"] = dropped
+    result["glove_schedule_restarts"] = glove.schedule_restarts
     return result
 
 
@@ -273,16 +378,16 @@ def line_latencies(
 def measure(
     rate_hz: int, daemon_pid: int, control: ControlClient, sub: zmq.Socket[bytes]
 ) -> dict[str, Any]:
+    LIMIT.phase(f"{rate_hz}/s: starting the glove for the daemon")
     glove = GloveProcess(rate_hz)
     writes = np.empty(0)
     dropped = 0
     try:
         reply = control.request("set_source", source=f"lucidgloves:{glove.port_path}")
-        assert reply["ok"], reply
-        deadline = time.monotonic() + WARMUP_S
-        while time.monotonic() < deadline:
-            while sub.poll(10):
-                sub.recv_multipart()
+        if not reply["ok"]:
+            raise BenchFailed(f"the daemon refused the glove: {reply.get('error')}")
+        LIMIT.phase(f"{rate_hz}/s: measuring the daemon")
+        drain(sub, WARMUP_S)
         procs = [daemon_pid, *children(daemon_pid)]
         cpu0 = [cpu_s(p) for p in procs]
         t0 = time.time()
@@ -306,12 +411,18 @@ def measure(
     finally:
         writes, dropped = glove.stop()
         control.request("set_source", source="none")
+    if not raw:
+        raise BenchFailed(
+            f"the subscriber received no pose in the measured window; daemon status: "
+            f"{status['source']}"
+        )
     decoded = [(t, wire.decode_pose(frames)) for t, frames in raw]
     recv = np.array([(t, m.stamp, m.seq) for t, m in decoded])
     return {
         "rate_hz": rate_hz,
         **line_latencies(recv[:, 0], recv[:, 1], recv[:, 2].astype(np.int64), writes, t0, t1),
         "dropped_writes": dropped,
+        "glove_schedule_restarts": glove.schedule_restarts,
         "daemon_latency_ms": status["stats"]["latency_ms"],
         "stage_cpu_us": status["stats"]["stage_cpu_us"],
         "cpu_percent": {
@@ -330,6 +441,24 @@ def write_config(directory: str) -> str:
     return str(config)
 
 
+class StderrTail:
+    """Reads a child's stderr on a thread and keeps its last lines: an unread pipe fills (64 KB)
+    and then blocks the daemon and its twin on their next log line, and the last lines say why
+    a daemon that failed to start did not."""
+
+    def __init__(self, stream: Any, lines: int = 30) -> None:
+        self.lines: deque[str] = deque(maxlen=lines)
+        self._thread = threading.Thread(target=self._read, args=(stream,), daemon=True)
+        self._thread.start()
+
+    def _read(self, stream: Any) -> None:
+        for raw in iter(stream.readline, b""):
+            self.lines.append(raw.decode(errors="replace").rstrip())
+
+    def text(self) -> str:
+        return " | ".join(self.lines) or "(nothing on its stderr)"
+
+
 @contextlib.contextmanager
 def running_serve(
     sources: Sequence[str], topics: Sequence[bytes], config: str | None = None
@@ -338,12 +467,14 @@ def running_serve(
 ]:
     """A headless ``vhand serve`` with ``--source`` each of ``sources`` (and ``--config
     config``), once its twin renders; yields (process, context, a SUB on ``topics``, a control
-    client) and closes them all.
+    client) and closes them all. :class:`BenchFailed` (with the daemon's last log lines) when it
+    does not answer, or its twin does not render, within :data:`SERVE_START_S`.
 
     The SUB is a bare socket, not :class:`vhand_live.client.PoseStream`: the benches stamp each
     message's arrival before decoding it, and decode after the measured window."""
     endpoints = {name: free_endpoint() for name in ("pub", "observe", "control")}
     tmp = tempfile.mkdtemp(prefix="vhand-bench-")
+    LIMIT.phase("starting vhand serve (a cold numba cache compiles for minutes)")
     proc = subprocess.Popen(
         [
             sys.executable, "-m", "vhand_live.cli", "serve",
@@ -355,6 +486,8 @@ def running_serve(
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )  # fmt: skip
+    LIMIT.children.append(proc)
+    log_tail = StderrTail(proc.stderr)
     ctx: zmq.Context[zmq.Socket[bytes]] = zmq.Context()
     sub = ctx.socket(zmq.SUB)
     sub.setsockopt(zmq.LINGER, 0)
@@ -363,34 +496,56 @@ def running_serve(
         sub.setsockopt(zmq.SUBSCRIBE, topic)
     sub.connect(endpoints["pub"])
     control = ControlClient(endpoints["control"], context=ctx, timeout_s=2.0)
+
+    def failed(what: str) -> BenchFailed:
+        code = proc.poll()
+        state = "running" if code is None else f"exit code {code}"
+        return BenchFailed(
+            f"vhand serve {what} ({state}; with a cold numba cache its start compiles for "
+            f"minutes: `vhand warmup` compiles ahead); its last log lines: {log_tail.text()}"
+        )
+
     try:
-        deadline = time.monotonic() + 90
-        while True:
-            try:
-                if control.request("status")["ok"]:
-                    break
-            except TimeoutError:
-                if time.monotonic() > deadline or proc.poll() is not None:
-                    raise
+        started = time.monotonic()
+        deadline = started + SERVE_START_S
+        next_note = started + 30.0
+        status: dict[str, Any] = {}
+        while not status.get("ok"):
+            if time.monotonic() > next_note:  # a cold start is slow, not hung: say so
+                LIMIT.phase(f"still waiting for vhand serve ({time.monotonic() - started:.0f} s)")
+                next_note += 30.0
+            if proc.poll() is not None:
+                raise failed("ended while starting")
+            if time.monotonic() > deadline:
+                raise failed(f"did not answer status within {SERVE_START_S:.0f} s")
+            with contextlib.suppress(TimeoutError):
+                status = control.request("status")
         # the twin process needs a few seconds to build its mesh before it renders
-        while (control.request("status")["twin"] or {}).get("state") not in ("offscreen", "window"):
+        LIMIT.phase("waiting for the daemon's twin to render")
+        while (twin := status.get("twin") or {}).get("state") not in ("offscreen", "window"):
+            if twin.get("state") == "failed" or proc.poll() is not None:
+                raise failed(f"has no rendering twin: {twin}")
+            if time.monotonic() > deadline:
+                raise failed(f"has no rendering twin within {SERVE_START_S:.0f} s: {twin}")
             time.sleep(0.2)
+            status = control.request("status")
         yield proc, ctx, sub, control
     finally:
         control.close()
         sub.close(linger=0)
         ctx.term()
-        if proc.poll() is None:
-            proc.kill()
+        end_process(proc)
 
 
 def main() -> None:
+    rates = [int(arg) for arg in sys.argv[1:]] or RATES_HZ
+    LIMIT.arm(SERVE_START_S + PER_RATE_S * len(rates))
     with (
         tempfile.TemporaryDirectory(prefix="vhand-bench-") as tmp,
         running_serve(["none"], [wire.POSE_TOPIC], write_config(tmp)) as (proc, ctx, sub, control),
     ):
         results = []
-        for rate in [int(arg) for arg in sys.argv[1:]] or RATES_HZ:
+        for rate in rates:
             ours = measure(rate, proc.pid, control, sub)
             floor = measure_floor(rate, ctx)
             ours["floor"] = floor
@@ -404,8 +559,10 @@ def main() -> None:
         rss = {
             process_name(p, proc.pid): round(rss_mb(p), 1) for p in [proc.pid, *children(proc.pid)]
         }
+        LIMIT.phase("stopping vhand serve")
         control.request("shutdown")
-        proc.wait(timeout=10)
+        proc.wait(timeout=30)
+    LIMIT.disarm()
     print(
         json.dumps(
             {
@@ -432,4 +589,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except BenchFailed as exc:
+        sys.exit(f"pipeline: FAILED: {exc}")

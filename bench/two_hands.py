@@ -62,11 +62,10 @@ def measure(
         for hand in ("right", "left"):
             source = f"lucidgloves:{gloves[hand].port_path}" if hand in gloves else "none"
             reply = control.request("set_source", source=source, hand=hand)
-            assert reply["ok"], reply
-        deadline = time.monotonic() + WARMUP_S
-        while time.monotonic() < deadline:
-            while sub.poll(10):
-                sub.recv_multipart()
+            if not reply["ok"]:
+                raise harness.BenchFailed(f"the daemon refused {source}: {reply.get('error')}")
+        harness.LIMIT.phase(f"measuring {' and '.join(hands)}")
+        harness.drain(sub, WARMUP_S)
         raw: list[tuple[float, list[bytes]]] = []
         t0 = time.time()
         t_end = time.monotonic() + MEASURE_S
@@ -106,14 +105,18 @@ def ratio(a: float, b: float) -> float:
 def main() -> None:
     sources = ["right=none", "left=none"]
     topics = [wire.POSE_TOPIC, wire.HANDS_TOPIC]
+    # three measurements (one glove, two, the floor) after the daemon's start
+    harness.LIMIT.arm(harness.SERVE_START_S + 3 * harness.PER_RATE_S)
     with tempfile.TemporaryDirectory(prefix="vhand-bench-") as tmp:
         config = harness.write_config(tmp)
         with harness.running_serve(sources, topics, config) as (proc, ctx, sub, control):
             one = measure(("right",), control, sub)
             two = measure(("right", "left"), control, sub)
             floor = harness.measure_floor(RATE_HZ, ctx)
+            harness.LIMIT.phase("stopping vhand serve")
             control.request("shutdown")
-            proc.wait(timeout=10)
+            proc.wait(timeout=30)
+    harness.LIMIT.disarm()
     one_lat, floor_lat = one["right"]["latency_ms"], floor["latency_ms"]
     per_hand = {
         hand: {
@@ -159,4 +162,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except harness.BenchFailed as exc:
+        sys.exit(f"two_hands: FAILED: {exc}")

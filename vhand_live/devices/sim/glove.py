@@ -5,6 +5,14 @@ thread: at ``rate_hz`` it samples the pose source, encodes the pose in the exact
 and writes it to the pty master; it answers host commands (CyberGlove polls, 5DT commands) and,
 for LucidGloves, waits after each line for the host's reply line as the firmware does. Faults
 are injected on request. The driver opens :attr:`SimulatedGlove.port_path`.
+
+Its timing is a firmware loop's (:class:`SendSchedule`): a line is due every ``1 / rate_hz``;
+a loop that ran late (the thread waited for a core) sends the lines it owes back to back and
+then keeps the schedule, as long as it is at most :data:`CATCH_UP_S` behind. Further behind
+(a ``pause`` or ``unplug`` fault, a lock-step wait for the host, a process stopped for longer),
+the owed lines are not sent: the schedule restarts from that moment (counted in
+:attr:`SimulatedGlove.schedule_restarts`), so a stall reads as a gap in the stream, never as a
+burst of stale lines.
 """
 
 from __future__ import annotations
@@ -35,6 +43,47 @@ FloatArray = NDArray[np.float64]
 PoseLike = HandPose | Mapping[str, float] | FloatArray
 PoseSource = Callable[[float], PoseLike] | Iterable[PoseLike] | PoseLike | None
 FAULTS = ("garbage", "truncate", "pause", "unplug", "replug", "error", "frame_error")
+# How far behind its schedule a simulated glove still sends the lines it owes (back to back);
+# behind by more, it restarts the schedule. 20 ms covers a thread that waited for a core on a
+# loaded machine (a few scheduler periods) while a real stall still shows as a gap.
+CATCH_UP_S = 0.02
+
+
+class SendSchedule:
+    """When a free-running firmware loop sends its lines (see the module docstring).
+
+    ``due(now)`` says whether a line is due at ``now`` (restarting the schedule first when it
+    is more than ``catch_up_s`` behind); ``sent()`` books the line; ``wait_s(now)`` is the time
+    to the next one. Times are ``time.monotonic()`` seconds.
+    """
+
+    def __init__(self, rate_hz: float, now: float, catch_up_s: float = CATCH_UP_S) -> None:
+        self.period_s = 1.0 / rate_hz
+        self.catch_up_s = catch_up_s
+        self.next_s = now
+        self.restarts = 0
+        self.caught_up = 0  # lines sent late, back to back, to keep the schedule
+
+    def restart(self, now: float) -> None:
+        """The next line is due at ``now`` (after a pause or an unplug: nothing is owed)."""
+        self.next_s = now
+
+    def due(self, now: float) -> bool:
+        behind = now - self.next_s
+        if behind < 0:
+            return False
+        if behind > self.catch_up_s:  # a stall: the owed lines are gone, start again from now
+            self.restarts += 1
+            self.next_s = now
+        elif behind >= self.period_s:
+            self.caught_up += 1
+        return True
+
+    def sent(self) -> None:
+        self.next_s += self.period_s
+
+    def wait_s(self, now: float) -> float:
+        return max(0.0, self.next_s - now)
 
 
 def pose_angles(value: PoseLike) -> FloatArray:
@@ -125,6 +174,7 @@ class SimulatedGlove:
         self.replies_received = 0
         self.reply_timeouts = 0
         self.dropped_writes = 0
+        self._schedule = SendSchedule(self.rate_hz, time.monotonic())
         self.last_angles_deg: FloatArray = np.zeros(NUM_DOFS)
         self.write_times_s: deque[float] = deque(maxlen=200_000)
 
@@ -137,6 +187,17 @@ class SimulatedGlove:
     @property
     def plugged(self) -> bool:
         return self._port.plugged
+
+    @property
+    def schedule_restarts(self) -> int:
+        """Times the glove fell more than :data:`CATCH_UP_S` behind and dropped the lines it
+        owed (pauses and unplugs do not count: nothing is owed while they last)."""
+        return self._schedule.restarts
+
+    @property
+    def caught_up_lines(self) -> int:
+        """Lines sent late, back to back, to keep the schedule."""
+        return self._schedule.caught_up
 
     def start(self) -> SimulatedGlove:
         """Plug in and start sending."""
@@ -262,8 +323,7 @@ class SimulatedGlove:
         self.samples_sent += 1
 
     def _run(self) -> None:
-        period = 1.0 / self.rate_hz
-        next_t = time.monotonic()
+        schedule = self._schedule = SendSchedule(self.rate_hz, time.monotonic())
         while not self._stop.is_set():
             while not self._faults.empty():
                 fault, seconds, done = self._faults.get_nowait()
@@ -272,14 +332,16 @@ class SimulatedGlove:
             now = time.monotonic()
             if not self._port.plugged or now < self._pause_until:
                 self._read_host(min(0.01, max(0.0, self._pause_until - now)) or 0.01)
-                next_t = time.monotonic()
+                schedule.restart(time.monotonic())
                 continue
-            if now < next_t or not self.protocol.streaming:
-                self._read_host(min(next_t - now, 0.01) if self.protocol.streaming else 0.01)
+            if not self.protocol.streaming:  # polled, or not started: nothing is owed
+                self._read_host(0.01)
+                schedule.restart(time.monotonic())
+                continue
+            if not schedule.due(now):
+                self._read_host(min(schedule.wait_s(now), 0.01))
                 continue
             self._send_sample()
-            next_t += period
-            if next_t < now - period:  # fell behind (a stall): restart the schedule
-                next_t = now + period
+            schedule.sent()
             if self.protocol.lockstep:
                 self._wait_reply()

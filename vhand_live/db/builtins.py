@@ -28,7 +28,7 @@ if TYPE_CHECKING:
 # Opening a database reads BUILTINS_VERSION on every command; the handshapes and poses are
 # imported only when the built-ins are (re)seeded or asked for.
 
-BUILTINS_VERSION: Final = "5"
+BUILTINS_VERSION: Final = "6"
 META_KEY: Final = "builtins_version"
 
 GROUPS: Final[dict[str, str]] = {

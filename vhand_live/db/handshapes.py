@@ -699,7 +699,10 @@ BASIC: Final[dict[str, Handshape]] = {
     "point": Handshape(
         "index extended, others in a fist",
         (),
-        thumb=(-25, 61, 52, -10, 80),
+        # the thumb's pad on the middle finger, as in the ASL 1 and Z handshapes (yaml
+        # asl.numbers "1": "opposed, pad restrains the middle finger"; Z: "flexed onto middle
+        # finger"); it stood out beside the fist before, a placement a real pointing hand has not
+        thumb=(-9, 42, 44, -7, 63),
         index=(0, 0, 0, 0),
         middle=_FIST,
         ring=_FIST,

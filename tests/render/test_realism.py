@@ -5,11 +5,13 @@ the ``quality`` preset (what datasets use) and seen from the movable camera and 
 corner cameras of the default rig at 640x480: MediaPipe must find the hand and put its 21
 landmarks where our keypoints project, mean distance within 10 % of the longer side of the
 keypoints' bounding box (real photographs score 3-10 % on this measure). Targets: camera 0 for
-every gesture and at least seven of the eight corners. The curled hands (fist, point) are
-within 10 % at only four or five corners: from the back corners MediaPipe places the hidden
-fingers as if they curled less (11-20 %); those two cases are strict expected failures, so
-they report the shortfall and turn into errors the day they pass. ``bench/realism.py`` prints
-the full table. MediaPipe's legacy API assumes a mirrored selfie and reports handedness
+every gesture and at least seven of the eight corners. The curled hands are within 10 % at
+only four (fist) or six (point) corners: from the two back-bottom corners MediaPipe places the
+fingers hidden behind the back of the hand as if their knuckles bent 40-60 deg instead of 90
+(13-20 %), and the error grows as a camera behind the hand goes lower
+(``bench/realism_views.py``); those two cases are strict expected failures, so they report
+the shortfall and turn into errors the day they pass. ``bench/realism.py`` prints the full
+table. MediaPipe's legacy API assumes a mirrored selfie and reports handedness
 flipped, so handedness is not checked.
 """
 
@@ -85,7 +87,8 @@ def test_mediapipe_finds_the_hand_from_camera_0(errors, gesture: str) -> None:
         pytest.param(
             g,
             marks=pytest.mark.xfail(
-                strict=True, reason="curled hands from the back corners: 4-5 of 8"
+                strict=True,
+                reason="curled hands from the back-bottom corners: 4 (fist) / 6 (point) of 8",
             ),
         )
         if g in SHORT_OF_THE_CORNER_TARGET

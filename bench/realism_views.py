@@ -8,7 +8,8 @@ back-bottom corners' -24 deg (``--elevations``); the built-in ``basic/fist`` and
 ``basic/open`` from the same cameras as the floor (a hand whose fingers every view shows),
 measured in the same run. Per view the detection and the mean 2D landmark error as a fraction
 of the longer side of the true keypoints' bounding box (as ``bench/realism.py``), per gesture
-and elevation the median over the azimuths and its ratio to the floor's. Slow: MediaPipe runs
+and elevation the median over the azimuths and its ratio to the floor's, and per gesture the
+median and p99 over all its views and the median's ratio to the floor's. Slow: MediaPipe runs
 once per view (about 60 s for the defaults on this machine).
 """
 
@@ -93,8 +94,21 @@ def main() -> None:
             floor = per[FLOOR][el]["median_error"]
             mine = cell["median_error"]
             cell["ratio_to_floor"] = round(mine / floor, 2) if mine and floor else None
+    overall = {}
+    for name in names:
+        errors = [r["error"] for r in rows if r["gesture"] == name and r["detected"]]
+        overall[name] = {
+            "detected": len(errors),
+            "views": len(where),
+            "median_error": round(float(np.median(errors)), 4) if errors else None,
+            "p99_error": round(float(np.percentile(errors, 99)), 4) if errors else None,
+        }
+    for cell in overall.values():
+        floor, mine = overall[FLOOR]["median_error"], cell["median_error"]
+        cell["ratio_to_floor"] = round(mine / floor, 2) if mine and floor else None
     report = {
         "bench": "realism_views",
+        "overall": overall,
         "floor": FLOOR,
         "cameras": where,
         "per_gesture": per,

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from typing import Any
 
 import numpy as np
 
@@ -31,7 +32,7 @@ TABLE_TONES = (1, 3, 5, 7, 9, 10)
 TARGET = 0.10
 
 
-def measure(renderer, detector, rig, poses, style) -> list[dict]:
+def measure(renderer: Any, detector: Any, rig: Any, poses: Any, style: Any) -> list[dict]:
     from vhand_live.vision.detector import select_hand
 
     out = []
@@ -57,7 +58,7 @@ def summary(rows: list[dict]) -> dict:
     def ok(r: dict) -> bool:
         return r["detected"] and r["error"] <= TARGET
 
-    per = {}
+    per: dict[str, dict[str, Any]] = {}
     for g in dict.fromkeys(r["gesture"] for r in rows):
         mine = [r for r in rows if r["gesture"] == g]
         cam0 = next(r for r in mine if r["camera"] == 0)

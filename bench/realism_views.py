@@ -21,7 +21,7 @@ import math
 import time
 
 import numpy as np
-from realism import measure  # type: ignore[import-not-found]
+from realism import measure
 
 from vhand_live.db.builtins import builtin_gestures
 from vhand_live.render import CameraRig, Renderer, RenderStyle
@@ -38,7 +38,8 @@ def sweep_rig(azimuths: list[float], elevations: list[float]) -> tuple[CameraRig
     centre = default[0].look_at_m
     corner = default[5]
     distance = float(np.linalg.norm(corner.position_m - centre))
-    cams, where = [], []
+    cams: list[Camera] = []
+    where: list[dict] = []
     for az in azimuths:
         for el in elevations:
             a, e = math.radians(az), math.radians(el)
@@ -90,10 +91,12 @@ def main() -> None:
                 "median_error": round(float(np.median(errors)), 4) if errors else None,
             }
     for name in names:
-        for el, cell in per[name].items():
-            floor = per[FLOOR][el]["median_error"]
-            mine = cell["median_error"]
-            cell["ratio_to_floor"] = round(mine / floor, 2) if mine and floor else None
+        for elevation, cell in per[name].items():
+            floor_error = per[FLOOR][elevation]["median_error"]
+            error = cell["median_error"]
+            cell["ratio_to_floor"] = (
+                round(error / floor_error, 2) if error and floor_error else None
+            )
     overall = {}
     for name in names:
         errors = [r["error"] for r in rows if r["gesture"] == name and r["detected"]]
@@ -104,8 +107,8 @@ def main() -> None:
             "p99_error": round(float(np.percentile(errors, 99)), 4) if errors else None,
         }
     for cell in overall.values():
-        floor, mine = overall[FLOOR]["median_error"], cell["median_error"]
-        cell["ratio_to_floor"] = round(mine / floor, 2) if mine and floor else None
+        floor_error, error = overall[FLOOR]["median_error"], cell["median_error"]
+        cell["ratio_to_floor"] = round(error / floor_error, 2) if error and floor_error else None
     report = {
         "bench": "realism_views",
         "overall": overall,

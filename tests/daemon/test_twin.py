@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import subprocess
@@ -120,11 +121,20 @@ def test_twin_opens_a_window_when_a_display_exists(
         assert twin["cameras"] == [0, 1, 2, 5, 6]
 
 
-def test_demo_runs_headless_writes_recording_and_take(tmp_path: Path, ctx: zmq.Context) -> None:
+def test_demo_runs_headless_writes_recording_and_take_and_shows_both_hands_sign(
+    tmp_path: Path, ctx: zmq.Context
+) -> None:
+    """One pass of the glove (22.8 s), then BOOK in both hands from one clock (the left hand's
+    first poses), then the left hand rests and the glove spells again; the twin draws both."""
+    from vhand_live.client import ControlClient
+    from vhand_live.commands.demo import PAIR_SIGN
+
     ports = free_endpoints()
     env = dict(os.environ, VHAND_DB=str(tmp_path / "demo.sqlite"), PYTHONUNBUFFERED="1")
     env.pop("DISPLAY", None)
     poses = PoseStream(ports["pub"], context=ctx)
+    control = ControlClient(ports["control"], context=ctx, timeout_s=2.0)
+    err_file = (tmp_path / "demo.err").open("w+")
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -132,26 +142,55 @@ def test_demo_runs_headless_writes_recording_and_take(tmp_path: Path, ctx: zmq.C
             "vhand_live.cli",
             "demo",
             "--seconds",
-            "15",
+            "27",
             *(a for name, ep in ports.items() for a in (f"--{name}", ep)),
         ],
         cwd=tmp_path,
         env=env,
         stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
+        stderr=err_file,  # a file: a pipe read only at the end could fill and block the demo
         text=True,
     )
-    sources = set()
-    deadline = time.monotonic() + 60
-    while proc.poll() is None and time.monotonic() < deadline and len(sources) < 1:
-        msg = poses.receive(0.1)
-        if msg is not None:
-            sources.add(msg.source)
-    poses.close()
-    out, err = proc.communicate(timeout=90)
+    # each hand's sources in the order they came, and each hand's stamps of the sign
+    sources: dict[str, list[str]] = {"right": [], "left": []}
+    sign_stamps: dict[str, set[float]] = {"right": set(), "left": set()}
+    twin_hands: list[str] = []
+    deadline = time.monotonic() + 300  # a hang detector, not a measured time
+    try:
+        while proc.poll() is None and time.monotonic() < deadline:
+            msg = poses.receive(0.1)
+            if msg is None:
+                continue
+            if sources[msg.pose.hand][-1:] != [msg.source]:
+                sources[msg.pose.hand].append(msg.source)
+            if msg.source == f"playback:{PAIR_SIGN}":
+                sign_stamps[msg.pose.hand].add(msg.stamp)
+                if not twin_hands:
+                    with contextlib.suppress(TimeoutError):
+                        twin_hands = control.request("status")["twin"].get("hands", [])
+                        twin_hands = twin_hands if len(twin_hands) == 2 else []
+        out, _ = proc.communicate(timeout=90)
+    finally:
+        poses.close()
+        control.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        err_file.seek(0)
+        err = err_file.read()
+        err_file.close()
     assert proc.returncode == 0, err
-    assert sources == {"sim:lucidgloves"}
+    # the sign is not taken for a silent source (stale) at its end, and nothing failed
+    assert "playback" not in err and "Traceback" not in err, err
+    sign = f"playback:{PAIR_SIGN}"
+    assert sources["right"] == ["sim:lucidgloves", sign, "sim:lucidgloves"], sources
+    assert sources["left"] == [sign, "manual"], sources  # at rest while the glove spells again
+    # one clock: the right and the left pose of each frame carry one stamp
+    both = sign_stamps["right"] & sign_stamps["left"]
+    assert len(both) >= 5 and len(both) >= 0.8 * len(sign_stamps["right"]), sign_stamps
+    assert twin_hands == ["right", "left"]
     assert "twin:            offscreen" in out and "stopped cleanly" in out
+    assert f"  {PAIR_SIGN:<20} both hands from one clock" in out, out
     folder = tmp_path / "vhand-demo" / "recording"
     manifest = json.loads((folder / "manifest.json").read_text())
     assert [c["id"] for c in manifest["cameras"]] == [0, 3, 5]
@@ -160,6 +199,7 @@ def test_demo_runs_headless_writes_recording_and_take(tmp_path: Path, ctx: zmq.C
     with GestureDB.open(tmp_path / "demo.sqlite") as db:
         takes = [a for a in db.list_animations("demo") if a.kind == "take"]
         assert len(takes) == 1 and len(takes[0].keyframes) >= 2
+        assert takes[0].hands == ("right",)  # the glove's pass alone
 
 
 def test_live_recording_decides_visibility_by_depth(tmp_path: Path, ctx: zmq.Context) -> None:

@@ -2,10 +2,13 @@
 
 A simulated LucidGloves glove behind a pseudo-terminal plays the built-in ASL alphabet and the
 GOOD-BYE and GREEN signs through the real serial driver, its calibration, the constraint engine
-and the publisher. The twin shows in a window when there is a display (offscreen otherwise); a
-short recording from three cameras is written to ``./vhand-demo/recording`` (a later run writes
-``recording-2``, ``recording-3``, ...: an earlier recording is never replaced); the database gets a
-take of one pass through the signs. Ctrl-C stops it cleanly; ``--seconds N`` bounds it.
+and the publisher, as the right hand. After each pass both hands sign BOOK, a two-handed sign of
+the database played into the right and the left hand channel from one clock; then the left hand
+rests and the glove spells again. The twin shows in a window when there is a display (offscreen
+otherwise); a short recording from three cameras is written to ``./vhand-demo/recording`` (a
+later run writes ``recording-2``, ``recording-3``, ...: an earlier recording is never replaced);
+the database gets a take of one pass through the signs. Ctrl-C stops it cleanly; ``--seconds N``
+bounds it.
 
 The kernels are compiled (or loaded from numba's cache) and the twin's renderer is opened before
 the demo's clock starts: ``--seconds`` counts from the first pose, and the glove starts then.
@@ -26,6 +29,11 @@ from vhand_live.errors import RenderError
 
 DEMO_DIR = "vhand-demo"
 RECORDING_FRAMES = 6
+GLOVE_SOURCE = "sim:lucidgloves"
+# the two-handed sign shown after each pass, played once: its 0.5 s animation slowed to 2 s so
+# that the eye can follow both hands
+PAIR_SIGN = "asl-two-handed/book"
+PAIR_SPEED = 0.25
 
 
 def register(sub: Any) -> None:
@@ -35,8 +43,9 @@ def register(sub: Any) -> None:
         "demo",
         help="a simulated glove spells the ASL set through the whole live pipeline",
         description="A simulated LucidGloves glove (pty) spells the ASL alphabet, GOOD-BYE and "
-        "GREEN through the driver, calibration, constraints and publisher; the twin renders "
-        f"it; a short recording goes to ./{DEMO_DIR}/ and a take into the database.",
+        "GREEN through the driver, calibration, constraints and publisher, and after each pass "
+        f"both hands sign BOOK ({PAIR_SIGN}); the twin renders it; a short recording goes to "
+        f"./{DEMO_DIR}/ and a take into the database.",
     )
     add_daemon_arguments(p)
     p.add_argument("--rate", type=float, default=100.0, help="glove samples per second")
@@ -56,26 +65,42 @@ def demo_config(args: argparse.Namespace) -> Any:
     areas = (0, 1, 2, 5, 6) if has_display() and not args.headless else (0,)
     base = replace(
         base,
-        source=replace(base.source, spec="sim:lucidgloves", sim_rate_hz=args.rate),
+        source=replace(base.source, spec=GLOVE_SOURCE, sim_rate_hz=args.rate),
         twin=replace(base.twin, cameras=areas),
         recording=replace(base.recording, dir=DEMO_DIR, cameras=(0, 3, 5), fps=5.0),
     )
     if args.source is None:
-        args.source = "sim:lucidgloves"
+        # the glove is the right hand; the left hand's channel waits for the two-handed sign
+        args.source = [f"right={GLOVE_SOURCE}", "left=none"]
     return config_from_args(args, base=base)
+
+
+def _without_sources(cfg: Any) -> Any:
+    """``cfg`` with every hand's source ``none`` (the demo starts them after the warm-up)."""
+    from dataclasses import replace
+
+    return replace(
+        cfg,
+        source=replace(cfg.source, spec="none"),
+        hands={
+            hand: replace(section, source=replace(section.source, spec="none"))
+            for hand, section in cfg.hands.items()
+        },
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     import signal
-    from dataclasses import replace
 
     from vhand_live.daemon import Daemon
     from vhand_live.errors import VHandError
 
     cfg = demo_config(args)
+    specs = {hand: hand_cfg.source.spec for hand, hand_cfg in cfg.hand_configs().items()}
+    glove_hand = next((h for h, spec in specs.items() if spec != "none"), next(iter(specs)))
     # The glove starts only when the warm-up is over, so that its motion's clock (seconds since
     # the simulation started) is the demo's clock and no sign is spent compiling.
-    daemon = Daemon(replace(cfg, source=replace(cfg.source, spec="none")))
+    daemon = Daemon(_without_sources(cfg))
     stamp = time.strftime("%Y%m%d-%H%M%S")
     take = f"take-{stamp}"
 
@@ -95,32 +120,46 @@ def run(args: argparse.Namespace) -> int:
         if not _twin_ready(daemon):
             print("vhand demo: stopped during the warm-up; nothing recorded", flush=True)
             return 0
+        # both hands sign BOOK after each pass when the left hand's channel is free for it
+        pair = _pair_hand(daemon, specs, glove_hand)
         name = fresh_recording_name(Path(cfg.recording.dir))
-        daemon.handle("take_start", {"group": "demo", "name": take})
+        daemon.handle("take_start", {"group": "demo", "name": take, "hand": glove_hand})
         rec = daemon.handle("record_start", {"name": name, "max_frames": RECORDING_FRAMES})
         recording = Path(rec["path"])
-        daemon.set_source(cfg.source.spec)
+        for hand, spec in specs.items():
+            daemon.set_source(spec, hand=hand)
         t_start = time.monotonic()
         deadline = None if args.seconds is None else t_start + args.seconds
         ep = daemon.endpoints
-        motion = daemon.sim_motion_for(cfg.source.hand)
+        motion = daemon.sim_motion_for(glove_hand)
         period = float(getattr(motion, "period_s", 30.0))
         twin = "off" if daemon.twin is None else ("a window" if _display(cfg) else "offscreen")
         python, vhand = _runnable(sys.executable), _runnable(_vhand_script())
+        glove = daemon.channels[glove_hand].source
+        pair_s = daemon.db.get_animation(PAIR_SIGN).duration_s / PAIR_SPEED if pair else 0.0
+        then = f"; then both hands sign BOOK, {pair_s:.1f} s" if pair else ""
+        left_topic = f"; 'pose/{pair}' too while both hands sign" if pair else ""
+        two_hands = (
+            f"after each pass {PAIR_SIGN} (a two-handed sign of the database) plays into the "
+            f"right and the left hand from one clock, then the {pair} hand rests"
+            if pair
+            else f"{vhand} serve --source playback:{PAIR_SIGN} (a two-handed sign, both hands "
+            "from one clock)"
+        )
         print(
             f"vhand demo: ready after {t_start - warm_start:.1f} s of warm-up; a simulated "
-            f"LucidGloves glove on {getattr(daemon.source, 'url', '?')} spells the ASL "
-            f"alphabet, GOOD-BYE and GREEN (one pass takes {period:.1f} s)\n"
-            f"  corrected poses: {ep['pub']} (topic 'pose/{cfg.source.hand}', vhand.pose/1, "
-            "msgpack)\n"
+            f"LucidGloves glove on {getattr(glove, 'url', '?')} spells the ASL "
+            f"alphabet, GOOD-BYE and GREEN (one pass takes {period:.1f} s{then})\n"
+            f"  corrected poses: {ep['pub']} (topic 'pose/{glove_hand}'{left_topic}; "
+            "vhand.pose/1, msgpack)\n"
             f'  subscribe:       {python} -c "import zmq,msgpack; s=zmq.Context().socket(zmq.SUB); '
             f"s.connect('{ep['pub']}'); s.subscribe(b'pose'); "
             f"print(msgpack.unpackb(s.recv_multipart()[1])['angles_deg'])\"\n"
             f"  control:         {ep['control']}  ({vhand} status --control {ep['control']}; "
-            f"{vhand} ctl --control {ep['control']} play --name asl-words/green)\n"
+            f"{vhand} ctl --control {ep['control']} play --name asl-words/green"
+            f"{f' --hand {glove_hand}' if len(specs) > 1 else ''})\n"
             f"  twin:            {twin}\n"
-            f"  two hands:       {vhand} serve --source playback:asl-two-handed/book (a two-"
-            f"handed sign, both hands from one clock)\n"
+            f"  two hands:       {two_hands}\n"
             f"  recording:       {recording} ({RECORDING_FRAMES} frames planned, "
             f"cameras {', '.join(str(c) for c in cfg.recording.cameras)})\n"
             f"  stop:            Ctrl-C",
@@ -130,6 +169,8 @@ def run(args: argparse.Namespace) -> int:
         recording_open = True
         take_open = True
         next_report = t_start + 2.0
+        glove_since = t_start  # when the glove's motion clock last started
+        pair_until: float | None = None  # while both hands sign: when the glove comes back
 
         def left() -> float:
             return float("inf") if deadline is None else deadline - time.monotonic()
@@ -148,9 +189,29 @@ def run(args: argparse.Namespace) -> int:
                     f"{summary['keyframes']} keyframes; vhand animations show {database_key})",
                     flush=True,
                 )
-            if now >= next_report:
+            if pair and pair_until is None and now - glove_since >= period:
+                # looping, so that its end is not taken for a silent source (stale) before the
+                # glove takes over again
+                reply = daemon.handle(
+                    "play", {"name": PAIR_SIGN, "loop": True, "speed": PAIR_SPEED}
+                )
+                # switching sources takes a moment on a busy machine: the sign's time starts now
+                pair_until = time.monotonic() + reply["duration_s"]
+                print(
+                    f"  {PAIR_SIGN:<20} both hands from one clock, on 'pose/{glove_hand}' and "
+                    f"'pose/{pair}' ({reply['duration_s']:.1f} s; then the {pair} hand rests)",
+                    flush=True,
+                )
+            elif pair and pair_until is not None and now >= pair_until:
+                _rest(daemon, pair)
+                daemon.set_source(specs[glove_hand], hand=glove_hand)
+                glove_since, pair_until = time.monotonic(), None
+                # a rate over the last 2 s: the next line's window holds the glove alone
+                next_report = glove_since + 2.0
+            if pair_until is None and now >= next_report:
                 next_report = now + 2.0
-                _report(daemon, motion, now - t_start)
+                sign = getattr(motion, "label_at", lambda t_s: "?")(now - glove_since)
+                _report(daemon, sign, glove_hand)
         if recording_open:
             _stop_recording(daemon, recording)
         if take_open:
@@ -168,6 +229,23 @@ def run(args: argparse.Namespace) -> int:
         print(f"  recording:       {_manifest_summary(recording)}", flush=True)
     print("vhand demo: stopped cleanly", flush=True)
     return 0
+
+
+def _pair_hand(daemon: Any, specs: dict[str, str], glove_hand: str) -> str | None:
+    """The other hand, when the demo can show the two-handed sign: both hand channels run,
+    the other one without a source of its own, and the database holds the sign."""
+    others = [h for h in specs if h != glove_hand]
+    if len(others) != 1 or specs[others[0]] != "none" or not daemon.db.has_animation(PAIR_SIGN):
+        return None
+    return others[0]
+
+
+def _rest(daemon: Any, hand: str) -> None:
+    """Hold ``hand`` in its rest pose (a set pose, republished): the twin keeps drawing the
+    last pose of a hand it has heard, so a hand that went silent would freeze mid-sign."""
+    from vhand_live.model.pose import HandPose, check_hand
+
+    daemon.handle("set_pose", HandPose.rest(hand=check_hand(hand)).to_dict())
 
 
 def fresh_recording_name(root: Path) -> str:
@@ -249,14 +327,15 @@ def _display(cfg: Any) -> bool:
     return bool(has_display() and not cfg.twin.headless)
 
 
-def _report(daemon: Any, motion: Any, t_s: float) -> None:
+def _report(daemon: Any, sign: str, hand: str) -> None:
+    """One line of the glove's hand's figures."""
     st = daemon.status()
-    stats = st["stats"]
-    sign = motion.label_at(t_s) if hasattr(motion, "label_at") else "?"
+    # one hand: the top-level figures are its own
+    stats = st["hands"][hand].get("stats", st["stats"])
     lat = stats["latency_ms"]
     print(
         f"  {sign:<20} {stats['rates_hz']['publish']:6.1f} poses/s  latency p50 "
         f"{lat['p50']:.2f} ms p99 {lat['p99']:.2f} ms  corrected {stats['corrected_poses']}  "
-        f"dropped {stats['dropped_total']}  glove {st['source']['state']}",
+        f"dropped {stats['dropped_total']}  glove {st['hands'][hand]['source']['state']}",
         flush=True,
     )

@@ -29,8 +29,10 @@ from vhand_live.daemon.config import config_from_mapping, with_overrides
 from vhand_live.daemon.hands import ObservationRouter
 from vhand_live.daemon.pipeline import Pipeline
 from vhand_live.daemon.status import DaemonStats
+from vhand_live.db import GestureDB
 from vhand_live.errors import ConfigError
 from vhand_live.model import HandPose, kinematics_for
+from vhand_live.model.skeleton import HAND_SIZE_PRESETS
 from vhand_live.rate_limited_log import RateLimitedLog
 
 ANY = "tcp://127.0.0.1:*"
@@ -333,6 +335,7 @@ def test_a_snapshot_without_hand_stores_both_running_hands_as_one_two_hand_gestu
             listener.wait(hand, lambda m, seq=reply["seq"]: m.seq >= seq)
         reply = control.request("snapshot", group="mine", name="pair")
         assert reply["ok"], reply
+        assert "note" not in reply  # both hands at one size: the gesture keeps it whole
         assert reply["hand"] is None and reply["hands"] == ["right", "left"]
         assert set(reply["seq"]) == {"right", "left"}
         gesture = daemon.db.get_gesture("mine/pair")
@@ -348,6 +351,56 @@ def test_a_snapshot_without_hand_stores_both_running_hands_as_one_two_hand_gestu
         reply = control.request("snapshot", group="mine", name="lefty", hand="left")
         assert reply["ok"] and reply["hand"] == "left", reply
         assert daemon.db.get_gesture("mine/lefty").hands == ("left",)
+
+
+def _sized(folder: Path, tables: dict[str, Any]) -> DaemonConfig:
+    """The TOML tables given, on random ports with no twin and a database in ``folder``."""
+    return config_from_mapping(
+        {
+            "endpoints": {"pub": ANY, "observe": ANY, "control": ANY},
+            "twin": {"enabled": False},
+            "smoothing": {"enabled": False},
+            "database": {"path": str(folder / "vhand.sqlite")},
+            **tables,
+        }
+    )
+
+
+def test_a_snapshot_stores_the_hand_size_the_daemon_runs_each_hand_at(
+    tmp_path: Path, ctx: zmq.Context[zmq.Socket[bytes]]
+) -> None:
+    """``[model] size`` / ``[hands.X] size`` go into the stored gesture (it used to store the
+    default size, male-p50, whatever the hand ran at); a two-hand gesture keeps one size, the
+    right hand's, and the reply says so when the left differs."""
+    (tmp_path / "one").mkdir()
+    one = _sized(tmp_path / "one", {"model": {"size": "female-p5"}, "source": {"spec": "manual"}})
+    with serving(one, ctx) as (_, listener, control):
+        listener.wait("right", lambda m: True)
+        reply = control.request("snapshot", group="mine", name="small")
+        assert reply["ok"] and "note" not in reply, reply
+    hands = {"right": {"spec": "manual", "size": "male-p95"}}
+    hands["left"] = {"spec": "manual", "size": "female-p50"}
+    (tmp_path / "two").mkdir()
+    two = _sized(tmp_path / "two", {"hands": hands})
+    with serving(two, ctx) as (_, listener, control):
+        for hand in ("right", "left"):
+            listener.wait(hand, lambda m: True)
+        pair = control.request("snapshot", group="mine", name="pair")
+        assert pair["ok"], pair
+        assert pair["note"] == (
+            "stored at the right hand's size male-p95: a gesture keeps one hand size, and the "
+            "left hand runs at female-p50"
+        )
+        for hand in ("right", "left"):
+            reply = control.request("snapshot", group="mine", name=hand, hand=hand)
+            assert reply["ok"] and "note" not in reply, reply
+    # read back from the SQLite files, by a store of their own
+    with GestureDB.open(tmp_path / "one" / "vhand.sqlite") as db:
+        assert db.get_gesture("mine/small").hand_size == HAND_SIZE_PRESETS["female-p5"]
+    with GestureDB.open(tmp_path / "two" / "vhand.sqlite") as db:
+        assert db.get_gesture("mine/pair").hand_size == HAND_SIZE_PRESETS["male-p95"]
+        assert db.get_gesture("mine/right").hand_size == HAND_SIZE_PRESETS["male-p95"]
+        assert db.get_gesture("mine/left").hand_size == HAND_SIZE_PRESETS["female-p50"]
 
 
 def test_a_two_hand_snapshot_refuses_while_one_hand_has_published_nothing(

@@ -47,6 +47,7 @@ from vhand_live.daemon.sources import (
 from vhand_live.daemon.status import DaemonStats, summed_snapshot
 from vhand_live.errors import ConfigError, DatabaseError, PoseError, VHandError
 from vhand_live.model.pose import HANDS, Hand, HandPose
+from vhand_live.model.skeleton import hand_size
 from vhand_live.rate_limited_log import RateLimitedLog
 from vhand_live.vision.alignment import MovableCamera
 
@@ -867,23 +868,37 @@ class Daemon:
             )
         poses = {h: p.pose for h, p in published.items()}
         seqs = {h: p.seq for h, p in published.items()}
+        # the size each hand's pose was made at: its [hands.X] size (not the store's default)
+        sizes = {c.hand: c.cfg.model.size for c in channels}
         if not both:
             (only,) = poses
-            gesture = self.db.save_gesture(group, name, poses[only], overwrite=overwrite)
+            gesture = self.db.save_gesture(
+                group, name, poses[only], hand_size=hand_size(sizes[only]), overwrite=overwrite
+            )
             return {
                 "gesture": gesture.key,
                 "hand": only,
                 "seq": seqs[only],
                 "angles_deg": gesture.pose.to_dict()["angles_deg"],
             }
-        gesture = self.db.save_gesture(group, name, poses, overwrite=overwrite)
-        return {
+        # a gesture row holds one hand size: the right hand's (its ``pose``); a left hand of
+        # another size is said in the reply, or the difference would go unseen
+        gesture = self.db.save_gesture(
+            group, name, poses, hand_size=hand_size(sizes["right"]), overwrite=overwrite
+        )
+        reply: dict[str, Any] = {
             "gesture": gesture.key,
             "hand": None,
             "hands": list(gesture.hands),
             "seq": seqs,
             "angles_deg": {h: p.to_dict()["angles_deg"] for h, p in gesture.poses.items()},
         }
+        if sizes["left"] != sizes["right"]:
+            reply["note"] = (
+                f"stored at the right hand's size {sizes['right']}: a gesture keeps one hand "
+                f"size, and the left hand runs at {sizes['left']}"
+            )
+        return reply
 
     def cmd_take_start(
         self, group: str, name: str, tolerance_deg: float = 1.0, hand: str | None = None

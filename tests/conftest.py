@@ -12,5 +12,6 @@ settings.register_profile(
 settings.register_profile("dev", max_examples=20, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
-# Database tests run on SQLite and on a PostgreSQL server the session starts.
-pytest_plugins = ["tests.db_backends"]
+# Database tests run on SQLite and on a PostgreSQL server the session starts; child processes
+# write their output to files and show its tail when a test fails (tests/processes.py).
+pytest_plugins = ["tests.db_backends", "tests.processes"]

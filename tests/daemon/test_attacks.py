@@ -6,6 +6,8 @@ that a refused command changes nothing.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import logging
 import math
 import os
@@ -13,6 +15,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -29,7 +32,8 @@ from tests.daemon.test_daemon import (
     running,
     send_angles,
 )
-from tests.endpoints import free_port
+from tests.endpoints import free_endpoints, free_port
+from tests.processes import Child, spawn
 from vhand_live import wire
 from vhand_live.daemon import ControlClient, Daemon
 from vhand_live.daemon.checks import check_record_fields, recording_folder
@@ -43,25 +47,19 @@ from vhand_live.rate_limited_log import RateLimitedLog
 __all__ = ["ctx"]
 
 
-def _serve(*args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen(
+def _serve(logs: Path, *args: str) -> Child:
+    return spawn(
         [sys.executable, "-m", "vhand_live.cli", "serve", "--no-render", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+        logs=logs,
+        name="serve",
         env=dict(os.environ, PYTHONUNBUFFERED="1"),
     )
 
 
-def _stderr_at_exit(proc: subprocess.Popen[str]) -> str:
+def _stderr_at_exit(proc: Child) -> str:
     """What a ``_serve`` daemon wrote to stderr by the time it exited (killed if it has not
     within 120 s: the timeout is a hang detector, not a time the test measures)."""
-    try:
-        return proc.communicate(timeout=120)[1]
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+    return proc.finish(timeout=120)[1]
 
 
 # ---------------------------------------------------------------------------------- port clashes
@@ -78,6 +76,7 @@ def test_a_port_in_use_exits_2_instead_of_hanging(
     holder.bind(f"tcp://127.0.0.1:{port}")
     endpoints = {"pub": ANY, "control": ANY, "observe": ANY, clash: f"tcp://127.0.0.1:{port}"}
     proc = _serve(
+        tmp_path,
         "--database",
         str(tmp_path / "vhand.sqlite"),
         "--source",
@@ -254,6 +253,7 @@ def test_bad_driver_option_is_refused_before_any_thread_starts(tmp_path: Path) -
         encoding="utf-8",
     )
     proc = _serve(
+        tmp_path,
         "--config",
         str(cfg_file),
         "--database",
@@ -521,6 +521,102 @@ def test_an_oversized_control_request_gets_a_reply(tmp_path: Path, ctx: zmq.Cont
         req.close(linger=0)
         assert reply["ok"] is False and "limit" in reply["error"], reply
         assert r.stats()["stats"]["dropped"]["control"] == 1
+
+
+# ------------------------------------------------------------------ a daemon that logs a lot
+FLOOD = 2000  # refused requests, a line of ~190 bytes each in the log: ~380 KiB
+
+
+def _refused_requests(ctx: zmq.Context, control: str, timeout_s: float) -> int:
+    """Send up to :data:`FLOOD` requests whose ``cmd`` is not a string, one after the other; how
+    many were answered (it stops at the first that gets no answer within ``timeout_s``)."""
+    req = ctx.socket(zmq.REQ)
+    req.setsockopt(zmq.LINGER, 0)
+    req.connect(control)
+    try:
+        for n in range(FLOOD):
+            req.send(msgpack.packb({"cmd": [f"not a command {n} " * 8]}))
+            if not req.poll(int(timeout_s * 1000)):
+                return n
+            reply = wire.decode_reply(req.recv())
+            assert reply["ok"] is False and "'cmd' string" in reply["error"], reply
+        return FLOOD
+    finally:
+        req.close(linger=0)
+
+
+def _status_when_up(ctx: zmq.Context, control: str, exited: Callable[[], object]) -> dict:
+    with ControlClient(control, context=ctx, timeout_s=1.0) as client:
+        deadline = time.monotonic() + 120  # a hang detector: a loaded machine starts slowly
+        while time.monotonic() < deadline:
+            assert exited() is None, "the daemon exited"
+            with contextlib.suppress(TimeoutError):
+                return client.request("status")
+    raise TimeoutError("the daemon did not come up")
+
+
+@pytest.mark.timeout(600)
+def test_a_daemon_logging_more_than_a_pipe_holds_answers_with_its_stderr_in_a_file(
+    tmp_path: Path, ctx: zmq.Context
+) -> None:
+    """Every refused request logged (``[log] rate_limit_s`` of a microsecond), hundreds of KiB
+    of them: with stderr in a file (``tests.processes.spawn``) the daemon answers every one
+    and then ``status``; with stderr in a pipe nobody reads (what the tests' helpers did), it
+    stops answering once the pipe is full, until the pipe is read."""
+    config = tmp_path / "vhand.toml"
+    config.write_text("[log]\nrate_limit_s = 1e-6\n", encoding="utf-8")  # < a round trip
+
+    def serve_args(folder: Path) -> tuple[list[str], str]:
+        ports = free_endpoints()
+        args = [sys.executable, "-m", "vhand_live.cli", "serve", "--no-render"]
+        args += ["--config", str(config), "--database", str(folder / "vhand.sqlite")]
+        args += [a for name, ep in ports.items() for a in (f"--{name}", ep)]
+        return args, ports["control"]
+
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    args, control = serve_args(tmp_path)
+    child = spawn(args, logs=tmp_path, name="serve", env=env)
+    try:
+        assert _status_when_up(ctx, control, child.poll)["ok"]
+        assert _refused_requests(ctx, control, timeout_s=60.0) == FLOOD
+        status = _status_when_up(ctx, control, child.poll)
+        assert status["ok"] and status["stats"]["dropped"]["control"] == FLOOD, status
+        logged = child.stderr()
+        assert logged.count("bad control request") == FLOOD
+        _, err = child.stop()
+    finally:
+        child.kill_all()
+    assert child.returncode == 0, err
+
+    # the problem it solves: the same daemon with its stderr in a pipe read only at the end
+    (tmp_path / "piped").mkdir()
+    args, control = serve_args(tmp_path / "piped")
+    piped = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+    stream = piped.stderr
+    assert stream is not None
+    drained: list[bytes] = []
+    try:
+        capacity = fcntl.fcntl(stream.fileno(), fcntl.F_GETPIPE_SZ)
+        assert len(logged.encode()) > 4 * capacity  # what the daemon would write: 4 pipes full
+        assert _status_when_up(ctx, control, piped.poll)["ok"]
+        # blocked on a full pipe for good: the timeout only tells when to stop waiting
+        answered = _refused_requests(ctx, control, timeout_s=15.0)
+        assert answered < FLOOD, "the daemon answered everything: its pipe never filled"
+        reader = threading.Thread(target=lambda: drained.append(stream.read()))
+        reader.start()  # now someone reads the pipe: the daemon goes on
+        assert _status_when_up(ctx, control, piped.poll)["ok"]
+        piped.terminate()
+        piped.wait(60)
+        reader.join(60)
+    finally:
+        if piped.poll() is None:
+            piped.kill()
+            piped.wait()
+        stream.close()
+    # the daemon stopped with the pipe full (a line waits for room for all of it, and a few
+    # bytes of each of the pipe's pages stay empty) and wrote the line it waited with later
+    assert len(drained[0]) > 0.9 * capacity
+    assert drained[0].count(b"bad control request") > answered
 
 
 def test_a_take_survives_a_jump_of_the_source_clock(tmp_path: Path, ctx: zmq.Context) -> None:

@@ -10,7 +10,6 @@ import itertools
 import logging
 import os
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -25,6 +24,7 @@ import pytest
 import zmq
 
 from tests.endpoints import free_endpoints
+from tests.processes import Child, spawn
 from vhand_live import wire
 from vhand_live.client import ControlClient, PoseStream
 from vhand_live.daemon import Daemon, DaemonConfig
@@ -400,10 +400,10 @@ def test_take_finalised_on_close(tmp_path: Path, ctx: zmq.Context) -> None:
 
 
 # ---------------------------------------------------------------------------------- the process
-def _serve(tmp_path: Path, *args: str) -> tuple[subprocess.Popen[str], dict[str, str]]:
+def _serve(tmp_path: Path, *args: str) -> tuple[Child, dict[str, str]]:
     ports = free_endpoints()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen(
+    proc = spawn(
         [
             sys.executable,
             "-m",
@@ -420,19 +420,18 @@ def _serve(tmp_path: Path, *args: str) -> tuple[subprocess.Popen[str], dict[str,
             ports["control"],
             *args,
         ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+        logs=tmp_path,
+        name="serve",
         env=env,
     )
     return proc, ports
 
 
-def _wait_ready(proc: subprocess.Popen[str], control: str, ctx: zmq.Context) -> ControlClient:
+def _wait_ready(proc: Child, control: str, ctx: zmq.Context) -> ControlClient:
     client = ControlClient(control, context=ctx, timeout_s=1.0)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
-        assert proc.poll() is None, proc.communicate()
+        assert proc.poll() is None, proc.tail()
         with contextlib.suppress(TimeoutError):
             if client.request("status")["ok"]:
                 return client
@@ -449,7 +448,7 @@ def test_serve_exits_cleanly_on_signal_and_saves_take(
     time.sleep(0.5)
     client.close()
     proc.send_signal(sig)
-    out, err = proc.communicate(timeout=20)
+    out, err = proc.finish(timeout=20)
     assert proc.returncode == 0, err
     assert "poses on " + ports["pub"] in out
     with GestureDB.open(tmp_path / "vhand.sqlite") as db:
@@ -466,7 +465,7 @@ def test_kill_9_during_take_leaves_database_valid(tmp_path: Path, ctx: zmq.Conte
     time.sleep(0.3)
     client.close()
     proc.kill()
-    proc.communicate(timeout=20)
+    proc.finish(timeout=20)
     with GestureDB.open(tmp_path / "vhand.sqlite") as db:
         assert db.integrity_check() == "ok"
         assert db.has_gesture("asl-letters/A") and db.has_gesture("mine/before")

@@ -12,7 +12,6 @@ import contextlib
 import itertools
 import json
 import socket
-import subprocess
 import sys
 import threading
 import time
@@ -25,6 +24,7 @@ import pytest
 import zmq
 
 from tests.endpoints import free_port
+from tests.processes import spawn
 from vhand_live import wire
 from vhand_live.bridges import BridgeCounters, bridge_class, pose_channels, run_bridge
 from vhand_live.bridges.base import NUM_CHANNELS, Bridge
@@ -365,22 +365,22 @@ def test_osc_receiver_going_away_disturbs_neither_the_bridge_nor_the_daemon(tmp_
     osc.settimeout(90)  # the bridge process imports and connects on a loaded machine
     osc_port = osc.getsockname()[1]
     base = [sys.executable, "-m", "vhand_live.cli"]
-    daemon = subprocess.Popen(
+    daemon = spawn(
         [*base, "serve", "--source", "sim:lucidgloves", "--no-render", "--pub", pub,
          "--control", control, "--observe", observe, "--db", str(tmp_path / "g.db")],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        logs=tmp_path, name="serve",
     )  # fmt: skip
     client = ControlClient(control, timeout_s=1.0)
     deadline = time.monotonic() + 90  # a cold numba cache compiles first
     while time.monotonic() < deadline:
-        assert daemon.poll() is None, daemon.communicate()
+        assert daemon.poll() is None, daemon.tail()
         with contextlib.suppress(TimeoutError):
             if client.request("status")["ok"]:
                 break
     client.close()
-    bridge = subprocess.Popen(
+    bridge = spawn(
         [*base, "bridge", "osc", "--pub", pub, "--target", f"127.0.0.1:{osc_port}"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        logs=tmp_path, name="bridge",
     )  # fmt: skip
     poses = PoseStream(pub)
     try:
@@ -399,8 +399,8 @@ def test_osc_receiver_going_away_disturbs_neither_the_bridge_nor_the_daemon(tmp_
         poses.close()
         for proc in (bridge, daemon):
             proc.terminate()
-        bridge_err = bridge.communicate(timeout=20)[1]
-        daemon.communicate(timeout=30)
+        bridge_err = bridge.finish(timeout=20)[1]
+        daemon.finish(timeout=30)
     counters = json.loads(bridge_err.strip().splitlines()[-1].split("stopped; ", 1)[1])
     assert (
         counters["received"] > 100

@@ -12,6 +12,7 @@ import zmq
 import zmq.auth
 
 from tests.daemon.test_daemon import ctx, daemon_config, running
+from tests.processes import spawn
 from vhand_live import cli
 from vhand_live.client import ControlClient, PoseStream
 from vhand_live.commands.ctl import parse_fields
@@ -143,31 +144,27 @@ def test_serve_tells_systemd_when_it_is_ready_and_stopping(tmp_path: Path) -> No
     the datagram socket systemd names in $NOTIFY_SOCKET."""
     import os
     import socket
-    import subprocess
     import sys
 
     address = str(tmp_path / "notify")
     with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as sock:
         sock.bind(address)
         sock.settimeout(120)
-        proc = subprocess.Popen(
+        proc = spawn(
             [sys.executable, "-m", "vhand_live.cli", "serve", "--no-render", "--source", "none",
              "--database", str(tmp_path / "vhand.sqlite"), "--seconds", "1",
              "--pub", "tcp://127.0.0.1:*", "--observe", "tcp://127.0.0.1:*",
              "--control", "tcp://127.0.0.1:*"],
+            logs=tmp_path,
+            name="serve",
             env=dict(os.environ, NOTIFY_SOCKET=address),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
         )  # fmt: skip
         try:
             ready = sock.recv(4096).decode()
             stopping = sock.recv(4096).decode()
-            _, err = proc.communicate(timeout=60)
+            _, err = proc.finish(timeout=60)
         finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.communicate()
+            proc.kill_all()
     assert proc.returncode == 0, err
     assert ready.startswith("READY=1\n") and "STATUS=source none; poses on tcp://" in ready
     assert stopping == "STOPPING=1"

@@ -21,6 +21,7 @@ from typing import Any
 import pytest
 
 from tests.endpoints import free_endpoints
+from tests.processes import spawn
 from vhand_live.client import ControlClient
 from vhand_live.db import GestureDB
 from vhand_live.recorder import validate_recording
@@ -142,20 +143,12 @@ def test_sigterm_to_every_process_of_serve_finalises_recording_and_take(tmp_path
     cmd = [sys.executable, "-m", "vhand_live.cli", "serve", "--headless"]
     cmd += ["--source", "playback:asl-words/green"]
     cmd += [a for name, ep in ports.items() for a in (f"--{name}", ep)]
-    proc = subprocess.Popen(
-        cmd,
-        cwd=tmp_path,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
+    proc = spawn(cmd, logs=tmp_path, name="serve", cwd=tmp_path, env=env, start_new_session=True)
     try:
         with ControlClient(ports["control"], timeout_s=2.0) as control:
             deadline = time.monotonic() + 300
             while True:
-                assert proc.poll() is None, proc.communicate()
+                assert proc.poll() is None, proc.tail()
                 assert time.monotonic() < deadline
                 with contextlib.suppress(Exception):
                     # record_start waits for the twin's renderer; a client waits for it here
@@ -177,11 +170,9 @@ def test_sigterm_to_every_process_of_serve_finalises_recording_and_take(tmp_path
         for pid in everyone:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGTERM)
-        _, err = proc.communicate(timeout=120)
+        _, err = proc.finish(timeout=120)
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.communicate()
+        proc.kill_all()  # the whole session: the twin and the encoders too
     assert proc.returncode == 0, err
     assert_clean_stderr(err)
     manifest = assert_finalised(folder)

@@ -14,6 +14,7 @@ from typing import Any
 import pytest
 
 from tests.endpoints import free_endpoints
+from tests.processes import spawn
 from vhand_live.client import ControlClient
 from vhand_live.commands.status import format_status
 from vhand_live.errors import VHandError
@@ -82,14 +83,12 @@ def test_a_bare_two_handed_playback_reports_its_whole_traffic_at_the_top(tmp_pat
     cmd = [sys.executable, "-m", "vhand_live.cli", "serve", "--no-render"]
     cmd += ["--source", "playback:asl-two-handed/book"]
     cmd += [a for name, ep in ports.items() for a in (f"--{name}", ep)]
-    proc = subprocess.Popen(
-        cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
+    proc = spawn(cmd, logs=tmp_path, name="serve", cwd=tmp_path, env=env)
     try:
         with ControlClient(ports["control"], timeout_s=2.0) as control:
             deadline = time.monotonic() + 300
             while True:
-                assert proc.poll() is None, proc.communicate()
+                assert proc.poll() is None, proc.tail()
                 assert time.monotonic() < deadline
                 with contextlib.suppress(VHandError):
                     status = control.request("status")
@@ -106,11 +105,9 @@ def test_a_bare_two_handed_playback_reports_its_whole_traffic_at_the_top(tmp_pat
             )
             after = control.request("status")
             control.request("shutdown")
-        proc.communicate(timeout=60)
+        proc.finish(timeout=60)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+        proc.kill_all()
     assert printed.returncode == 0, printed.stderr
     assert list(status["hands"]) == ["right", "left"] == status["stats"]["hands"]
     per_hand = [status["hands"][h]["stats"] for h in ("right", "left")]

@@ -17,6 +17,7 @@ import zmq
 
 from tests.daemon.test_daemon import ctx, daemon_config, running
 from tests.endpoints import free_endpoints
+from tests.processes import spawn
 from vhand_live.client import PoseStream
 from vhand_live.db import GestureDB
 from vhand_live.recorder import validate_recording
@@ -134,8 +135,7 @@ def test_demo_runs_headless_writes_recording_and_take_and_shows_both_hands_sign(
     env.pop("DISPLAY", None)
     poses = PoseStream(ports["pub"], context=ctx)
     control = ControlClient(ports["control"], context=ctx, timeout_s=2.0)
-    err_file = (tmp_path / "demo.err").open("w+")
-    proc = subprocess.Popen(
+    proc = spawn(
         [
             sys.executable,
             "-m",
@@ -145,11 +145,10 @@ def test_demo_runs_headless_writes_recording_and_take_and_shows_both_hands_sign(
             "27",
             *(a for name, ep in ports.items() for a in (f"--{name}", ep)),
         ],
+        logs=tmp_path,
+        name="demo",
         cwd=tmp_path,
         env=env,
-        stdout=subprocess.PIPE,
-        stderr=err_file,  # a file: a pipe read only at the end could fill and block the demo
-        text=True,
     )
     # each hand's sources in the order they came, and each hand's stamps of the sign
     sources: dict[str, list[str]] = {"right": [], "left": []}
@@ -169,16 +168,11 @@ def test_demo_runs_headless_writes_recording_and_take_and_shows_both_hands_sign(
                     with contextlib.suppress(TimeoutError):
                         twin_hands = control.request("status")["twin"].get("hands", [])
                         twin_hands = twin_hands if len(twin_hands) == 2 else []
-        out, _ = proc.communicate(timeout=90)
+        out, err = proc.finish(timeout=90)
     finally:
         poses.close()
         control.close()
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-        err_file.seek(0)
-        err = err_file.read()
-        err_file.close()
+        proc.kill_all()
     assert proc.returncode == 0, err
     # the sign is not taken for a silent source (stale) at its end, and nothing failed
     assert "playback" not in err and "Traceback" not in err, err

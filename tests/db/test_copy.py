@@ -7,7 +7,6 @@ import contextlib
 import json
 import os
 import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -17,6 +16,7 @@ import pytest
 import zmq
 
 from tests.endpoints import free_endpoints
+from tests.processes import spawn
 from vhand_live.cli import main
 from vhand_live.daemon.config import DaemonConfig, load_config, with_overrides
 from vhand_live.db import GestureDB
@@ -158,7 +158,7 @@ def test_daemon_saves_take_into_postgresql_from_config_url(postgres_server, tmp_
         f'[endpoints]\npub = "{ep["pub"]}"\nobserve = "{ep["observe"]}"\n'
         f'control = "{ep["control"]}"\n[database]\nurl = "{url}"\n'
     )
-    proc = subprocess.Popen(
+    proc = spawn(
         [
             sys.executable,
             "-m",
@@ -170,9 +170,8 @@ def test_daemon_saves_take_into_postgresql_from_config_url(postgres_server, tmp_
             "--source",
             "playback:asl-words/good-bye",
         ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+        logs=tmp_path,
+        name="serve",
         env=dict(os.environ, PYTHONUNBUFFERED="1", VHAND_DB=str(tmp_path / "not-this.sqlite")),
     )
     ctx = zmq.Context()
@@ -180,7 +179,7 @@ def test_daemon_saves_take_into_postgresql_from_config_url(postgres_server, tmp_
         client = ControlClient(ep["control"], context=ctx, timeout_s=1.0)
         deadline = time.monotonic() + 60
         while True:
-            assert proc.poll() is None, proc.communicate()
+            assert proc.poll() is None, proc.tail()
             assert time.monotonic() < deadline, "daemon did not come up"
             with contextlib.suppress(TimeoutError):
                 if client.request("status")["ok"]:
@@ -189,12 +188,10 @@ def test_daemon_saves_take_into_postgresql_from_config_url(postgres_server, tmp_
         time.sleep(0.5)
         client.close()
         proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=30)
+        _, err = proc.finish(timeout=30)
         assert proc.returncode == 0, err
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+        proc.kill_all()
         ctx.term()
     with GestureDB.open(url, seed=False) as db:
         take = db.get_animation("takes/lab")

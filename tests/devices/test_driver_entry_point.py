@@ -22,6 +22,7 @@ import pytest
 import zmq
 
 from tests.endpoints import free_endpoints
+from tests.processes import spawn
 from vhand_live.client import ControlClient, PoseStream
 from vhand_live.model import DOF_INDEX
 
@@ -100,13 +101,13 @@ def test_entry_point_driver_runs_under_serve_with_its_calibration_and_simulator(
     plugin_env: dict[str, str], tmp_path: Path
 ) -> None:
     ports = free_endpoints()
-    proc = subprocess.Popen(
+    proc = spawn(
         [
             sys.executable, "-m", "vhand_live.cli", "serve", "--no-render",
             "--source", "sim:bend2", "--database", str(tmp_path / "db.sqlite"),
             "--pub", ports["pub"], "--observe", ports["observe"], "--control", ports["control"],
         ],
-        env=plugin_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        logs=tmp_path, name="serve", env=plugin_env,
     )  # fmt: skip
     ctx = zmq.Context()
     poses = PoseStream(ports["pub"], context=ctx)
@@ -115,7 +116,7 @@ def test_entry_point_driver_runs_under_serve_with_its_calibration_and_simulator(
         status = None
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline:
-            assert proc.poll() is None, proc.communicate()
+            assert proc.poll() is None, proc.tail()
             with contextlib.suppress(TimeoutError):
                 status = client.request("status")
                 if status["ok"] and status["source"].get("device", {}).get("samples", 0) > 20:
@@ -140,6 +141,5 @@ def test_entry_point_driver_runs_under_serve_with_its_calibration_and_simulator(
         client.close()
         poses.close()
         ctx.term()
-        proc.terminate()
-        _out, err = proc.communicate(timeout=30)
+        _out, err = proc.stop(timeout=30)
     assert proc.returncode == 0, err

@@ -24,6 +24,7 @@ import zmq
 from hypothesis import given
 from hypothesis import strategies as st
 
+from tests.processes import spawn
 from tests.xserver import private_xvfb
 from vhand_live.db import GestureDB
 from vhand_live.errors import ConfigError, DatabaseError, PoseError, ProtocolError
@@ -576,7 +577,7 @@ def test_attached_to_a_real_daemon(tmp_path: Path) -> None:
         database.save_gesture("base", name, HandPose.from_angles(angles))
     database.close()
     pub, observe, control = (f"tcp://127.0.0.1:{_free_port()}" for _ in range(3))
-    daemon = subprocess.Popen(
+    daemon = spawn(
         [
             sys.executable,
             "-m",
@@ -596,9 +597,8 @@ def test_attached_to_a_real_daemon(tmp_path: Path) -> None:
             "--seconds",
             "60",
         ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
+        logs=tmp_path,
+        name="serve",
     )
     link = DaemonLink(pub, control, timeout_s=20.0)
     actions = _actions(link=link)
@@ -607,7 +607,7 @@ def test_attached_to_a_real_daemon(tmp_path: Path) -> None:
         while link.received < 5 and time.monotonic() < deadline and daemon.poll() is None:
             actions.poll_daemon()
             time.sleep(0.02)
-        assert link.received >= 5, daemon.stderr.read() if daemon.poll() is not None else ""
+        assert link.received >= 5, daemon.stderr()
         fist = BASE_GESTURES["fist"]
         assert actions.state.pose.angle("ring_pip_flex")[0] == pytest.approx(
             fist["ring_pip_flex"], abs=1.0
@@ -625,8 +625,7 @@ def test_attached_to_a_real_daemon(tmp_path: Path) -> None:
             actions.daemon_play("base/no-such-gesture")
     finally:
         link.close()
-        daemon.terminate()
-        daemon.communicate(timeout=30)
+        daemon.stop(timeout=30)
 
 
 # ---------------------------------------------------------------------- the command

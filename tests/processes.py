@@ -115,12 +115,11 @@ def spawn(args: Sequence[str], *, logs: Path, name: str = "child", **popen: Any)
     if "stdout" in popen or "stderr" in popen:
         raise TypeError("spawn writes stdout and stderr to files; read them from the Child")
     logs.mkdir(parents=True, exist_ok=True)
+    # a second child of one name in one test gets NAME-2, NAME-3, ...: each its own files
     taken = {c.name for c in _children}
-    unique, n = name, 1
-    while unique in taken:
-        n += 1
-        unique = f"{name}-{n}"
-    child_name = unique
+    child_name = next(
+        n for n in (name, *(f"{name}-{i}" for i in range(2, len(taken) + 2))) if n not in taken
+    )
     with (
         (logs / f"{child_name}.stdout").open("wb") as out,
         (logs / f"{child_name}.stderr").open("wb") as err,

@@ -608,6 +608,7 @@ def test_a_daemon_logging_more_than_a_pipe_holds_answers_with_its_stderr_in_a_fi
         piped.terminate()
         piped.wait(60)
         reader.join(60)
+        assert not reader.is_alive(), "the daemon's stderr was not closed at its exit"
     finally:
         if piped.poll() is None:
             piped.kill()

@@ -225,3 +225,36 @@ def test_bad_confidences_are_refused_in_one_line() -> None:
     for bad in (np.full(21, np.nan), np.full(21, np.inf), np.full(21, -0.1), np.full(21, 1.5)):
         with pytest.raises(FitError, match=r"confidence must be 21 numbers in \[0, 1\]"):
             KeypointFitter().fit(kp, bad)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seeds, st.sampled_from(["right", "left"]), st.floats(0.0, 0.01))
+def test_a_warm_frame_in_one_kernel_call_is_the_two_stages(
+    seed: int, hand: str, noise_m: float
+) -> None:
+    """The warm fit's single kernel call (both LM stages, ``two_stage_fit``) gives what the
+    stages run one after the other give: stage 1 from the last frame, stage 2 from stage 1."""
+    rng = np.random.default_rng(seed)
+    kin = kinematics_for("male-p50")
+    first = random_feasible_pose(rng, hand)
+    second = first.replace(
+        angles_deg=ENGINE.project_angles(first.angles_deg + rng.normal(0.0, 4.0, (1, 24))),
+        root_position_m=first.root_position_m + rng.normal(0.0, 0.005, (1, 3)),
+    )
+    fitter = KeypointFitter(size="male-p50")
+    fitter.fit(kin.keypoints(first)[0], hand=hand)  # type: ignore[arg-type]
+    state = fitter._state
+    assert state is not None
+    y = kin.keypoints(second)[0] + rng.normal(0.0, noise_m, (21, 3))
+    w = np.ascontiguousarray(rng.uniform(0.3, 1.0, 21))
+    cost, stage1, _, it1 = fitter._stage1(y, w, state, fitter.max_iter_warm, False)
+    stage2, it2 = fitter._stage2(y, w, stage1)
+    separate = fitter._result(y, w, stage1, stage2, it1 + it2, stage2.left, True)
+    merged = fitter.fit(y, confidence=w, hand=hand)  # type: ignore[arg-type]
+    assert cost <= 4 * fitter._cold_threshold(w)  # (else the cold start would decide)
+    np.testing.assert_array_equal(merged.pose.angles_deg, separate.pose.angles_deg)
+    np.testing.assert_array_equal(merged.pose.root_position_m, separate.pose.root_position_m)
+    np.testing.assert_array_equal(merged.corrections_deg, separate.corrections_deg)
+    np.testing.assert_array_equal(merged.keypoints_m, separate.keypoints_m)
+    assert merged.residual_m == pytest.approx(separate.residual_m, rel=1e-12)
+    assert merged.iterations == separate.iterations and merged.warm

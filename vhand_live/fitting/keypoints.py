@@ -72,6 +72,7 @@ PALM_KEYPOINTS = (KEYPOINT_CHAINS[0][0], *(chain[1] for chain in KEYPOINT_CHAINS
 _PALM_INDEX = np.array(PALM_KEYPOINTS)
 _SEGMENT_BONES = np.array([b for b in range(20) if b % 4 != 0])  # child keypoint = b + 1
 _PARENTS = np.array(KEYPOINT_PARENTS[1:])
+_NO_PRIOR = np.zeros(4)
 # The keypoints that observe each finger's DIP angle: PIP, DIP and tip (index .. pinky).
 _DIP_OBSERVERS = np.array([chain[2:] for chain in KEYPOINT_CHAINS[1:]])
 
@@ -228,7 +229,17 @@ class KeypointFitter:
         fit_scale = bones is not None
         state = self._state
         warm = state is not None and (hand == "auto" or state.left == (hand == "left"))
-        if warm:
+        if warm and not fit_scale:
+            assert state is not None
+            done = self._warm_fit(y, w, state)
+            if isinstance(done, FitResult):
+                return done
+            cost, stage1, scale, it1 = done
+            # lost track (a jump, a new hand): a cold start may do better
+            cold = self._stage1_cold(y, w, state.left, fit_scale)
+            if cold[0] < cost:
+                cost, stage1, scale, it1 = cold
+        elif warm:
             assert state is not None
             cost, stage1, scale, it1 = self._stage1(y, w, state, self.max_iter_warm, fit_scale)
             if cost > 4 * self._cold_threshold(w):
@@ -253,6 +264,41 @@ class KeypointFitter:
             stage2.angles.copy(), stage2.quat.copy(), stage2.pos.copy(), stage2.left
         )
         return self._result(y, w, stage1, stage2, it1 + it2, stage2.left, warm)
+
+    def _warm_fit(
+        self, y: FloatArray, w: FloatArray, state: _State
+    ) -> FitResult | tuple[float, _State, float, int]:
+        """A warm frame at a held size: both stages in one kernel call (the common case of a
+        stream; the same two LM runs as :meth:`_stage1` then :meth:`_stage2`). When stage 1
+        has lost track, its ``(cost, state, scale, iterations)`` for the caller to compare with
+        a cold start."""
+        ang, quat, pos = state.angles.copy(), state.quat.copy(), state.pos.copy()
+        stage1 = _State(np.empty_like(ang), np.empty(4), np.empty(3), state.left)
+        kp = np.empty((21, 3))
+        out = np.empty(4)
+        ratio = self._projection.ratio
+        ok = fk.two_stage_fit(
+            ang,
+            quat,
+            pos,
+            stage1.angles,
+            stage1.quat,
+            stage1.pos,
+            fk.FitTarget(y, w, state.left, _NO_PRIOR, ratio),
+            fk.FitTarget(y, w, state.left, self._coupling_prior(w), ratio),
+            self._model.arrays,
+            self._projection,
+            fk.Controls(False, self.max_iter_warm, 1e-5, False, self._stage1_box),
+            fk.Controls(True, self.max_iter_constrained, 1e-5, False, self._stage1_box),
+            4 * self._cold_threshold(w),
+            kp,
+            out,
+        )
+        if not ok:
+            return float(out[0]), stage1, 1.0, int(out[1])
+        stage2 = _State(ang, quat, pos, state.left)
+        self._state = _State(ang.copy(), quat.copy(), pos.copy(), state.left)
+        return self._result_of(stage1, stage2, int(out[1] + out[2]), kp, float(out[3]), warm=True)
 
     def _set_size(self, size: HandSize) -> None:
         if size != self._model.size:
@@ -301,11 +347,7 @@ class KeypointFitter:
     def _stage2(self, y: FloatArray, w: FloatArray, stage1: _State) -> tuple[_State, int]:
         """Constrained LM from the projection of stage 1 (one extra iteration projects)."""
         s2 = _State(stage1.angles.copy(), stage1.quat.copy(), stage1.pos.copy(), stage1.left)
-        # the coupling prior speaks where the DIP and tip keypoints do not
-        certainty = np.min(w[_DIP_OBSERVERS], axis=1)
-        prior = self.coupling_prior * (1.0 - np.clip(certainty, 0.0, 1.0))
-        prior = np.where(np.isinf(self._projection.tol), 0.0, prior)
-        target = fk.FitTarget(y, w, s2.left, prior, self._projection.ratio)
+        target = fk.FitTarget(y, w, s2.left, self._coupling_prior(w), self._projection.ratio)
         controls = fk.Controls(True, self.max_iter_constrained, 1e-5, False, self._stage1_box)
         it = fk.levenberg_marquardt(
             s2.angles,
@@ -320,6 +362,13 @@ class KeypointFitter:
         )
         return s2, it
 
+    def _coupling_prior(self, w: FloatArray) -> FloatArray:
+        """(4,) the DIP ~ PIP prior's weight per finger: it speaks where the DIP and tip
+        keypoints do not."""
+        certainty = np.min(w[_DIP_OBSERVERS], axis=1)
+        prior = self.coupling_prior * (1.0 - np.clip(certainty, 0.0, 1.0))
+        return np.where(np.isinf(self._projection.tol), 0.0, prior)
+
     def _result(
         self,
         y: FloatArray,
@@ -330,10 +379,21 @@ class KeypointFitter:
         left: bool,
         warm: bool,
     ) -> FitResult:
-        hand_name = "left" if left else "right"
         kp = fk.world_keypoints(stage2.angles, stage2.quat, stage2.pos, left, self._model.arrays)
         used = w > 0
         residual = float(np.mean(np.linalg.norm(kp[used] - y[used], axis=1)))
+        return self._result_of(stage1, stage2, iters, kp, residual, warm)
+
+    def _result_of(
+        self,
+        stage1: _State,
+        stage2: _State,
+        iters: int,
+        kp: FloatArray,
+        residual: float,
+        warm: bool,
+    ) -> FitResult:
+        hand_name = "left" if stage2.left else "right"
         a1 = np.zeros(NUM_DOFS)
         a1[: fk.NUM_FIT_ANGLES] = stage1.angles
         a2 = np.zeros(NUM_DOFS)

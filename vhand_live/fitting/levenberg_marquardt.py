@@ -459,3 +459,67 @@ def world_keypoints(
     quat_to_matrix_into(quat[0], quat[1], quat[2], quat[3], buf.world_from_root)
     place_points(buf.pos, NUM_KEYPOINTS, buf.world_from_root, t, mirror, 1.0, buf.world)
     return buf.world
+
+
+@numba.njit(cache=True)
+def two_stage_fit(
+    ang: FloatArray,
+    quat: FloatArray,
+    t: FloatArray,
+    stage1_ang: FloatArray,
+    stage1_quat: FloatArray,
+    stage1_t: FloatArray,
+    target1: FitTarget,
+    target2: FitTarget,
+    sk: SkeletonArrays,
+    projection: Projection,
+    controls1: Controls,
+    controls2: Controls,
+    lost_cost: float,
+    keypoints_out: FloatArray,
+    out: FloatArray,
+) -> bool:
+    """Both stages of one frame's fit in one call (the skeleton's scale held at 1).
+
+    From the start ``ang, quat, t``: the unconstrained LM (``target1``, ``controls1``) into
+    ``stage1_*``; when its cost is beyond ``lost_cost`` (the fit lost track) it stops there and
+    returns False, the caller deciding whether a cold start does better. Else the constrained LM
+    (``target2``, ``controls2``) from stage 1 into ``ang, quat, t`` in place, their keypoints
+    into ``keypoints_out`` (21, 3), and True. ``out`` (4,): stage 1's cost and iterations,
+    stage 2's iterations, the mean keypoint distance over the weighted keypoints.
+    """
+    for c in range(NUM_FIT_ANGLES):
+        stage1_ang[c] = ang[c]
+    for i in range(4):
+        stage1_quat[i] = quat[i]
+    for i in range(3):
+        stage1_t[i] = t[i]
+    scale = np.ones(1)
+    cost = np.zeros(1)
+    it1 = levenberg_marquardt(
+        stage1_ang, stage1_quat, stage1_t, scale, target1, sk, projection, controls1, cost
+    )
+    out[0] = cost[0]
+    out[1] = it1
+    if cost[0] > lost_cost:
+        return False
+    for c in range(NUM_FIT_ANGLES):
+        ang[c] = stage1_ang[c]
+    for i in range(4):
+        quat[i] = stage1_quat[i]
+    for i in range(3):
+        t[i] = stage1_t[i]
+    out[2] = levenberg_marquardt(ang, quat, t, scale, target2, sk, projection, controls2, cost)
+    kp = world_keypoints(ang, quat, t, target2.mirror, sk)
+    y, wk = target2.keypoints_m, target2.weights
+    total = 0.0
+    used = 0
+    for k in range(NUM_KEYPOINTS):
+        keypoints_out[k, 0], keypoints_out[k, 1], keypoints_out[k, 2] = kp[k, 0], kp[k, 1], kp[k, 2]
+        if wk[k] > 0:
+            used += 1
+            total += np.sqrt(
+                (kp[k, 0] - y[k, 0]) ** 2 + (kp[k, 1] - y[k, 1]) ** 2 + (kp[k, 2] - y[k, 2]) ** 2
+            )
+    out[3] = total / max(used, 1)
+    return True

@@ -46,10 +46,11 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from functools import cached_property
 from typing import Final
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -104,6 +105,7 @@ CAUCHY_FRACTION: Final = 0.35
 OCCLUDED_WEIGHT: Final = 0.1
 # One view has no other camera to say where a hidden keypoint is: it keeps more weight.
 ONE_VIEW_OCCLUDED_WEIGHT: Final = 0.3
+ONE_VIEW_TIP_WEIGHT: Final = 1.0
 # Fingertips weigh half in the multi-view fit: at the end of the chain MediaPipe's tips are
 # guessed as often as seen, and with less weight on them the constrained fit's DIP ~ 2/3 PIP
 # coupling prior (fitting/keypoints.py) speaks for the distal joints. Measured on the closed
@@ -250,7 +252,7 @@ class CameraView:
     def reweighted(self, confidence: FloatArray) -> CameraView:
         """This view with other confidences; the rays and camera inverse are not recomputed
         (nor the outlier threshold, when the same keypoints stay seen)."""
-        view = replace(self, confidence=confidence)
+        view = CameraView(self.keypoints_px, self.K, self.world_from_camera, confidence)
         cached: tuple[str, ...] = ("_rays", "normalised_px_m", "camera_from_world")
         if np.array_equal(confidence > 0, self.confidence > 0):
             cached += ("outlier_threshold_px",)
@@ -327,6 +329,7 @@ class ObservationFitter:
         multi_view_rounds: int = MULTI_VIEW_ROUNDS,
         robust_rounds: int = ROBUST_ROUNDS,
         one_view_occluded_weight: float = ONE_VIEW_OCCLUDED_WEIGHT,
+        one_view_tip_weight: float = ONE_VIEW_TIP_WEIGHT,
         landmarks: LandmarkModel | None = None,
     ) -> None:
         # Two fitters with their own warm starts: MediaPipe's world landmarks live in a frame
@@ -347,6 +350,9 @@ class ObservationFitter:
         self.multi_view_rounds = int(multi_view_rounds)
         self.robust_rounds = int(robust_rounds)
         self.one_view_occluded_weight = float(one_view_occluded_weight)
+        self._one_view_weights = np.where(
+            np.isin(np.arange(21), (4, 8, 12, 16, 20)), float(one_view_tip_weight), 1.0
+        )
         self.landmark_model = mediapipe_landmarks() if landmarks is None else landmarks
         # the last multi-view fit and its cameras' centres: the next frame of the same cameras
         # may start from it (fit_views)
@@ -456,8 +462,8 @@ class ObservationFitter:
             placed = self._pnp(model, view)
             start_s = np.einsum("kj,kj->k", placed - centre, rays)
         targets = centre + rays * np.maximum(start_s, 1e-3)[:, None]
-        conf = view.confidence
-        fr = self.world.fit(targets, confidence=conf, hand=hand)
+        seen = view.confidence * self._one_view_weights
+        fr = self.world.fit(targets, confidence=seen, hand=hand)
         for _ in range(self.one_view_rounds - 1):
             offsets = self.offsets_m(fr)
             s = np.einsum("kj,kj->k", fr.keypoints_m + offsets - centre, rays)
@@ -466,7 +472,7 @@ class ObservationFitter:
             targets = centre + rays * np.maximum(s, 1e-3)[:, None] - offsets
             # what the fitted hand hides from the camera, MediaPipe guessed: it weighs less
             hidden = occluded(fr.keypoints_m, centre, fr.hand_size.breadth_mm / 1000.0)
-            conf = view.confidence * np.where(hidden, self.one_view_occluded_weight, 1.0)
+            conf = seen * np.where(hidden, self.one_view_occluded_weight, 1.0)
             fr = self.world.fit(targets, confidence=conf, hand=hand)
         # (no size from one view: the bones along its rays are MediaPipe's guess)
         err = reprojection_rms_px([view], fr.keypoints_m + self.offsets_m(fr))
@@ -499,19 +505,24 @@ class ObservationFitter:
         last = self._last_views_fit
         cameras = np.stack([v.centre_m for v in views])
         last_cameras = self._last_cameras
-        same = last_cameras is not None and last_cameras.shape == cameras.shape
-        same = same and bool(np.allclose(last_cameras, cameras, atol=1e-6))  # type: ignore[arg-type]
+        # the same cameras (np.allclose's test, without its generic machinery)
+        same = (
+            last_cameras is not None
+            and last_cameras.shape == cameras.shape
+            and bool(np.all(np.abs(last_cameras - cameras) <= 1e-6 + 1e-5 * np.abs(cameras)))
+        )
         explained = None
         if last is not None and last.hand == hand and same:
             last_landmarks = last.keypoints_m + self.offsets_m(last)
-            explained = _explained(views, last_landmarks)
+            last_residual = _residuals_px(views, last_landmarks)
+            explained = _explained(views, last_residual)
         if last is not None and explained is not None:
             # a video's next frame, of the same cameras, that the last fit already explains in
             # every view: no view to vote out, so the rounds start from the last fit instead
             # of a triangulation, weighed keypoint by keypoint against it as the votes of a
             # triangulation would be (that is the robust round already)
             fr = last
-            used, weights = robust_weights(views, last_landmarks, last.hand_size)
+            used, weights = robust_weights(views, last_landmarks, last.hand_size, last_residual)
             robust = range(0)
         else:
             tri = triangulate(views)
@@ -565,19 +576,18 @@ class ObservationFitter:
         )
 
 
-def _explained(views: Sequence[CameraView], points: FloatArray) -> list[int] | None:
-    """The views, when every one that can be judged agrees with the landmarks ``points``
-    (21, 3) of a fit (their residual, as :func:`robust_weights` scores it, within the view's
-    outlier threshold), else None."""
+def _explained(views: Sequence[CameraView], residual: FloatArray) -> list[int] | None:
+    """The views, when every one that can be judged agrees with the landmarks of a fit, whose
+    pixel residuals in the views are ``residual`` (V, 21) (as :func:`robust_weights` scores
+    them: within the view's outlier threshold), else None."""
     usable = [
         i for i, v in enumerate(views) if np.count_nonzero(v.confidence) >= MIN_VIEW_KEYPOINTS
     ]
     if len(usable) < 2:
         return None
-    residual = _residuals_px([views[i] for i in usable], points)
-    for row, i in zip(residual, usable, strict=True):
+    for i in usable:
         v = views[i]
-        if _percentile(row[v.confidence > 0], VIEW_PERCENTILE) > v.outlier_threshold_px:
+        if _percentile(residual[i, v.confidence > 0], VIEW_PERCENTILE) > v.outlier_threshold_px:
             return None
     return usable
 
@@ -590,10 +600,35 @@ def _residuals_px(views: Sequence[CameraView], points_m: FloatArray) -> FloatArr
 def _squared_residuals_px(views: Sequence[CameraView], points_m: FloatArray) -> FloatArray:
     """(V, 21) squared pixel distances (see :func:`_residuals_px`)."""
     st = _stacked(views)
-    cam = np.einsum("vij,kj->vki", st.cfw[:, :3, :3], points_m) + st.cfw[:, None, :3, 3]
-    uvw = np.einsum("vij,vkj->vki", st.K, cam)
-    px = uvw[..., :2] / uvw[..., 2:3]
-    return np.asarray(np.sum((px - st.observed) ** 2, axis=2), dtype=np.float64)
+    out = np.empty(st.observed.shape[:2])
+    _squared_residuals_kernel(st.cfw, st.K, st.observed, _as_points(points_m), out)
+    return out
+
+
+def _as_points(points_m: FloatArray) -> FloatArray:
+    return np.ascontiguousarray(points_m, dtype=np.float64)
+
+
+@numba.njit(cache=True)
+def _squared_residuals_kernel(
+    cfw: FloatArray, K: FloatArray, observed: FloatArray, points: FloatArray, out: FloatArray
+) -> None:  # pragma: no cover - compiled
+    """``out`` (V, 21): squared pixel distance of ``points`` through each view's ``K [R|t]``
+    (``cfw`` (V, 4, 4), ``K`` (V, 3, 3)) from its ``observed`` (V, 21, 2) pixels."""
+    for v in range(cfw.shape[0]):
+        for k in range(points.shape[0]):
+            c = np.empty(3)
+            for i in range(3):
+                c[i] = (
+                    cfw[v, i, 0] * points[k, 0]
+                    + cfw[v, i, 1] * points[k, 1]
+                    + cfw[v, i, 2] * points[k, 2]
+                    + cfw[v, i, 3]
+                )
+            w = K[v, 2, 0] * c[0] + K[v, 2, 1] * c[1] + K[v, 2, 2] * c[2]
+            u = (K[v, 0, 0] * c[0] + K[v, 0, 1] * c[1] + K[v, 0, 2] * c[2]) / w
+            y = (K[v, 1, 0] * c[0] + K[v, 1, 1] * c[1] + K[v, 1, 2] * c[2]) / w
+            out[v, k] = (u - observed[v, k, 0]) ** 2 + (y - observed[v, k, 1]) ** 2
 
 
 @dataclass(frozen=True)
@@ -640,12 +675,12 @@ def _stacked(views: Sequence[CameraView]) -> _Stacked:
 def _percentile(values: FloatArray, q: float) -> float:
     """``np.percentile(values, q)`` (linear interpolation) without its generic machinery:
     called for every view of every round on 21 numbers."""
-    ordered = np.sort(values)
+    ordered = sorted(values.tolist())  # (a Python sort: faster than np.sort on 21 numbers)
     position = q / 100.0 * (len(ordered) - 1)
     lo = int(position)
     hi = min(lo + 1, len(ordered) - 1)
     t = position - lo
-    a, b = float(ordered[lo]), float(ordered[hi])
+    a, b = ordered[lo], ordered[hi]
     # numpy's lerp: from the nearer end
     return b - (b - a) * (1.0 - t) if t >= 0.5 else a + (b - a) * t
 
@@ -657,22 +692,63 @@ def ray_targets(
     ``points_m`` on each view's rays (``inliers`` (V, 21), boolean or weights in [0, 1],
     masks or weighs keypoint-views)."""
     st = _stacked(views)
-    rays, centres = st.rays, st.centres  # (V, 21, 3), (V, 3)
-    s = np.maximum(np.einsum("vkj,vkj->vk", points_m[None] - centres[:, None], rays), 1e-3)
-    w = st.confidence * (st.focal[:, None] / s) ** 2  # (V, 21)
-    if inliers is not None:
-        w = w * inliers
-    feet = centres[:, None] + rays * s[..., None]
-    total = np.einsum("vk,vkj->kj", w, feet)
-    weight = w.sum(axis=0)
-    seen = weight > 0
-    targets = np.where(seen[:, None], total / np.where(seen, weight, 1.0)[:, None], 0.0)
-    top = float(weight.max()) if seen.any() else 1.0
-    return targets, weight / top
+    factor = (
+        np.ones(st.confidence.shape)
+        if inliers is None
+        else np.ascontiguousarray(inliers, dtype=np.float64)
+    )
+    targets = np.empty((st.rays.shape[1], 3))
+    weight = np.empty(st.rays.shape[1])
+    _ray_targets_kernel(
+        st.rays, st.centres, st.focal, st.confidence, factor, _as_points(points_m), targets, weight
+    )
+    return targets, weight
+
+
+@numba.njit(cache=True)
+def _ray_targets_kernel(
+    rays: FloatArray,
+    centres: FloatArray,
+    focal: FloatArray,
+    confidence: FloatArray,
+    factor: FloatArray,
+    points: FloatArray,
+    targets: FloatArray,
+    weight: FloatArray,
+) -> None:  # pragma: no cover - compiled
+    """:func:`ray_targets` over stacked views: ``rays`` (V, 21, 3), ``centres`` (V, 3),
+    ``focal`` (V,), ``confidence`` and ``factor`` (V, 21) into ``targets`` (21, 3) and
+    ``weight`` (21,) (scaled to a maximum of 1)."""
+    top = 0.0
+    for k in range(points.shape[0]):
+        tx = ty = tz = 0.0
+        total = 0.0
+        for v in range(rays.shape[0]):
+            cx, cy, cz = centres[v, 0], centres[v, 1], centres[v, 2]
+            rx, ry, rz = rays[v, k, 0], rays[v, k, 1], rays[v, k, 2]
+            s = (points[k, 0] - cx) * rx + (points[k, 1] - cy) * ry + (points[k, 2] - cz) * rz
+            s = max(s, 1e-3)
+            w = confidence[v, k] * (focal[v] / s) ** 2 * factor[v, k]
+            tx += w * (cx + rx * s)
+            ty += w * (cy + ry * s)
+            tz += w * (cz + rz * s)
+            total += w
+        if total > 0:
+            targets[k, 0], targets[k, 1], targets[k, 2] = tx / total, ty / total, tz / total
+        else:
+            targets[k, 0] = targets[k, 1] = targets[k, 2] = 0.0
+        weight[k] = total
+        top = max(top, total)
+    if top > 0:
+        for k in range(points.shape[0]):
+            weight[k] /= top
 
 
 def robust_weights(
-    views: Sequence[CameraView], points_m: FloatArray, size: HandSize
+    views: Sequence[CameraView],
+    points_m: FloatArray,
+    size: HandSize,
+    residual: FloatArray | None = None,
 ) -> tuple[list[int], FloatArray]:
     """The views that the fitted hand explains and their keypoint weights in [0, 1].
 
@@ -682,17 +758,19 @@ def robust_weights(
     is dropped (another hand, or
     MediaPipe's mirror image of this one); the others' keypoints weigh the Cauchy IRLS weight
     of their residual, times :data:`OCCLUDED_WEIGHT` where the model hides them from that
-    camera. At least the two best views stay.
+    camera. At least the two best views stay. ``residual`` (V, 21): the views' pixel residuals
+    against ``points_m`` when the caller has them already (:func:`_residuals_px`).
     """
+    if residual is None:
+        residual = _residuals_px(views, points_m)  # (V, 21) pixels
     usable = [
         i for i, v in enumerate(views) if np.count_nonzero(v.confidence) >= MIN_VIEW_KEYPOINTS
     ]
-    residual = _residuals_px(views, points_m)  # (V, 21) pixels
     scores = np.full(len(views), np.inf)
     for i in usable:
         scores[i] = _percentile(residual[i, views[i].confidence > 0], VIEW_PERCENTILE)
     thresholds = np.array([v.outlier_threshold_px for v in views])
-    typical = max(float(np.median(scores[usable])), OUTLIER_MIN_PX)
+    typical = max(_percentile(scores[usable], 50.0), OUTLIER_MIN_PX)  # (their median)
     keep = [
         i
         for i in usable

@@ -579,3 +579,18 @@ def test_the_stacked_views_follow_a_reweighting() -> None:
     _, after = vfit.ray_targets(halved, points)
     np.testing.assert_allclose(after, ray_targets_reference(halved, points, np.ones((3, 21)))[1])
     assert not np.allclose(before, after)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_a_cameras_inverse_is_remembered_by_its_values(seed: int) -> None:
+    """A stream's frames bring new arrays of the same cameras: the inverse is numpy's, kept
+    for equal matrices, and another matrix gets its own."""
+    rng = np.random.default_rng(seed)
+    m = np.eye(4) + rng.normal(0.0, 0.3, (4, 4))
+    first = vfit._inverse(m)
+    np.testing.assert_allclose(first, np.linalg.inv(m), rtol=1e-12, atol=1e-12)
+    assert vfit._inverse(m.copy()) is first and not first.flags.writeable
+    other = m.copy()
+    other[0, 3] += 0.1
+    np.testing.assert_allclose(vfit._inverse(other), np.linalg.inv(other), rtol=1e-12, atol=1e-12)

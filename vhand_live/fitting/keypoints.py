@@ -172,6 +172,8 @@ class KeypointFitter:
         self.max_iter_constrained = int(max_iter_constrained) + 1
         # The engine's own kernel arguments: the LM kernel projects with them.
         self._projection = fk.Projection(*self.engine.kernel_args)
+        # the fingers whose DIP ~ PIP coupling the engine enforces: there the prior speaks
+        self._coupled = np.where(np.isinf(self._projection.tol), 0.0, 1.0)
         lim = self.engine.limits_deg[: fk.NUM_FIT_ANGLES]
         margin = float(stage1_margin_deg)
         # (wide where limits are off: the angles still must not wind up)
@@ -365,9 +367,9 @@ class KeypointFitter:
     def _coupling_prior(self, w: FloatArray) -> FloatArray:
         """(4,) the DIP ~ PIP prior's weight per finger: it speaks where the DIP and tip
         keypoints do not."""
-        certainty = np.min(w[_DIP_OBSERVERS], axis=1)
+        certainty = w[_DIP_OBSERVERS].min(axis=1)
         prior = self.coupling_prior * (1.0 - np.clip(certainty, 0.0, 1.0))
-        return np.where(np.isinf(self._projection.tol), 0.0, prior)
+        return prior * self._coupled
 
     def _result(
         self,

@@ -233,12 +233,12 @@ class CameraView:
     def normalised_px_m(self) -> FloatArray:
         """(21, 3) the keypoints with ``K^-1`` applied (z = 1 in the camera frame)."""
         px = np.column_stack([self.keypoints_px, np.ones(len(self.keypoints_px))])
-        return np.asarray(px @ np.linalg.inv(self.K).T, dtype=np.float64)
+        return np.asarray(px @ _inverse(self.K).T, dtype=np.float64)
 
     @cached_property
     def camera_from_world(self) -> FloatArray:
         """(4, 4) the inverse of ``world_from_camera``."""
-        return np.asarray(np.linalg.inv(self.world_from_camera), dtype=np.float64)
+        return _inverse(self.world_from_camera)
 
     @cached_property
     def outlier_threshold_px(self) -> float:
@@ -260,6 +260,30 @@ class CameraView:
             if name in self.__dict__:
                 view.__dict__[name] = self.__dict__[name]
         return view
+
+
+# The inverses of the cameras' matrices by their bytes: a stream's every frame brings new
+# arrays of the same few cameras. (Per thread, like the stacks below; bounded.)
+_INVERSES = threading.local()
+_MAX_INVERSES: Final = 64
+
+
+def _inverse(matrix: FloatArray) -> FloatArray:
+    """``np.linalg.inv(matrix)`` (float64, read-only), remembered for the same matrix."""
+    m = np.ascontiguousarray(matrix, dtype=np.float64)
+    key = (m.shape, m.tobytes())
+    known: dict[tuple[tuple[int, ...], bytes], FloatArray] = _INVERSES.__dict__.setdefault(
+        "inverses", {}
+    )
+    found = known.get(key)
+    if found is not None:
+        return found
+    if len(known) >= _MAX_INVERSES:
+        known.clear()
+    inv: FloatArray = np.asarray(np.linalg.inv(m), dtype=np.float64)
+    inv.setflags(write=False)
+    known[key] = inv
+    return inv
 
 
 def camera_view(

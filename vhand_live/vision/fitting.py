@@ -105,6 +105,9 @@ CAUCHY_FRACTION: Final = 0.35
 OCCLUDED_WEIGHT: Final = 0.1
 # One view has no other camera to say where a hidden keypoint is: it keeps more weight.
 ONE_VIEW_OCCLUDED_WEIGHT: Final = 0.3
+# The fingertips weigh as every keypoint in one view: half B of the training renders
+# preferred 0.25 (with prior 0.4 and hidden keypoints at full weight, one-view angle RMS median
+# 19.75 -> 18.9 deg), the held-out closed loop did not (camera 0: 12.4 -> 12.8 deg).
 ONE_VIEW_TIP_WEIGHT: Final = 1.0
 # Fingertips weigh half in the multi-view fit: at the end of the chain MediaPipe's tips are
 # guessed as often as seen, and with less weight on them the constrained fit's DIP ~ 2/3 PIP
@@ -338,6 +341,9 @@ class ObservationFitter:
     engine : the constraints the fits obey (default: the streaming engine).
     size : a fixed hand size, or None to estimate it from the bones.
     prior_weight : weight of MediaPipe's world landmarks in a one-view keypoint's depth.
+    one_view_tip_weight : the fingertips' weight in a one-view fit (1: as every keypoint;
+        fewer than 1 leaves the distal joints more to the DIP ~ PIP coupling prior, as
+        :data:`TIP_WEIGHT` does for several views; README, Vision, for what it measured).
     landmarks : where the detector's pixel keypoints sit on the model
         (:mod:`vhand_live.vision.landmarks`); default the shipped MediaPipe Hands model,
         ``LandmarkModel.zero()`` for keypoints at the model's joint centres.

@@ -105,9 +105,9 @@ CAUCHY_FRACTION: Final = 0.35
 OCCLUDED_WEIGHT: Final = 0.1
 # One view has no other camera to say where a hidden keypoint is: it keeps more weight.
 ONE_VIEW_OCCLUDED_WEIGHT: Final = 0.3
-# The fingertips weigh as every keypoint in one view: half B of the training renders
-# preferred 0.25 (with prior 0.4 and hidden keypoints at full weight, one-view angle RMS median
-# 19.75 -> 18.9 deg), the held-out closed loop did not (camera 0: 12.4 -> 12.8 deg).
+# The fingertips weigh as every keypoint in one view: the held-out training renders preferred
+# 0.25-0.5 (with prior 0.2-0.4 and hidden keypoints at full weight, one-view angle RMS median
+# 19.75 -> 18.9 deg), the closed loop did not (camera 0: 12.4 -> 12.5-12.8 deg; README).
 ONE_VIEW_TIP_WEIGHT: Final = 1.0
 # Fingertips weigh half in the multi-view fit: at the end of the chain MediaPipe's tips are
 # guessed as often as seen, and with less weight on them the constrained fit's DIP ~ 2/3 PIP

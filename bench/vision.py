@@ -22,11 +22,14 @@ Numbers taken while other jobs use the two cores are noisy; rerun on an idle mac
 from __future__ import annotations
 
 import json
+import multiprocessing as mp
+import os
 import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import zmq
@@ -213,10 +216,22 @@ def fusion_timings() -> dict:
     }
 
 
-def bridge_rate(root: Path, cameras: tuple[int, ...]) -> dict:
-    """Instants/s of ``vhand vision --rig`` with a local fit over the rendered clip."""
+def _cpu_s(pids: list[int]) -> float:
+    """CPU seconds (user + system, all threads) the processes have used so far (Linux /proc)."""
+    total = 0
+    for pid in pids:
+        # the fields after the command's closing parenthesis start at field 3 (state);
+        # utime and stime are fields 14 and 15 (proc(5))
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        total += int(fields[11]) + int(fields[12])
+    return total / os.sysconf("SC_CLK_TCK")
+
+
+def bridge_rate(root: Path, cameras: tuple[int, ...], workers: int | None = None) -> dict:
+    """Instants/s of ``vhand vision --rig`` with a local fit over the rendered clip, and the CPU
+    time an instant costs in all of the bridge's processes (this one and the workers)."""
     from vhand_live.render.camera import CameraRig
-    from vhand_live.vision.multiview import MultiViewBridge, MultiViewConfig
+    from vhand_live.vision.multiview import PREFETCH_FRAMES, MultiViewBridge, MultiViewConfig
     from vhand_live.vision.rig import Rig
 
     entries = [e for e in CameraRig.default(size=(640, 480)).rig_cameras() if e["id"] in cameras]
@@ -228,27 +243,102 @@ def bridge_rate(root: Path, cameras: tuple[int, ...]) -> dict:
             local_fit=True,
             publish=False,
             hand_size="male-p50",
+            workers=workers,
         )
     )
-    frame_s, detect_s, fit_s = [], [], []
+    pids = [os.getpid(), *bridge.pool.pids]
+    n = len(list((root / f"cam{cameras[0]}").iterdir()))
+    # CPU is read where the workers are PREFETCH_FRAMES ahead at both ends (steady state)
+    last = n - 1 - PREFETCH_FRAMES
+    frame_s: list[float] = []
+    timings: dict[str, list[float]] = {}
+    cpu0 = cpu1 = 0.0
     t_prev = time.perf_counter()
     for i, r in enumerate(bridge.instants()):
         now = time.perf_counter()
-        if i >= WARMUP_FRAMES:
+        if i == WARMUP_FRAMES:
+            cpu0 = _cpu_s(pids)
+        if i == last:
+            cpu1 = _cpu_s(pids)
+        if WARMUP_FRAMES < i <= last:
             frame_s.append(now - t_prev)
-            detect_s.append(r.timings_s["detect"])
-            fit_s.append(r.timings_s.get("fuse_fit", 0.0))
+            for k, v in r.timings_s.items():
+                timings.setdefault(k, []).append(v)
         t_prev = now
     med = float(np.median(frame_s))
+    cpu_per_instant = (cpu1 - cpu0) / len(frame_s)
     return {
         "views": len(cameras),
+        "workers": bridge.pool.workers,
         "instants": len(frame_s),
         "fps": {
             "median": round(1.0 / med, 2),
             "p99_low": round(1.0 / float(np.percentile(frame_s, 99)), 2),
         },
-        "mediapipe_share": round(float(np.median(detect_s)) / med, 3),
-        "fuse_fit_ms_median": round(float(np.median(fit_s)) * 1000, 2),
+        "cpu_ms_per_instant": round(cpu_per_instant * 1000, 1),
+        # MediaPipe's CPU (all views) as a part of everything the bridge's processes spent
+        "mediapipe_cpu_share": round(float(np.mean(timings["detect_cpu"])) / cpu_per_instant, 3),
+        "stage_ms_median": {k: round(float(np.median(v)) * 1000, 2) for k, v in timings.items()},
+    }
+
+
+def _read_view(folder: Path) -> list:
+    from vhand_live.vision.sources import read_image
+
+    return [read_image(p) for p in sorted(folder.iterdir())]
+
+
+def _mediapipe_alone(folder: Path, barrier: Any, out: Any) -> None:
+    """One view's MediaPipe on its frames, already decoded, nothing else (a floor's worker)."""
+    from vhand_live.vision.detector import MediaPipeHands
+
+    images = _read_view(folder)
+    with MediaPipeHands(static_images=False) as detector:
+        for image in images[:WARMUP_FRAMES]:
+            detector.detect(image)
+        barrier.wait()
+        t = time.perf_counter()
+        for image in images[WARMUP_FRAMES:]:
+            detector.detect(image)
+        out.put(time.perf_counter() - t)
+
+
+def mediapipe_floors(root: Path, cameras: tuple[int, ...]) -> dict:
+    """MediaPipe alone on the same frames (decoded beforehand, tracking mode, full model): the
+    views one after the other in one process (no parallelism), and one process per view at
+    once (what no pipeline of these processes beats on these cores)."""
+    from vhand_live.vision.detector import MediaPipeHands
+
+    views = [_read_view(root / f"cam{c}") for c in cameras]
+    detectors = [MediaPipeHands(static_images=False) for _ in cameras]
+    instant_s, instant_cpu = [], []
+    try:
+        for k in range(len(views[0])):
+            t, c = time.perf_counter(), time.process_time()
+            for detector, images in zip(detectors, views, strict=True):
+                detector.detect(images[k])
+            if k >= WARMUP_FRAMES:
+                instant_s.append(time.perf_counter() - t)
+                instant_cpu.append(time.process_time() - c)
+    finally:
+        for detector in detectors:
+            detector.close()
+    ctx = mp.get_context("spawn")
+    barrier, out = ctx.Barrier(len(cameras)), ctx.Queue()
+    procs = [
+        ctx.Process(target=_mediapipe_alone, args=(root / f"cam{c}", barrier, out)) for c in cameras
+    ]
+    for proc in procs:
+        proc.start()
+    elapsed = [out.get(timeout=300) for _ in procs]
+    for proc in procs:
+        proc.join()
+    measured = len(views[0]) - WARMUP_FRAMES
+    return {
+        "one_process_fps": round(1.0 / float(np.median(instant_s)), 2),
+        "one_process_ms_per_view": round(float(np.median(instant_s)) * 1000 / len(cameras), 2),
+        "one_process_cpu_ms_per_instant": round(float(np.mean(instant_cpu)) * 1000, 1),
+        "parallel_fps": round(measured / max(elapsed), 2),
     }
 
 
@@ -270,17 +360,30 @@ def rig_main() -> None:
                 for c in RIG_CAMERAS:
                     rgb = np.ascontiguousarray(out[c].rgb[..., ::-1])
                     cv2.imwrite(str(root / f"cam{c}" / f"{n:04d}.png"), rgb)
+        load = os.getloadavg()[0]
         three = bridge_rate(root, RIG_CAMERAS)
-        one = bridge_rate(root, RIG_CAMERAS[:1])
+        floors = mediapipe_floors(root, RIG_CAMERAS)
+        scaling = {w: bridge_rate(root, RIG_CAMERAS, workers=w)["fps"]["median"] for w in (1, 2)}
+        load = (load + os.getloadavg()[0]) / 2
+    fps = three["fps"]["median"]
     print(
         json.dumps(
             {
                 "bench": "vision-rig",
                 **timings,
                 "end_to_end": three,
-                "floor_one_view": one,
-                "fps_ratio_to_one_view": round(three["fps"]["median"] / one["fps"]["median"], 3),
+                "floor_mediapipe": floors,
+                "fps_ratio_to_mediapipe_one_process": round(fps / floors["one_process_fps"], 3),
+                "fps_ratio_to_mediapipe_parallel": round(fps / floors["parallel_fps"], 3),
+                # what an instant costs against MediaPipe's own cost: this ratio does not
+                # depend on how much of the cores other jobs leave
+                "cpu_ratio_to_mediapipe": round(
+                    three["cpu_ms_per_instant"] / floors["one_process_cpu_ms_per_instant"], 3
+                ),
+                "fps_by_workers": {**scaling, three["workers"]: fps},
                 "target_fps": 10.0,
+                "cores": os.cpu_count(),
+                "load_average_1min": round(load, 2),
                 "note": "2-core machine shared with other jobs: rerun idle for stable numbers",
             }
         )

@@ -4,6 +4,7 @@ fused observation per instant over a real ZeroMQ socket, and the local multi-vie
 from __future__ import annotations
 
 import json
+import os
 import threading
 import time
 from collections.abc import Iterator
@@ -137,3 +138,65 @@ def test_cli_runs_the_rig_with_a_local_fit(
     lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert lines[-1]["summary"]["instants"] == 1
     assert lines[0]["views_detected"].count(True) >= 2
+
+
+def test_views_shared_by_fewer_workers_are_detected_alike(
+    rig_folders: tuple[Path, list[Path], list],
+) -> None:
+    """Each view keeps its own MediaPipe graph in whichever worker holds it, so one worker for
+    three views finds what three workers find, view by view."""
+    rig_path, folders, _ = rig_folders
+
+    def detections(workers: int | None) -> list[list[np.ndarray | None]]:
+        bridge = MultiViewBridge(
+            MultiViewConfig(
+                rig=Rig.load(rig_path),
+                inputs=[str(f) for f in folders],
+                publish=False,
+                workers=workers,
+            )
+        )
+        assert bridge.pool.workers == (workers or len(folders))
+        return [
+            [None if d is None else d.keypoints_px for d in r.detections] for r in bridge.instants()
+        ]
+
+    shared, own = detections(1), detections(None)
+    assert len(shared) == len(own) == 2
+    for a, b in zip(shared, own, strict=True):
+        assert [x is None for x in a] == [x is None for x in b]
+        assert sum(x is not None for x in a) >= 2
+        for x, y in zip(a, b, strict=True):
+            if x is not None:
+                np.testing.assert_allclose(x, y, atol=1e-9)
+
+
+def test_a_missing_input_or_a_frame_that_does_not_decode_is_a_one_line_error(
+    rig_folders: tuple[Path, list[Path], list], tmp_path: Path
+) -> None:
+    rig_path, folders, _ = rig_folders
+    rig = Rig.load(rig_path)
+    missing = [str(folders[0]), str(tmp_path / "nowhere"), str(folders[2])]
+    with pytest.raises(ConfigError, match=r"view 1: input .*nowhere.* is neither"):
+        MultiViewBridge(MultiViewConfig(rig=rig, inputs=missing, publish=False, workers=2))
+    with pytest.raises(ConfigError, match="workers must be >= 1"):
+        MultiViewConfig(rig=rig, inputs=[str(f) for f in folders], workers=0)
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    first = sorted(folders[2].iterdir())[0]
+    (broken / first.name).write_bytes(first.read_bytes())
+    (broken / "999.png").write_bytes(b"not a png")
+    bridge = MultiViewBridge(
+        MultiViewConfig(
+            rig=rig, inputs=[str(folders[0]), str(folders[1]), str(broken)], publish=False
+        )
+    )
+    pids = bridge.pool.pids
+    got = []
+    with pytest.raises(ConfigError, match=r"view 2: cannot decode image .*999\.png"):
+        for r in bridge.instants():
+            got.append(r)
+    assert len(got) == 1  # the frame before the broken one was fused
+    for pid in pids:  # the workers are gone (joined), not left running
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)

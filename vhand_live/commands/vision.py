@@ -94,6 +94,12 @@ def register(sub: Any) -> None:
         default=1000.0 / 60.0,
         help="--sync time: frames within this many ms are one instant (default 16.7)",
     )
+    rig.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="MediaPipe worker processes, the cameras shared among them (default: one per camera)",
+    )
     det = p.add_argument_group("detection")
     det.add_argument(
         "--static",
@@ -458,6 +464,7 @@ def run_rig(args: argparse.Namespace) -> int:
         inputs=args.input,
         sync=args.sync,
         tolerance_s=args.sync_tolerance_ms / 1000.0,
+        workers=args.workers,
         **_shared_options(args),
     )
     bridge = MultiViewBridge(config)

@@ -1,28 +1,34 @@
 """``vhand vision --rig RIG.json INPUT...``: several synchronised cameras -> one fused observation.
 
 Per instant: one frame from each input (matched by frame index, or by timestamp within a
-tolerance), MediaPipe Hands on each view in its own worker process, handedness voted across the
+tolerance), MediaPipe Hands on each view in a worker process, handedness voted across the
 views (:func:`~vhand_live.vision.fusion.vote_hand`), and one ``vhand.observation/1`` with
 ``views`` (each view's undistorted keypoints and its rig camera) sent to the daemon, which
 triangulates, drops disagreeing views and fits all views' pixels at once
 (:mod:`vhand_live.vision.fitting`). With ``local_fit`` the same fit runs in this process.
 
-Scaling: one worker process per view, each with its own MediaPipe graph (tracking state is per
-camera). A frame costs the slowest view's detection when there are at least as many free cores
-as views; on fewer cores the views share them, so N views on C < N cores run at about C / N of
-one view's rate (plus the fusion, ~1-3 ms).
+Each worker reads and decodes its own views' frames (no image crosses a process boundary, only
+the detections) and runs ahead by :data:`PREFETCH_FRAMES`, so the next instant's detection
+overlaps this one's fusion. One graph per view (tracking state is per camera), by default one
+worker per view. Scaling: an instant costs about the CPU time of its views' decoding and
+MediaPipe plus the fusion; with a free core per worker it takes the slowest view's time; on C
+free cores N views run at about C / N of one view's rate. Where other jobs take the cores,
+what this process group gets is their share, whatever the number of workers (Linux shares the
+CPU per session when ``sched_autogroup`` is on), so there the CPU per instant decides.
 """
 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import logging
 import multiprocessing as mp
 import time
+from collections import deque
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from multiprocessing.connection import Connection
-from typing import Any, Final, cast
+from typing import Any, Final, Protocol, TypeVar, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,7 +39,7 @@ from vhand_live.vision.detector import HandDetection, select_hand
 from vhand_live.vision.fusion import dlt_points, group_detections, vote_hand
 from vhand_live.vision.hand_identity import HandCandidate, HandIdentityTracker, TrackerConfig
 from vhand_live.vision.rig import Rig
-from vhand_live.vision.sources import Frame, open_frames
+from vhand_live.vision.sources import Frame, open_frames, source_kind
 from vhand_live.wire import DEFAULT_OBSERVE, ObservationView, encode_observation
 
 log = logging.getLogger(__name__)
@@ -66,8 +72,11 @@ class MultiViewConfig:
     publish: bool = True
     hand_size: str | None = None
     connect_timeout_s: float = 2.0
+    workers: int | None = None  # MediaPipe worker processes; None: one per view
 
     def __post_init__(self) -> None:
+        if self.workers is not None and self.workers < 1:
+            raise ConfigError(f"workers must be >= 1, got {self.workers!r}")
         if len(self.inputs) != len(self.rig):
             raise ConfigError(
                 f"the rig has {len(self.rig)} cameras; give one INPUT per camera, in the rig's "
@@ -94,7 +103,11 @@ class InstantResult:
     seq : the observation's ``seq`` when one was sent (or fitted locally).
     fitted : the local fit (``local_fit``), else None.
     hands : with ``hand="both"``, each published hand's :class:`HandInstant`, by side.
-    timings_s : detect (the slowest view, wall clock), fuse_fit (local fit), publish.
+    timings_s : seconds: wait (this process waiting for the instant's detections: what the
+        workers did not get done while the previous instant was fused), read and detect (the
+        slowest view's frame decoding and MediaPipe, wall clock in its worker), detect_cpu
+        (MediaPipe's CPU time summed over the views), assign (``both``: grouping the views'
+        hands), fuse_fit (local fit), publish.
     """
 
     index: int
@@ -197,78 +210,208 @@ def assign_hands(
     return out
 
 
-def _worker(conn: Connection, options: dict[str, Any]) -> None:
-    """One view's MediaPipe: receive frames, answer with the detections (or an error text)."""
-    from vhand_live.vision.detector import MediaPipeHands
+@dataclass(frozen=True)
+class ViewFrame:
+    """One view's frame after its worker read it and ran MediaPipe on it (no pixels: the
+    frame stays in the worker).
 
+    Attributes
+    ----------
+    index, time_s, name : the frame's (:class:`~vhand_live.vision.sources.Frame`).
+    detections : MediaPipe's hands in it, best score first.
+    read_s : reading and decoding the frame, wall clock.
+    detect_s : MediaPipe, wall clock.
+    detect_cpu_s : the worker's CPU time during MediaPipe (all of its graph's threads).
+    """
+
+    index: int
+    time_s: float
+    name: str
+    detections: list[HandDetection]
+    read_s: float = 0.0
+    detect_s: float = 0.0
+    detect_cpu_s: float = 0.0
+
+
+# How many frames of each view a worker may have asked of it ahead of the one being fused:
+# two keep a worker busy with frame n+1 while the fusion of frame n runs here, and bound the
+# latency a live camera's frames pick up in the queue.
+PREFETCH_FRAMES: Final = 2
+
+
+def _error_reply(view: int, exc: BaseException) -> tuple[str, int, bool, str]:
+    """A worker's error as sent: the view, whether it is the user's input (a ConfigError: a
+    missing folder, an image that does not decode) and the one-line text."""
+    text = str(exc) if isinstance(exc, VHandError) else f"{type(exc).__name__}: {exc}"
+    return ("error", view, isinstance(exc, ConfigError), text)
+
+
+def _worker(
+    conn: Connection,
+    views: list[tuple[int, str]],
+    options: dict[str, Any],
+    fps: float,
+    limit: int | None,
+) -> None:
+    """Some views' sources and MediaPipe graphs (one per view: tracking state is per camera).
+    Each request names a view; the answer is that view's next frame, detected (or its end)."""
+    detectors: dict[int, Any] = {}
     try:
-        detector = MediaPipeHands(**options)
-    except Exception as exc:  # reported to the parent, which raises it
-        conn.send(("error", f"{type(exc).__name__}: {exc}"))
-        return
-    conn.send(("ready", None))
-    try:
+        sources: dict[int, Iterator[Frame]] = {}
+        view = views[0][0]
+        try:
+            for view, spec in views:
+                sources[view] = open_frames(spec, fps=fps, limit=limit).frames
+            from vhand_live.vision.detector import MediaPipeHands
+
+            for view, _ in views:
+                detectors[view] = MediaPipeHands(**options)
+        except Exception as exc:  # reported to the parent, which raises it
+            conn.send(_error_reply(view, exc))
+            return
+        conn.send(("ready", None))
         while True:
-            image = conn.recv()
-            if image is None:
+            asked = conn.recv()
+            if asked is None:
                 break
+            view = int(asked)
             try:
-                conn.send(("ok", detector.detect(image)))
+                t = time.perf_counter()
+                frame = next(sources[view], None)
+                if frame is None:
+                    conn.send(("end", view, None))
+                    continue
+                t_read, c = time.perf_counter(), time.process_time()
+                found = detectors[view].detect(frame.image_bgr)
+                conn.send(
+                    (
+                        "frame",
+                        view,
+                        ViewFrame(
+                            frame.index,
+                            frame.time_s,
+                            frame.name,
+                            found,
+                            read_s=t_read - t,
+                            detect_s=time.perf_counter() - t_read,
+                            detect_cpu_s=time.process_time() - c,
+                        ),
+                    )
+                )
             except Exception as exc:
-                conn.send(("error", f"{type(exc).__name__}: {exc}"))
-    except (EOFError, KeyboardInterrupt):
+                conn.send(_error_reply(view, exc))
+    except (EOFError, BrokenPipeError, KeyboardInterrupt):
         pass
     finally:
-        detector.close()
+        for detector in detectors.values():
+            detector.close()
         conn.close()
 
 
 class DetectorPool:
-    """One MediaPipe worker process per view (spawned: MediaPipe's graph is not fork-safe)."""
+    """The views' sources and MediaPipe graphs in worker processes (spawned: MediaPipe's graph
+    is not fork-safe), view ``v`` in worker ``v % workers``.
 
-    def __init__(self, views: int, options: dict[str, Any]) -> None:
+    A worker reads and decodes its views' frames itself, so no image crosses a process boundary
+    (only the detections come back), and each view is asked for :data:`PREFETCH_FRAMES` frames
+    ahead, so detection of the next instant overlaps the fusion of this one. ``workers``
+    defaults to one per view: on C cores fewer workers than views leave a worker with several
+    views to detect one after the other while another idles (measured in ``bench/vision.py
+    --rig``).
+    """
+
+    def __init__(
+        self,
+        inputs: Sequence[str],
+        options: dict[str, Any],
+        *,
+        workers: int | None = None,
+        fps: float = 30.0,
+        limit: int | None = None,
+    ) -> None:
+        views = len(inputs)
+        count = views if workers is None else min(workers, views)
+        if count < 1:
+            raise ConfigError(f"workers must be >= 1, got {workers!r}")
         ctx = mp.get_context("spawn")
+        self.views = views
+        self.workers = count
         self._conns: list[Connection] = []
         self._procs: list[Any] = []
+        self._answers: list[deque[tuple[str, Any]]] = [deque() for _ in range(views)]
+        self._asked = [0] * views
+        self._ended = [False] * views
         try:
-            for _ in range(views):
+            for w in range(count):
+                mine = [(v, str(inputs[v])) for v in range(w, views, count)]
                 parent, child = ctx.Pipe()
-                proc = ctx.Process(target=_worker, args=(child, options), daemon=True)
+                proc = ctx.Process(
+                    target=_worker, args=(child, mine, options, fps, limit), daemon=True
+                )
                 proc.start()
                 child.close()
                 self._conns.append(parent)
                 self._procs.append(proc)
             for conn in self._conns:
-                status, message = self._answer(conn)
-                if status != "ready":
-                    raise DeviceError(f"a MediaPipe worker did not start: {message}")
+                reply = self._receive(conn)
+                if reply[0] == "error":
+                    self._raise(reply, "a MediaPipe worker did not start")
         except BaseException:
             self.close()
             raise
 
-    def _answer(self, conn: Connection) -> tuple[str, Any]:
+    def _receive(self, conn: Connection) -> tuple[Any, ...]:
         if not conn.poll(WORKER_TIMEOUT_S):
             raise DeviceError(f"a MediaPipe worker gave no answer within {WORKER_TIMEOUT_S} s")
-        status, payload = conn.recv()
-        return str(status), payload
+        try:
+            return tuple(conn.recv())
+        except EOFError:
+            raise DeviceError("a MediaPipe worker ended unexpectedly") from None
 
-    def detect(self, images: Sequence[UInt8Array | None]) -> list[list[HandDetection]]:
-        """Detections per view, all views at once (None: that view has no frame now)."""
-        asked = []
-        for conn, image in zip(self._conns, images, strict=True):
-            if image is not None:
-                conn.send(image)
-            asked.append(image is not None)
-        out: list[list[HandDetection]] = []
-        for conn, was_asked in zip(self._conns, asked, strict=True):
-            if not was_asked:
-                out.append([])
-                continue
-            status, payload = self._answer(conn)
-            if status != "ok":
-                raise DeviceError(f"MediaPipe failed on a view: {payload}")
-            out.append(list(payload))
-        return out
+    @staticmethod
+    def _raise(reply: tuple[Any, ...], what: str) -> None:
+        _, view, is_config, text = reply
+        if is_config:
+            raise ConfigError(f"view {view}: {text}")
+        raise DeviceError(f"{what} (view {view}): {text}")
+
+    def _ask(self, view: int) -> None:
+        self._conns[view % self.workers].send(view)
+        self._asked[view] += 1
+
+    def _next(self, view: int) -> ViewFrame | None:
+        """The view's next detected frame (None at its end), keeping the prefetch full."""
+        conn = self._conns[view % self.workers]
+        while not self._answers[view]:
+            reply = self._receive(conn)
+            if reply[0] == "error":
+                self._raise(reply, "MediaPipe failed on a view")
+            self._answers[reply[1]].append((reply[0], reply[2]))
+        status, frame = self._answers[view].popleft()
+        self._asked[view] -= 1
+        if status == "end":
+            self._ended[view] = True
+            return None
+        if not self._ended[view]:
+            self._ask(view)
+        return cast(ViewFrame, frame)
+
+    def streams(self) -> list[Iterator[ViewFrame]]:
+        """One iterator per view over its detected frames, in reading order (call once)."""
+        for _ in range(PREFETCH_FRAMES):
+            for view in range(self.views):
+                self._ask(view)
+
+        def stream(view: int) -> Iterator[ViewFrame]:
+            while (frame := self._next(view)) is not None:
+                yield frame
+
+        return [stream(v) for v in range(self.views)]
+
+    @property
+    def pids(self) -> list[int]:
+        """The worker processes' ids (for measuring what they cost)."""
+        return [int(proc.pid) for proc in self._procs]
 
     def close(self) -> None:
         for conn in self._conns:
@@ -284,9 +427,17 @@ class DetectorPool:
         self._conns, self._procs = [], []
 
 
+class _Timed(Protocol):
+    @property
+    def time_s(self) -> float: ...
+
+
+TimedT = TypeVar("TimedT", bound=_Timed)
+
+
 def synchronised(
-    sources: Sequence[Iterator[Frame]], sync: str, tolerance_s: float
-) -> Iterator[list[Frame | None]]:
+    sources: Sequence[Iterator[TimedT]], sync: str, tolerance_s: float
+) -> Iterator[list[TimedT | None]]:
     """Instants of several frame streams: one frame per stream (None where it has none).
 
     ``index``: frame k of every stream; stops when any stream ends. ``time``: the first
@@ -297,10 +448,10 @@ def synchronised(
         for frames in zip(*sources, strict=False):
             yield list(frames)
         return
-    pending: list[Frame | None] = [None] * len(sources)
+    pending: list[TimedT | None] = [None] * len(sources)
     ended = [False] * len(sources)
     for ref in sources[0]:
-        instant: list[Frame | None] = [ref]
+        instant: list[TimedT | None] = [ref]
         for i, src in enumerate(sources[1:], start=1):
             chosen = None
             while not ended[i]:
@@ -337,18 +488,20 @@ class MultiViewBridge:
         self.tracker = HandIdentityTracker(RIG_TRACKER)
         self._fitters: dict[Hand, Any] = {}
         self._depths: dict[int, float] = {}
-        self.sources = [open_frames(s, fps=config.fps, limit=config.limit) for s in config.inputs]
         static = config.static_images
         if static is None:
-            static = all(s.kind in ("folder", "image") for s in self.sources)
+            static = all(source_kind(s) in ("folder", "image") for s in config.inputs)
         self.pool = DetectorPool(
-            len(self.sources),
+            config.inputs,
             {
                 "static_images": static,
                 "model_complexity": config.model_complexity,
                 "min_detection_confidence": config.min_detection_confidence,
                 "max_hands": 1 if config.hand == "any" else 2,
             },
+            workers=config.workers,
+            fps=config.fps,
+            limit=config.limit,
         )
         try:
             if config.publish:
@@ -375,21 +528,32 @@ class MultiViewBridge:
             )
         t_wall0 = time.time()
         try:
-            frames = synchronised([s.frames for s in self.sources], cfg.sync, cfg.tolerance_s)
-            for index, instant in enumerate(frames):
-                yield self._process(index, instant, t_wall0)
+            frames = synchronised(self.pool.streams(), cfg.sync, cfg.tolerance_s)
+            for index in itertools.count():
+                t = time.perf_counter()
+                instant = next(frames, None)
+                if instant is None:
+                    return
+                yield self._process(index, instant, t_wall0, time.perf_counter() - t)
         finally:
             self.close()
 
-    def _process(self, index: int, instant: list[Frame | None], t_wall0: float) -> InstantResult:
+    def _process(
+        self, index: int, instant: list[ViewFrame | None], t_wall0: float, wait_s: float
+    ) -> InstantResult:
         cfg = self.config
         self.instants_seen += 1
-        t = time.perf_counter()
-        found = self.pool.detect([None if f is None else f.image_bgr for f in instant])
+        seen_frames = [f for f in instant if f is not None]
+        timings = {
+            "wait": wait_s,
+            "read": max((f.read_s for f in seen_frames), default=0.0),
+            "detect": max((f.detect_s for f in seen_frames), default=0.0),
+            "detect_cpu": sum(f.detect_cpu_s for f in seen_frames),
+        }
+        found = [[] if f is None else f.detections for f in instant]
         if cfg.hand == "both":
-            return self._process_both(index, instant, t_wall0, found, time.perf_counter() - t)
-        result = InstantResult(index, [select_hand(d, cfg.hand) for d in found])
-        result.timings_s["detect"] = time.perf_counter() - t
+            return self._process_both(index, instant, t_wall0, found, timings)
+        result = InstantResult(index, [select_hand(d, cfg.hand) for d in found], timings_s=timings)
         seen = [(i, d) for i, d in enumerate(result.detections) if d is not None]
         if not seen:
             return result
@@ -405,18 +569,18 @@ class MultiViewBridge:
     def _process_both(
         self,
         index: int,
-        instant: list[Frame | None],
+        instant: list[ViewFrame | None],
         t_wall0: float,
         found: list[list[HandDetection]],
-        detect_s: float,
+        timings: dict[str, float],
     ) -> InstantResult:
         """Up to two hands (:func:`assign_hands`), each fused and published on its own."""
         ref = next((f for f in instant if f is not None), None)
         stamp = t_wall0 + (0.0 if ref is None else ref.time_s)
         t = time.perf_counter()
         hands = assign_hands(self.config.rig, found, self.tracker, stamp, self._depths)
-        result = InstantResult(index, [None] * len(found))
-        result.timings_s["detect"] = detect_s + time.perf_counter() - t
+        result = InstantResult(index, [None] * len(found), timings_s=timings)
+        result.timings_s["assign"] = time.perf_counter() - t
         for side in sorted(hands, key=lambda h: h != "right"):  # right first, as the daemon lists
             dets = hands[side]
             seen = [(i, d) for i, d in enumerate(dets) if d is not None]

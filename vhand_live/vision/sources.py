@@ -72,10 +72,11 @@ def open_frames(spec: str, *, fps: float = 30.0, limit: int | None = None) -> Fr
         raise ConfigError(f"frame rate must be > 0, got {fps!r}")
     if limit is not None and limit < 1:
         raise ConfigError(f"frame limit must be >= 1, got {limit!r}")
-    if spec.strip().isdigit():
+    kind = source_kind(spec)
+    if kind == "camera":
         return _camera(int(spec), limit)
     path = Path(spec)
-    if path.is_dir():
+    if kind == "folder":
         files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_EXTENSIONS)
         if not files:
             raise ConfigError(
@@ -86,9 +87,21 @@ def open_frames(spec: str, *, fps: float = 30.0, limit: int | None = None) -> Fr
         raise ConfigError(
             f"input {spec!r} is neither a camera index, a folder, an image nor a video file"
         )
-    if path.suffix.lower() in IMAGE_EXTENSIONS:
+    if kind == "image":
         return FrameSource("image", spec, fps, _images([path], fps, limit), path.parent)
     return _video(path, limit)
+
+
+def source_kind(spec: str) -> str:
+    """What :func:`open_frames` makes of ``spec`` (``camera``, ``folder``, ``image`` or
+    ``video``), without opening it: a process that hands the source to another one decides
+    with it how to detect (a camera cannot be opened twice)."""
+    if spec.strip().isdigit():
+        return "camera"
+    path = Path(spec)
+    if path.is_dir():
+        return "folder"
+    return "image" if path.suffix.lower() in IMAGE_EXTENSIONS else "video"
 
 
 def read_image(path: Path) -> UInt8Array:

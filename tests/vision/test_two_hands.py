@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 import zmq
 
@@ -50,3 +51,48 @@ def test_both_hands_of_a_sign_reach_the_daemon_on_their_own_sides(tmp_path: Path
         # every found hand got a pose from the daemon's channel of its side
         assert s["angle_rms_frames"] >= 0.5 * s["frames"], table
         assert s["angle_rms_median_deg"] < 40.0, table
+
+
+def test_the_rig_fuses_each_hand_of_a_sign_and_places_it_in_the_world(tmp_path: Path) -> None:
+    """The same sign seen by cameras 0, 3 and 6 as one rig (``vhand vision --rig --hand
+    both``): each hand's views fused by the daemon on its own channel, placed in the rig's
+    world."""
+    from tests.daemon.test_daemon import running
+    from tests.daemon.test_hands import two_hands
+    from vhand_live.db import GestureDB
+    from vhand_live.vision.two_hand_loop import (
+        TwoHandLink,
+        evaluate_two_hands_rig,
+        summary,
+        two_hand_table,
+    )
+
+    cfg = two_hands(tmp_path, "observation", "observation")
+    ctx = zmq.Context()
+    try:
+        with running(cfg, ctx) as r, GestureDB.open(tmp_path / "g.sqlite") as db:
+            ends = r.daemon.endpoints
+            link = TwoHandLink(ends["observe"], ends["pub"], timeout_s=5.0)
+            try:
+                assert link.wait_ready(10.0)
+                results = evaluate_two_hands_rig(
+                    db, link, signs=["asl-two-handed/sign"], cameras=[0, 3, 6], fps=10.0
+                )
+            finally:
+                link.close()
+    finally:
+        ctx.term()
+    table = two_hand_table(results)
+    stats = summary(results)
+    assert {r.hand for r in results} == {"right", "left"}, table
+    assert all(r.camera is None and r.cameras == (0, 3, 6) for r in results)
+    for hand, row in ((r.hand, r) for r in results):
+        s = stats[hand]
+        assert s["detection_rate"] >= 0.5, table
+        assert s["side_correct_rate"] >= 0.9, table
+        assert s["angle_rms_frames"] >= 0.5 * s["frames"], table
+        assert float(np.median(row.views)) >= 2, table  # the hand was fused, not one view
+        # triangulated from several views: placed within centimetres in the rig's world
+        # (one view's PnP misses by tens of millimetres, the README's one-hand table)
+        assert s["placement_median_mm"] < 25.0, table
+        assert s["angle_rms_median_deg"] < 30.0, table

@@ -195,6 +195,12 @@ def register(sub: Any) -> None:
         "from --cameras, both hands detected and tracked, sent to a daemon with a right and a "
         "left channel",
     )
+    loop.add_argument(
+        "--fused",
+        action="store_true",
+        help="with --two-hand-signs: the cameras as one rig, each instant's views grouped into "
+        "hands and each hand one observation of all its views (as --rig --hand both)",
+    )
     loop.add_argument("--database", default=None, help="SQLite gesture database file")
     loop.add_argument("--control", default=None, help="daemon control endpoint, to count drops")
     p.set_defaults(func=run)
@@ -266,6 +272,10 @@ def run_closed_loop(args: argparse.Namespace) -> int:
 
     if args.two_hand_signs is not None:
         return _run_two_hand_loop(args)
+    if args.fused:
+        from vhand_live.errors import ConfigError
+
+        raise ConfigError("--fused goes with --two-hand-signs (one hand: --rig-subsets)")
     names = [n.strip() for n in args.gestures.split(",") if n.strip()]
     cameras = _camera_ids(args.cameras)
     with GestureDB.open(args.database) as db:
@@ -307,6 +317,7 @@ def _run_two_hand_loop(args: argparse.Namespace) -> int:
         DEFAULT_SIGNS,
         TwoHandLink,
         evaluate_two_hands,
+        evaluate_two_hands_rig,
         summary,
         two_hand_table,
     )
@@ -330,9 +341,19 @@ def _run_two_hand_loop(args: argparse.Namespace) -> int:
             for sign in signs:
                 if not db.has_animation(sign):
                     raise ConfigError(f"no animation {sign!r} in the database")
-            results = evaluate_two_hands(
-                db, link, signs=signs, cameras=cameras, model_complexity=args.model_complexity
-            )
+            if args.fused:
+                results = evaluate_two_hands_rig(
+                    db,
+                    link,
+                    signs=signs,
+                    cameras=cameras,
+                    model_complexity=args.model_complexity,
+                    workers=args.workers,
+                )
+            else:
+                results = evaluate_two_hands(
+                    db, link, signs=signs, cameras=cameras, model_complexity=args.model_complexity
+                )
     finally:
         link.close()
     if args.json:

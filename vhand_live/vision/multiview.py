@@ -103,6 +103,7 @@ class InstantResult:
     seq : the observation's ``seq`` when one was sent (or fitted locally).
     fitted : the local fit (``local_fit``), else None.
     hands : with ``hand="both"``, each published hand's :class:`HandInstant`, by side.
+    stamp : the instant's observations' ``stamp`` (Unix seconds), None when nothing was seen.
     timings_s : seconds: wait (this process waiting for the instant's detections: what the
         workers did not get done while the previous instant was fused), read and detect (the
         slowest view's frame decoding and MediaPipe, wall clock in its worker), detect_cpu
@@ -117,6 +118,7 @@ class InstantResult:
     fitted: Any = None
     timings_s: dict[str, float] = field(default_factory=dict)
     hands: dict[Hand, HandInstant] = field(default_factory=dict)
+    stamp: float | None = None
 
 
 @dataclass
@@ -561,8 +563,9 @@ class MultiViewBridge:
         hand = voted if cfg.hand == "any" else cast(Hand, cfg.hand)
         result.hand = side = hand or seen[0][1].hand
         ref = next(f for f in instant if f is not None)
+        result.stamp = t_wall0 + ref.time_s
         result.seq, result.fitted = self._emit(
-            index, side, seen, t_wall0 + ref.time_s, self._fitter, result.timings_s
+            index, side, seen, result.stamp, self._fitter, result.timings_s
         )
         return result
 
@@ -580,6 +583,7 @@ class MultiViewBridge:
         t = time.perf_counter()
         hands = assign_hands(self.config.rig, found, self.tracker, stamp, self._depths)
         result = InstantResult(index, [None] * len(found), timings_s=timings)
+        result.stamp = stamp if hands else None
         result.timings_s["assign"] = time.perf_counter() - t
         for side in sorted(hands, key=lambda h: h != "right"):  # right first, as the daemon lists
             dets = hands[side]

@@ -19,13 +19,23 @@ For each two-handed sign of the database (its animation, both hands moving) and 
 
 Each camera's frames are their own video: the stamps of the next one start a minute later, so
 that the trackers start afresh.
+
+:func:`evaluate_two_hands_rig` runs the same signs with the cameras as one rig instead, as
+``vhand vision --rig RIG --hand both`` does: each camera's frames an image folder, MediaPipe per
+view in worker processes (tracking mode, two hands), each instant's views grouped into hands
+and tracked (:func:`~vhand_live.vision.multiview.assign_hands`), and each hand one observation
+with all the views that saw it, which the daemon triangulates and fits in the rig's world. Per
+true hand it adds the number of views that saw it and the placement error (mean distance of
+the published 21 keypoints from the true ones, mm).
 """
 
 from __future__ import annotations
 
+import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -57,7 +67,7 @@ class HandFrames:
     """One true hand of one sign seen by one camera, over the sign's frames."""
 
     sign: str
-    camera: int
+    camera: int | None  # None: the rig's cameras fused (``cameras``)
     hand: Hand
     frames: int = 0
     detected: int = 0
@@ -66,6 +76,9 @@ class HandFrames:
     error_pct: list[float] = field(default_factory=list)
     angle_rms_deg: list[float] = field(default_factory=list)
     digit_rms_deg: dict[str, list[float]] = field(default_factory=dict)
+    cameras: tuple[int, ...] = ()
+    views: list[int] = field(default_factory=list)  # fused: views that saw the found hand
+    placement_mm: list[float] = field(default_factory=list)  # fused: published keypoints
 
     def to_dict(self) -> dict[str, Any]:
         def med(v: list[float]) -> float | None:
@@ -81,6 +94,15 @@ class HandFrames:
             "error_px": med(self.error_px),
             "error_pct": med(self.error_pct),
             "angle_rms_deg": med(self.angle_rms_deg),
+            **(
+                {
+                    "cameras": list(self.cameras),
+                    "views": med([float(v) for v in self.views]),
+                    "placement_mm": med(self.placement_mm),
+                }
+                if self.cameras
+                else {}
+            ),
         }
 
 
@@ -91,6 +113,7 @@ class TwoHandLink:
         from vhand_live.client import ObservationSender, PoseStream
 
         self.timeout_s = timeout_s
+        self.observe = observe
         self.publisher = ObservationSender(observe)
         self.stream = PoseStream(poses)
 
@@ -101,9 +124,14 @@ class TwoHandLink:
         """Send the instant's observations; the poses published for them by side."""
         for frames in messages:
             self.publisher.send(frames)
+        return self.receive(len(messages), stamp)
+
+    def receive(self, count: int, stamp: float) -> dict[str, Any]:
+        """The poses the daemon published for ``count`` observations of ``stamp``, by side
+        (fewer when it published fewer within the timeout)."""
         out: dict[str, Any] = {}
         deadline = time.monotonic() + self.timeout_s
-        while len(out) < len(messages):
+        while len(out) < count:
             msg = self.stream.receive_hand(max(0.0, deadline - time.monotonic()), None)
             if msg is None:
                 break
@@ -185,6 +213,129 @@ def evaluate_two_hands(
     return results
 
 
+def evaluate_two_hands_rig(
+    db: Any,
+    link: TwoHandLink,
+    *,
+    signs: Sequence[str] = DEFAULT_SIGNS,
+    cameras: Sequence[int] = (0, 3, 6),
+    fps: float = 20.0,
+    size: tuple[int, int] = (640, 480),
+    model_complexity: int = 1,
+    workers: int | None = None,
+) -> list[HandFrames]:
+    """The signs seen by ``cameras`` as one rig (the module docstring): one :class:`HandFrames`
+    per sign and hand, ``camera`` None and ``cameras`` set."""
+    import cv2
+
+    from vhand_live.render import Renderer
+    from vhand_live.render.placement import pair_rig, place_pair
+    from vhand_live.vision.multiview import MultiViewBridge, MultiViewConfig
+    from vhand_live.vision.rig import Rig
+
+    render_rig = pair_rig(size)
+    cams = [render_rig.by_id(c) for c in cameras]
+    entries = {e["id"]: e for e in render_rig.rig_cameras()}
+    rig = Rig.from_entries([entries[c] for c in cameras])
+    kin = kinematics_for(None)  # the renderer's hand
+    results: list[HandFrames] = []
+    with Renderer.offscreen(size) as renderer, tempfile.TemporaryDirectory() as tmp:
+        for k, sign in enumerate(signs):
+            _, batches = db.get_animation(sign).sample_hands(fps=fps)
+            pair = place_pair(batches)
+            folders = [Path(tmp) / f"sign{k}" / f"cam{c}" for c in cameras]
+            for folder in folders:
+                folder.mkdir(parents=True)
+            truth_m: list[dict[Hand, FloatArray]] = []
+            for i in range(len(pair["right"])):
+                poses = {side: pair[side][i] for side in HANDS}
+                images = renderer.render(poses, render_rig, cameras=list(cameras))
+                for c, folder in zip(cameras, folders, strict=True):
+                    bgr = cv2.cvtColor(np.ascontiguousarray(images[c].rgb), cv2.COLOR_RGB2BGR)
+                    cv2.imwrite(str(folder / f"{i:05d}.png"), bgr)
+                truth_m.append({side: kin.keypoints(p)[0] for side, p in poses.items()})
+            rows = {side: HandFrames(sign, None, side, cameras=tuple(cameras)) for side in HANDS}
+            results.extend(rows.values())
+            bridge = MultiViewBridge(
+                MultiViewConfig(
+                    rig=rig,
+                    inputs=[str(f) for f in folders],
+                    observe=link.observe,
+                    hand="both",
+                    static_images=False,  # the frames are a video: MediaPipe tracks
+                    model_complexity=model_complexity,
+                    fps=fps,
+                    workers=workers,
+                    connect_timeout_s=10.0,
+                )
+            )
+            for r in bridge.instants():
+                i = r.index
+                published = (
+                    link.receive(len(r.hands), r.stamp) if r.hands and r.stamp is not None else {}
+                )
+                poses = {side: pair[side][i] for side in HANDS}
+                _score_rig_instant(rows, poses, truth_m[i], cams, r.hands, published)
+    return results
+
+
+def _score_rig_instant(
+    rows: dict[Hand, HandFrames],
+    poses: dict[Hand, HandPose],
+    truth_m: dict[Hand, FloatArray],
+    cams: Sequence[Any],
+    hands: dict[Hand, Any],
+    published: dict[str, Any],
+) -> None:
+    """One instant of the fused loop: each published hand is the true hand its views'
+    detections lie nearest (median over its views, within :data:`MATCH_FRACTION` of the hand's
+    size in the image); each true hand takes the nearest such published hand."""
+    truth_px = {side: [cam.project(kp)[0] for cam in cams] for side, kp in truth_m.items()}
+    matches: dict[Hand, tuple[float, float, Hand, int]] = {}
+    for published_side, hand in hands.items():
+        per_true: dict[Hand, tuple[float, float]] = {}
+        for side, per_view in truth_px.items():
+            err, pct = [], []
+            for det, px in zip(hand.detections, per_view, strict=True):
+                if det is None:
+                    continue
+                longer = float(np.max(px.max(axis=0) - px.min(axis=0)))
+                e = float(np.linalg.norm(det.keypoints_px - px, axis=1).mean())
+                err.append(e)
+                pct.append(e / longer)
+            if err:
+                per_true[side] = (float(np.median(err)), float(np.median(pct)))
+        if not per_true:
+            continue
+        side = min(per_true, key=lambda s: per_true[s][0])
+        err_px, frac = per_true[side]
+        if frac > MATCH_FRACTION:
+            continue
+        views = sum(d is not None for d in hand.detections)
+        if side not in matches or err_px < matches[side][0]:
+            matches[side] = (err_px, frac, published_side, views)
+    for side, row in rows.items():
+        row.frames += 1
+        if side not in matches:
+            continue
+        err_px, frac, published_side, views = matches[side]
+        row.detected += 1
+        row.error_px.append(err_px)
+        row.error_pct.append(100.0 * frac)
+        row.side_correct += published_side == side
+        row.views.append(views)
+        msg = published.get(side)
+        if msg is not None:
+            per, every = angle_errors(msg.pose, poses[side])
+            row.angle_rms_deg.append(every)
+            for d, v in per.items():
+                row.digit_rms_deg.setdefault(d, []).append(v)
+            row.placement_mm.append(
+                1000.0
+                * float(np.linalg.norm(np.asarray(msg.keypoints_m) - truth_m[side], axis=1).mean())
+            )
+
+
 def _score_frame(
     rows: dict[Hand, HandFrames],
     poses: dict[Hand, HandPose],
@@ -218,11 +369,14 @@ def _score_frame(
 
 
 def two_hand_table(results: Sequence[HandFrames]) -> str:
-    """Per sign and hand over the cameras: detection, side after tracking, 2D error, angles."""
+    """Per sign and hand over the cameras: detection, side after tracking, 2D error, angles;
+    for the fused rig also the views that saw the hand and the placement error."""
+    fused = any(r.cameras for r in results)
     lines = [
         "| sign | hand | detected | side after tracking | 2D error median px (% box) "
-        "| angle RMS median deg | per digit thumb/index/middle/ring/pinky |",
-        "|---|---|---|---|---|---|---|",
+        "| angle RMS median deg | per digit thumb/index/middle/ring/pinky |"
+        + (" views median | placement median mm |" if fused else ""),
+        "|---|---|---|---|---|---|---|" + ("---|---|" if fused else ""),
     ]
     keys = list(dict.fromkeys((r.sign, r.hand) for r in results))
     for sign, hand in [*keys, ("all", "right"), ("all", "left")]:
@@ -239,10 +393,14 @@ def two_hand_table(results: Sequence[HandFrames]) -> str:
             else "-"
             for d in DIGITS
         )
-        lines.append(
+        line = (
             f"| {sign.split('/')[-1]} | {hand} | {det}/{frames} | {side}/{det} | "
             f"{_med(px)} ({_med(pct)}) | {_med(ang)} | {digits} |"
         )
+        if fused:
+            views = [float(v) for r in rows for v in r.views]
+            line += f" {_med(views)} | {_med([v for r in rows for v in r.placement_mm])} |"
+        lines.append(line)
     return "\n".join(lines)
 
 
@@ -267,4 +425,7 @@ def summary(results: Sequence[HandFrames]) -> dict[str, Any]:
             "angle_rms_median_deg": round(float(np.median(ang)), 2) if ang else None,
             "angle_rms_frames": len(ang),
         }
+        placement = [v for r in rows for v in r.placement_mm]
+        if placement:
+            out[hand]["placement_median_mm"] = round(float(np.median(placement)), 2)
     return out

@@ -11,12 +11,17 @@ p99 of the per-frame rate), milliseconds per stage, and the fit's share of the f
 ``python bench/vision.py --rig`` measures the multi-view path instead (``vhand vision --rig``):
 fusion + fit milliseconds per frame of three views (cameras 0, 3, 6: the clip's true keypoints
 projected with 1 px noise, warm-started frame after frame), against the floor of the 3-D fit
-alone on the same triangulated keypoints; and end-to-end instants/s of three 640x480 views
-(MediaPipe in one worker process per view, fusion, fit, publish) against one view through the
-same bridge, with MediaPipe's share of the frame. ``--fusion`` prints the fusion + fit part
-alone.
+alone on the same triangulated keypoints; and end-to-end instants/s of three 640x480 PNG views
+(each worker reading and decoding its view, MediaPipe in tracking mode, fusion and fit in this
+process), with the CPU time an instant costs in all the bridge's processes and MediaPipe's
+share of it, against two floors on the same frames already decoded: MediaPipe alone in one
+process, the views one after the other (measured before and after the pipeline), and MediaPipe
+alone in one process per view at once; then the pipeline with 1 and 2 workers. ``--fusion``
+prints the fusion + fit part alone.
 
-Numbers taken while other jobs use the two cores are noisy; rerun on an idle machine.
+Numbers taken while other jobs use the two cores are noisy (Linux shares the CPU per session,
+so the frames/s follow what other sessions leave); the CPU per instant and its ratio to
+MediaPipe's own CPU do not depend on them. Rerun on an idle machine.
 """
 
 from __future__ import annotations
@@ -303,10 +308,9 @@ def _mediapipe_alone(folder: Path, barrier: Any, out: Any) -> None:
         out.put(time.perf_counter() - t)
 
 
-def mediapipe_floors(root: Path, cameras: tuple[int, ...]) -> dict:
-    """MediaPipe alone on the same frames (decoded beforehand, tracking mode, full model): the
-    views one after the other in one process (no parallelism), and one process per view at
-    once (what no pipeline of these processes beats on these cores)."""
+def mediapipe_one_process(root: Path, cameras: tuple[int, ...]) -> dict:
+    """MediaPipe alone on the same frames (decoded beforehand, tracking mode, full model), the
+    views one after the other in one process: its frames/s and CPU per instant."""
     from vhand_live.vision.detector import MediaPipeHands
 
     views = [_read_view(root / f"cam{c}") for c in cameras]
@@ -323,6 +327,15 @@ def mediapipe_floors(root: Path, cameras: tuple[int, ...]) -> dict:
     finally:
         for detector in detectors:
             detector.close()
+    return {
+        "fps": round(1.0 / float(np.median(instant_s)), 2),
+        "cpu_ms_per_instant": round(float(np.mean(instant_cpu)) * 1000, 1),
+    }
+
+
+def mediapipe_parallel(root: Path, cameras: tuple[int, ...]) -> float:
+    """Frames/s of MediaPipe alone with one process per view at once, the frames decoded
+    beforehand: what no pipeline of one worker per view beats on these cores."""
     ctx = mp.get_context("spawn")
     barrier, out = ctx.Barrier(len(cameras)), ctx.Queue()
     procs = [
@@ -333,13 +346,8 @@ def mediapipe_floors(root: Path, cameras: tuple[int, ...]) -> dict:
     elapsed = [out.get(timeout=300) for _ in procs]
     for proc in procs:
         proc.join()
-    measured = len(views[0]) - WARMUP_FRAMES
-    return {
-        "one_process_fps": round(1.0 / float(np.median(instant_s)), 2),
-        "one_process_ms_per_view": round(float(np.median(instant_s)) * 1000 / len(cameras), 2),
-        "one_process_cpu_ms_per_instant": round(float(np.mean(instant_cpu)) * 1000, 1),
-        "parallel_fps": round(measured / max(elapsed), 2),
-    }
+    measured = len(list((root / f"cam{cameras[0]}").iterdir())) - WARMUP_FRAMES
+    return round(measured / max(elapsed), 2)
 
 
 def rig_main() -> None:
@@ -361,11 +369,22 @@ def rig_main() -> None:
                     rgb = np.ascontiguousarray(out[c].rgb[..., ::-1])
                     cv2.imwrite(str(root / f"cam{c}" / f"{n:04d}.png"), rgb)
         load = os.getloadavg()[0]
+        # the floors before and after the pipeline, which the load of other jobs moves
+        before = mediapipe_one_process(root, RIG_CAMERAS)
         three = bridge_rate(root, RIG_CAMERAS)
-        floors = mediapipe_floors(root, RIG_CAMERAS)
+        after = mediapipe_one_process(root, RIG_CAMERAS)
+        parallel = mediapipe_parallel(root, RIG_CAMERAS)
         scaling = {w: bridge_rate(root, RIG_CAMERAS, workers=w)["fps"]["median"] for w in (1, 2)}
         load = (load + os.getloadavg()[0]) / 2
     fps = three["fps"]["median"]
+    floors = {
+        "one_process_fps_before_after": [before["fps"], after["fps"]],
+        "one_process_cpu_ms_per_instant": round(
+            (before["cpu_ms_per_instant"] + after["cpu_ms_per_instant"]) / 2, 1
+        ),
+        "parallel_fps": parallel,
+    }
+    one_process_fps = (before["fps"] + after["fps"]) / 2
     print(
         json.dumps(
             {
@@ -373,7 +392,7 @@ def rig_main() -> None:
                 **timings,
                 "end_to_end": three,
                 "floor_mediapipe": floors,
-                "fps_ratio_to_mediapipe_one_process": round(fps / floors["one_process_fps"], 3),
+                "fps_ratio_to_mediapipe_one_process": round(fps / one_process_fps, 3),
                 "fps_ratio_to_mediapipe_parallel": round(fps / floors["parallel_fps"], 3),
                 # what an instant costs against MediaPipe's own cost: this ratio does not
                 # depend on how much of the cores other jobs leave

@@ -200,3 +200,66 @@ def test_a_missing_input_or_a_frame_that_does_not_decode_is_a_one_line_error(
     for pid in pids:  # the workers are gone (joined), not left running
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
+
+
+def test_a_hand_only_one_view_sees_goes_with_its_world_landmarks(
+    rig_folders: tuple[Path, list[Path], list], tmp_path: Path
+) -> None:
+    """Views carry pixels only; a hand seen by one camera alone is sent as that camera's
+    one-view observation (pixels, the camera's pose, MediaPipe's world landmarks as the depth
+    prior), as a single camera's bridge sends it."""
+    rig_path, folders, _ = rig_folders
+    blank = []
+    for name in ("blank1", "blank2"):
+        folder = tmp_path / name
+        folder.mkdir()
+        for image in sorted(folders[0].iterdir()):
+            cv2.imwrite(str(folder / image.name), np.zeros((480, 640, 3), np.uint8))
+        blank.append(folder)
+    ctx = zmq.Context()
+    sub = ctx.socket(zmq.SUB)
+    sub.setsockopt(zmq.LINGER, 0)
+    port = sub.bind_to_random_port("tcp://127.0.0.1")
+    sub.setsockopt(zmq.SUBSCRIBE, b"observation")
+    received: list[wire.Observation] = []
+    stop = threading.Event()
+
+    def daemon_loop() -> None:  # like the daemon: the SUB's own thread polls it
+        while len(received) < 2 and not stop.is_set():
+            if sub.poll(100):
+                received.append(wire.decode_observation(sub.recv_multipart()))
+
+    thread = threading.Thread(target=daemon_loop)
+    thread.start()
+    try:
+        rig = Rig.load(rig_path)
+        bridge = MultiViewBridge(
+            MultiViewConfig(
+                rig=rig,
+                inputs=[str(folders[0]), *map(str, blank)],
+                observe=f"tcp://127.0.0.1:{port}",
+                local_fit=True,
+                hand_size="male-p50",
+                connect_timeout_s=5.0,
+            )
+        )
+        results = list(bridge.instants())
+        deadline = time.monotonic() + 30.0
+        while len(received) < len(results) and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        stop.set()
+        thread.join()
+        sub.close(0)
+        ctx.term()
+    assert len(results) == len(received) == 2
+    for obs, res in zip(received, results, strict=True):
+        assert [d is not None for d in res.detections] == [True, False, False]
+        assert obs.views is None and obs.keypoints_m is not None and obs.camera is not None
+        det = res.detections[0]
+        assert det is not None
+        np.testing.assert_allclose(obs.keypoints_m, det.keypoints_m)
+        wfc = obs.camera.world_from_camera
+        assert wfc is not None
+        np.testing.assert_allclose(wfc, rig.cameras[0].world_from_camera)
+        assert res.fitted is not None and res.fitted.placed

@@ -38,6 +38,7 @@ from vhand_live.model.pose import Hand
 from vhand_live.vision.detector import HandDetection, select_hand
 from vhand_live.vision.fusion import dlt_points, group_detections, vote_hand
 from vhand_live.vision.hand_identity import HandCandidate, HandIdentityTracker, TrackerConfig
+from vhand_live.vision.observation import observation_frames
 from vhand_live.vision.rig import Rig
 from vhand_live.vision.sources import Frame, open_frames, source_kind
 from vhand_live.wire import DEFAULT_OBSERVE, ObservationView, encode_observation
@@ -610,7 +611,11 @@ class MultiViewBridge:
         timings: dict[str, float],
     ) -> tuple[int, Any]:
         """One hand's observation of the views that saw it: fitted locally by ``fitter`` (when
-        given), published; returns its ``seq`` and the fit (or None)."""
+        given), published; returns its ``seq`` and the fit (or None). A hand only one view saw
+        goes as a one-camera observation with MediaPipe's world landmarks (the depth prior of
+        a one-view fit, as ``vhand vision`` with one camera sends it), not as one of ``views``,
+        which carry pixels only."""
+        alone = seen[0] if len(seen) == 1 else None
         views = []
         for i, det in seen:
             cam = self.config.rig.cameras[i]
@@ -627,25 +632,34 @@ class MultiViewBridge:
             from vhand_live.vision.fitting import camera_view
 
             t = time.perf_counter()
-            try:
-                fitted = fitter.fit_views(
-                    [
-                        camera_view(
-                            v.keypoints_px,
-                            v.camera,
-                            v.confidence,
-                            np.asarray(v.camera.world_from_camera),
-                        )
-                        for v in views
-                    ],
-                    hand,
+            cams = [
+                camera_view(
+                    v.keypoints_px, v.camera, v.confidence, np.asarray(v.camera.world_from_camera)
                 )
+                for v in views
+            ]
+            try:
+                if alone is not None:
+                    fitted = fitter.fit_one_view(cams[0], hand, landmarks_m=alone[1].keypoints_m)
+                else:
+                    fitted = fitter.fit_views(cams, hand)
             except VHandError as exc:
                 log.info("instant %d: %s hand not fitted: %s", index, hand, exc)
             timings["fuse_fit"] = timings.get("fuse_fit", 0.0) + time.perf_counter() - t
         if self._publisher is not None:
             t = time.perf_counter()
-            self._publisher.send(encode_observation(seq=seq, stamp=stamp, hand=hand, views=views))
+            if alone is not None:
+                cam = self.config.rig.cameras[alone[0]]
+                frames = observation_frames(
+                    replace(alone[1], hand=hand),
+                    cam.intrinsics,
+                    seq=seq,
+                    stamp=stamp,
+                    world_from_camera=np.asarray(cam.world_from_camera),
+                )
+            else:
+                frames = encode_observation(seq=seq, stamp=stamp, hand=hand, views=views)
+            self._publisher.send(frames)
             self.published += 1
             timings["publish"] = timings.get("publish", 0.0) + time.perf_counter() - t
         self.seq += 1

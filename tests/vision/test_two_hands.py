@@ -96,3 +96,10 @@ def test_the_rig_fuses_each_hand_of_a_sign_and_places_it_in_the_world(tmp_path: 
         # (one view's PnP misses by tens of millimetres, the README's one-hand table)
         assert s["placement_median_mm"] < 25.0, table
         assert s["angle_rms_median_deg"] < 30.0, table
+
+
+def test_fused_needs_the_two_hand_signs(capsys: pytest.CaptureFixture[str]) -> None:
+    from vhand_live.cli import main
+
+    assert main(["vision", "--closed-loop", "--fused"]) == 2
+    assert "--fused goes with --two-hand-signs" in capsys.readouterr().err

@@ -263,3 +263,15 @@ def test_a_hand_only_one_view_sees_goes_with_its_world_landmarks(
         assert wfc is not None
         np.testing.assert_allclose(wfc, rig.cameras[0].world_from_camera)
         assert res.fitted is not None and res.fitted.placed
+
+
+def test_source_kind_names_what_open_frames_would_open_without_opening_it(
+    tmp_path: Path,
+) -> None:
+    from vhand_live.vision.sources import source_kind
+
+    (tmp_path / "shot.PNG").write_bytes(b"")
+    assert source_kind("0") == source_kind(" 2 ") == "camera"
+    assert source_kind(str(tmp_path)) == "folder"
+    assert source_kind(str(tmp_path / "shot.PNG")) == "image"
+    assert source_kind(str(tmp_path / "clip.mp4")) == "video"  # opening it would fail; this not

@@ -274,4 +274,4 @@ def test_source_kind_names_what_open_frames_would_open_without_opening_it(
     assert source_kind("0") == source_kind(" 2 ") == "camera"
     assert source_kind(str(tmp_path)) == "folder"
     assert source_kind(str(tmp_path / "shot.PNG")) == "image"
-    assert source_kind(str(tmp_path / "clip.mp4")) == "video"  # opening it would fail; this not
+    assert source_kind(str(tmp_path / "clip.mp4")) == "video"  # no such file: not opened

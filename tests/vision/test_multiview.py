@@ -134,10 +134,12 @@ def test_cli_runs_the_rig_with_a_local_fit(
 ) -> None:
     rig_path, folders, _ = rig_folders
     argv = ["vision", "--rig", str(rig_path), *map(str, folders), "--local-fit", "--json"]
+    argv += ["--workers", "2"]  # three views on two workers
     assert main([*argv, "--frames", "1", "--observe", "tcp://127.0.0.1:1"]) == 0
     lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert lines[-1]["summary"]["instants"] == 1
     assert lines[0]["views_detected"].count(True) >= 2
+    assert main([*argv[:-1], "0", "--observe", "tcp://127.0.0.1:1"]) == 2  # --workers 0
 
 
 def test_views_shared_by_fewer_workers_are_detected_alike(

@@ -4,6 +4,7 @@ fused observation per instant over a real ZeroMQ socket, and the local multi-vie
 from __future__ import annotations
 
 import json
+import os
 import threading
 import time
 from collections.abc import Iterator
@@ -133,7 +134,146 @@ def test_cli_runs_the_rig_with_a_local_fit(
 ) -> None:
     rig_path, folders, _ = rig_folders
     argv = ["vision", "--rig", str(rig_path), *map(str, folders), "--local-fit", "--json"]
+    argv += ["--workers", "2"]  # three views on two workers
     assert main([*argv, "--frames", "1", "--observe", "tcp://127.0.0.1:1"]) == 0
     lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert lines[-1]["summary"]["instants"] == 1
     assert lines[0]["views_detected"].count(True) >= 2
+    assert main([*argv[:-1], "0", "--observe", "tcp://127.0.0.1:1"]) == 2  # --workers 0
+
+
+def test_views_shared_by_fewer_workers_are_detected_alike(
+    rig_folders: tuple[Path, list[Path], list],
+) -> None:
+    """Each view keeps its own MediaPipe graph in whichever worker holds it, so one worker for
+    three views finds what three workers find, view by view."""
+    rig_path, folders, _ = rig_folders
+
+    def detections(workers: int | None) -> list[list[np.ndarray | None]]:
+        bridge = MultiViewBridge(
+            MultiViewConfig(
+                rig=Rig.load(rig_path),
+                inputs=[str(f) for f in folders],
+                publish=False,
+                workers=workers,
+            )
+        )
+        assert bridge.pool.workers == (workers or len(folders))
+        return [
+            [None if d is None else d.keypoints_px for d in r.detections] for r in bridge.instants()
+        ]
+
+    shared, own = detections(1), detections(None)
+    assert len(shared) == len(own) == 2
+    for a, b in zip(shared, own, strict=True):
+        assert [x is None for x in a] == [x is None for x in b]
+        assert sum(x is not None for x in a) >= 2
+        for x, y in zip(a, b, strict=True):
+            if x is not None:
+                np.testing.assert_allclose(x, y, atol=1e-9)
+
+
+def test_a_missing_input_or_a_frame_that_does_not_decode_is_a_one_line_error(
+    rig_folders: tuple[Path, list[Path], list], tmp_path: Path
+) -> None:
+    rig_path, folders, _ = rig_folders
+    rig = Rig.load(rig_path)
+    missing = [str(folders[0]), str(tmp_path / "nowhere"), str(folders[2])]
+    with pytest.raises(ConfigError, match=r"view 1: input .*nowhere.* is neither"):
+        MultiViewBridge(MultiViewConfig(rig=rig, inputs=missing, publish=False, workers=2))
+    with pytest.raises(ConfigError, match="workers must be >= 1"):
+        MultiViewConfig(rig=rig, inputs=[str(f) for f in folders], workers=0)
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    first = sorted(folders[2].iterdir())[0]
+    (broken / first.name).write_bytes(first.read_bytes())
+    (broken / "999.png").write_bytes(b"not a png")
+    bridge = MultiViewBridge(
+        MultiViewConfig(
+            rig=rig, inputs=[str(folders[0]), str(folders[1]), str(broken)], publish=False
+        )
+    )
+    pids = bridge.pool.pids
+    got = []
+    with pytest.raises(ConfigError, match=r"view 2: cannot decode image .*999\.png"):
+        for r in bridge.instants():
+            got.append(r)
+    assert len(got) == 1  # the frame before the broken one was fused
+    for pid in pids:  # the workers are gone (joined), not left running
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+
+def test_a_hand_only_one_view_sees_goes_with_its_world_landmarks(
+    rig_folders: tuple[Path, list[Path], list], tmp_path: Path
+) -> None:
+    """Views carry pixels only; a hand seen by one camera alone is sent as that camera's
+    one-view observation (pixels, the camera's pose, MediaPipe's world landmarks as the depth
+    prior), as a single camera's bridge sends it."""
+    rig_path, folders, _ = rig_folders
+    blank = []
+    for name in ("blank1", "blank2"):
+        folder = tmp_path / name
+        folder.mkdir()
+        for image in sorted(folders[0].iterdir()):
+            cv2.imwrite(str(folder / image.name), np.zeros((480, 640, 3), np.uint8))
+        blank.append(folder)
+    ctx = zmq.Context()
+    sub = ctx.socket(zmq.SUB)
+    sub.setsockopt(zmq.LINGER, 0)
+    port = sub.bind_to_random_port("tcp://127.0.0.1")
+    sub.setsockopt(zmq.SUBSCRIBE, b"observation")
+    received: list[wire.Observation] = []
+    stop = threading.Event()
+
+    def daemon_loop() -> None:  # like the daemon: the SUB's own thread polls it
+        while len(received) < 2 and not stop.is_set():
+            if sub.poll(100):
+                received.append(wire.decode_observation(sub.recv_multipart()))
+
+    thread = threading.Thread(target=daemon_loop)
+    thread.start()
+    try:
+        rig = Rig.load(rig_path)
+        bridge = MultiViewBridge(
+            MultiViewConfig(
+                rig=rig,
+                inputs=[str(folders[0]), *map(str, blank)],
+                observe=f"tcp://127.0.0.1:{port}",
+                local_fit=True,
+                hand_size="male-p50",
+                connect_timeout_s=5.0,
+            )
+        )
+        results = list(bridge.instants())
+        deadline = time.monotonic() + 30.0
+        while len(received) < len(results) and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        stop.set()
+        thread.join()
+        sub.close(0)
+        ctx.term()
+    assert len(results) == len(received) == 2
+    for obs, res in zip(received, results, strict=True):
+        assert [d is not None for d in res.detections] == [True, False, False]
+        assert obs.views is None and obs.keypoints_m is not None and obs.camera is not None
+        det = res.detections[0]
+        assert det is not None
+        np.testing.assert_allclose(obs.keypoints_m, det.keypoints_m)
+        wfc = obs.camera.world_from_camera
+        assert wfc is not None
+        np.testing.assert_allclose(wfc, rig.cameras[0].world_from_camera)
+        assert res.fitted is not None and res.fitted.placed
+
+
+def test_source_kind_names_what_open_frames_would_open_without_opening_it(
+    tmp_path: Path,
+) -> None:
+    from vhand_live.vision.sources import source_kind
+
+    (tmp_path / "shot.PNG").write_bytes(b"")
+    assert source_kind("0") == source_kind(" 2 ") == "camera"
+    assert source_kind(str(tmp_path)) == "folder"
+    assert source_kind(str(tmp_path / "shot.PNG")) == "image"
+    assert source_kind(str(tmp_path / "clip.mp4")) == "video"  # no such file: not opened

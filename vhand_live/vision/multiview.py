@@ -5,7 +5,9 @@ tolerance), MediaPipe Hands on each view in a worker process, handedness voted a
 views (:func:`~vhand_live.vision.fusion.vote_hand`), and one ``vhand.observation/1`` with
 ``views`` (each view's undistorted keypoints and its rig camera) sent to the daemon, which
 triangulates, drops disagreeing views and fits all views' pixels at once
-(:mod:`vhand_live.vision.fitting`). With ``local_fit`` the same fit runs in this process.
+(:mod:`vhand_live.vision.fitting`); a hand that one view alone saw goes as that camera's
+one-view observation with MediaPipe's world landmarks. With ``local_fit`` the same fit runs in
+this process.
 
 Each worker reads and decodes its own views' frames (no image crosses a process boundary, only
 the detections) and runs ahead by :data:`PREFETCH_FRAMES`, so the next instant's detection

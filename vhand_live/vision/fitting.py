@@ -636,6 +636,7 @@ def _squared_residuals_px(views: Sequence[CameraView], points_m: FloatArray) -> 
 
 
 def _as_points(points_m: FloatArray) -> FloatArray:
+    """(21, 3) points as the kernels take them (contiguous float64)."""
     return np.ascontiguousarray(points_m, dtype=np.float64)
 
 
@@ -647,18 +648,14 @@ def _squared_residuals_kernel(
     (``cfw`` (V, 4, 4), ``K`` (V, 3, 3)) from its ``observed`` (V, 21, 2) pixels."""
     for v in range(cfw.shape[0]):
         for k in range(points.shape[0]):
-            c = np.empty(3)
-            for i in range(3):
-                c[i] = (
-                    cfw[v, i, 0] * points[k, 0]
-                    + cfw[v, i, 1] * points[k, 1]
-                    + cfw[v, i, 2] * points[k, 2]
-                    + cfw[v, i, 3]
-                )
-            w = K[v, 2, 0] * c[0] + K[v, 2, 1] * c[1] + K[v, 2, 2] * c[2]
-            u = (K[v, 0, 0] * c[0] + K[v, 0, 1] * c[1] + K[v, 0, 2] * c[2]) / w
-            y = (K[v, 1, 0] * c[0] + K[v, 1, 1] * c[1] + K[v, 1, 2] * c[2]) / w
-            out[v, k] = (u - observed[v, k, 0]) ** 2 + (y - observed[v, k, 1]) ** 2
+            x, y, z = points[k, 0], points[k, 1], points[k, 2]
+            c0 = cfw[v, 0, 0] * x + cfw[v, 0, 1] * y + cfw[v, 0, 2] * z + cfw[v, 0, 3]
+            c1 = cfw[v, 1, 0] * x + cfw[v, 1, 1] * y + cfw[v, 1, 2] * z + cfw[v, 1, 3]
+            c2 = cfw[v, 2, 0] * x + cfw[v, 2, 1] * y + cfw[v, 2, 2] * z + cfw[v, 2, 3]
+            depth = K[v, 2, 0] * c0 + K[v, 2, 1] * c1 + K[v, 2, 2] * c2
+            u = (K[v, 0, 0] * c0 + K[v, 0, 1] * c1 + K[v, 0, 2] * c2) / depth
+            w = (K[v, 1, 0] * c0 + K[v, 1, 1] * c1 + K[v, 1, 2] * c2) / depth
+            out[v, k] = (u - observed[v, k, 0]) ** 2 + (w - observed[v, k, 1]) ** 2
 
 
 @dataclass(frozen=True)

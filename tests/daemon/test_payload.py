@@ -9,7 +9,9 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from vhand_live import wire
+from vhand_live.daemon.sockets import HandsPayloads
 from vhand_live.model import DOF_NAMES
+from vhand_live.model.pose import Hand
 from vhand_live.wire import PosePayloadEncoder
 
 ENCODER = PosePayloadEncoder()
@@ -139,3 +141,18 @@ def test_a_decoded_message_maps_back_to_the_bytes_it_came_from(
     )  # fmt: skip
     message = wire.decode_pose(payload)
     assert wire.pack(message.to_map()) == payload
+
+
+pose_bytes = st.none() | st.binary(min_size=1, max_size=64)
+
+
+@given(st.integers(0, 2**64 - 1), finite, pose_bytes, pose_bytes, st.booleans())
+def test_publishers_hands_payload_equals_hands_payload(
+    seq: int, stamp: float, right: bytes | None, left: bytes | None, only_right: bool
+) -> None:
+    """The publisher's hands message is byte for byte ``wire.hands_payload``'s (which defines
+    it), with either hand missing or None."""
+    poses: dict[Hand, bytes | None] = (
+        {"right": right} if only_right else {"right": right, "left": left}
+    )
+    assert HandsPayloads().payload(seq, stamp, poses) == wire.hands_payload(seq, stamp, poses)

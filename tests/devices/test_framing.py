@@ -106,6 +106,51 @@ def test_fast_and_key_by_key_decoders_agree(
     assert fast.flags == slow.flags
 
 
+def _decoded_or_error(decode: Callable[[bytes], lg.AlphaLine], line: bytes) -> object:
+    try:
+        decoded = decode(line)
+    except ProtocolError as exc:
+        return ("error", str(exc))
+    channels = [None if np.isnan(v) else v for v in decoded.channels.tolist()]  # NaN != NaN
+    return (channels, decoded.flags, decoded.bad_keys)
+
+
+@st.composite
+def _glove_lines(draw: st.DrawFn) -> bytes:
+    """Lines as a glove sends them (any keys the format has, values in and out of range),
+    some of them damaged: bytes inserted, the line cut, a key repeated."""
+    count = st.integers(0, 5000) if draw(st.booleans()) else st.integers(0, 4096)
+    line = lg.format_alpha(
+        draw(st.lists(count, min_size=5, max_size=5)),
+        joints=draw(st.none() | st.just([[7, 8, 9]] + [[1, 2, 3, 4]] * 4)),
+        splay=draw(st.none() | st.lists(count, min_size=5, max_size=5)),
+        joystick=draw(st.none() | st.tuples(count, count)),
+        trigger=draw(st.none() | count),
+        flags=draw(st.dictionaries(st.sampled_from(lg.FLAG_NAMES), st.booleans())),
+    ).strip()
+    damage = draw(st.sampled_from(["none", "none", "insert", "cut", "repeat"]))
+    at = draw(st.integers(0, len(line)))
+    if damage == "insert":
+        line = line[:at] + draw(st.binary(min_size=1, max_size=4)) + line[at:]
+    elif damage == "cut":
+        line = line[:at]
+    elif damage == "repeat":
+        line = line + line[:at]
+    return line
+
+
+@given(st.lists(_glove_lines(), min_size=1, max_size=12), st.sampled_from([1023, 4095]))
+def test_a_glove_streams_decoder_agrees_with_decode_alpha(
+    lines: list[bytes], analog_max: int
+) -> None:
+    """The driver's decoder (which decodes by the shapes of recent lines) gives what
+    decode_alpha gives, line after line of one stream, good lines and bad."""
+    decoder = lg.AlphaDecoder(analog_max)
+    for line in [*lines, *lines]:  # the second pass meets every shape it has learnt
+        expected = _decoded_or_error(lambda b: lg.decode_alpha(b, analog_max), line)
+        assert _decoded_or_error(decoder.decode, line) == expected, line
+
+
 @given(st.binary(max_size=120))
 def test_alpha_decoder_takes_any_bytes(line: bytes) -> None:
     """Noise is a ProtocolError or a sample whose channels are counts in range or NaN."""

@@ -10,16 +10,19 @@ from __future__ import annotations
 
 import errno
 import logging
+import struct
 import threading
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
+import msgpack
 import zmq
 
 from vhand_live.daemon.config import EndpointConfig
 from vhand_live.errors import ConfigError
 from vhand_live.model.pose import Hand
-from vhand_live.wire import HAND_POSE_TOPICS, HANDS_TOPIC, POSE_TOPIC, hands_payload
+from vhand_live.wire import HAND_POSE_TOPICS, HANDS_SCHEMA, HANDS_TOPIC, POSE_TOPIC
 
 log = logging.getLogger(__name__)
 BIND_RETRY_STEP_S = 0.01
@@ -155,6 +158,43 @@ class SocketFactory:
         self.context.term()
 
 
+# plain ints: pyzmq's flag enums cost an enum ``__or__`` per frame on the hot path
+_SEND_MORE = int(zmq.NOBLOCK | zmq.SNDMORE)
+_SEND_LAST = int(zmq.NOBLOCK)
+
+
+class HandsPayloads:
+    """``vhand.hands/1`` payloads, byte for byte :func:`vhand_live.wire.hands_payload`'s (which
+    stays their definition; ``tests/daemon/test_payload.py`` holds the two equal), from bytes
+    packed once: per message only ``seq`` and ``stamp`` are packed (``hands_payload`` packs
+    eight values and builds two lists: ~35 us a message, a quarter of the daemon's
+    per-sample CPU at 1,000 samples/s)."""
+
+    def __init__(self) -> None:
+        pack = msgpack.Packer(use_bin_type=True).pack
+        self._pack_int = msgpack.Packer(use_bin_type=True).pack
+        # fixmap of 5: schema, seq, stamp, right, left (the order of wire.HANDS_ORDER)
+        self._head = bytes([0x80 | 5]) + pack("schema") + pack(HANDS_SCHEMA) + pack("seq")
+        self._stamp = struct.Struct(f">{len(pack('stamp'))}sBd")  # "stamp", float 64 marker
+        self._stamp_key = pack("stamp")
+        self._right, self._left, self._nil = pack("right"), pack("left"), pack(None)
+
+    def payload(self, seq: int, stamp: float, poses: Mapping[Hand, bytes | None]) -> bytes:
+        """The payload of ``hands_payload(seq, stamp, poses)``."""
+        right, left = poses.get("right"), poses.get("left")
+        return b"".join(
+            (
+                self._head,
+                self._pack_int(int(seq)),
+                self._stamp.pack(self._stamp_key, 0xCB, float(stamp)),
+                self._right,
+                self._nil if right is None else right,
+                self._left,
+                self._nil if left is None else left,
+            )
+        )
+
+
 class PosePublisher:
     """The PUB socket of corrected poses; :meth:`send` never blocks.
 
@@ -171,6 +211,7 @@ class PosePublisher:
         self.endpoint = factory.bind(self._sock, ep.pub, "endpoints.pub")
         self._lock = threading.Lock()
         self._latest: dict[Hand, bytes | None] = {}
+        self._hands = HandsPayloads()
         self.hands_seq = 0
         self.hands_dropped = 0
 
@@ -179,19 +220,26 @@ class PosePublisher:
         False when the socket refused the pose (counted by the caller). Without ``hand`` the
         payload goes out on ``pose`` alone."""
         topic = POSE_TOPIC if hand is None else HAND_POSE_TOPICS[hand]
+        sock = self._sock
         with self._lock:
+            # frame by frame: send_multipart's per-frame checks cost more than the sends here.
+            # A PUB socket never refuses the second frame once it took the first (a full
+            # queue drops the whole message for that subscriber), so a message goes out whole.
             try:
-                self._sock.send_multipart((topic, payload), flags=zmq.NOBLOCK, copy=True)
+                sock.send(topic, _SEND_MORE)
             except zmq.Again:
                 return False
+            sock.send(payload, _SEND_LAST)
             if hand is not None:
                 self._latest[hand] = payload
                 self.hands_seq += 1
-                hands = hands_payload(self.hands_seq, stamp, self._latest)
+                hands = self._hands.payload(self.hands_seq, stamp, self._latest)
                 try:
-                    self._sock.send_multipart((HANDS_TOPIC, hands), flags=zmq.NOBLOCK, copy=True)
+                    sock.send(HANDS_TOPIC, _SEND_MORE)
                 except zmq.Again:
                     self.hands_dropped += 1
+                else:
+                    sock.send(hands, _SEND_LAST)
         return True
 
     def forget(self, hand: Hand) -> None:

@@ -755,8 +755,14 @@ class _TwinProcess:
                         continue
                 self.draw()
             self.record_tick(now)
-            # wait for the next frame, a pose or a request, whichever first
-            self.stream.wait(max(0.001, min(next_frame - time.monotonic(), 0.02)))
+            # wait for the next frame (or recorded frame) or a request, not for each pose: a
+            # frame shows the newest pose (drain() decodes only that one), and waking for every
+            # message of a 1 kHz glove took a core's share from the daemon's hot path
+            due = next_frame
+            if self.recording is not None:
+                due = min(due, self.recording["next_s"])
+            with contextlib.suppress(OSError):
+                self.conn.poll(max(0.001, min(due - time.monotonic(), 0.02)))
 
     def open_window_closed(self) -> None:
         """The user closed the window: keep serving (recordings) offscreen."""

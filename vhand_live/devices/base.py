@@ -23,8 +23,11 @@ A driver subclass provides:
 from __future__ import annotations
 
 import contextlib
+import errno
 import logging
+import os
 import queue
+import select
 import threading
 import time
 import warnings
@@ -517,10 +520,21 @@ class Device(ABC):
                         self._queue.get_nowait()
 
 
+# errors of a read that found nothing after all (another reader, a signal): not a dead link
+_RETRY_READ = frozenset({errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR})
+READ_CHUNK = 4096
+
+
 class SerialDevice(Device):
     """A device behind a pyserial URL (serial port, pty, ``loop://``, ``socket://``, ...).
 
     ``baudrate`` defaults to the class's protocol rate; ptys and sockets ignore it.
+
+    A port with a file descriptor (a serial device or a pty) is read directly: one ``poll``
+    and one ``read`` of whatever has arrived, where pyserial's ``read(1)``, ``in_waiting``
+    and ``read(n)`` cost two ``select`` calls, two reads and an ``ioctl`` per sample (a 241-byte
+    line from a pty: ~22 us of the reader thread's CPU against ~8 us). Other URLs go through
+    pyserial.
     """
 
     default_baudrate: ClassVar[int] = 115200
@@ -532,6 +546,8 @@ class SerialDevice(Device):
     def __init__(self, url: str, *, baudrate: int | None = None, **kwargs: Any) -> None:
         self.baudrate = baudrate or self.default_baudrate
         self._serial: Any = None
+        self._fd: int | None = None  # the open port's descriptor, read directly (see above)
+        self._poller: select.poll | None = None
         super().__init__(url, **kwargs)
 
     def _open_link(self) -> None:
@@ -552,10 +568,17 @@ class SerialDevice(Device):
                 self._serial = serial.serial_for_url(self.url, **options)
         except serial.SerialException as exc:
             raise DeviceError(str(exc)) from None
+        fd = getattr(self._serial, "fd", None)  # pyserial's POSIX port; URL handlers have none
+        if isinstance(fd, int) and os.name == "posix":
+            self._poller = select.poll()
+            self._poller.register(fd, select.POLLIN | select.POLLPRI)
+            self._fd = fd
 
     def _read_link(self, timeout_s: float) -> bytes:
         import serial
 
+        if self._fd is not None and self._poller is not None:
+            return self._read_fd(self._fd, self._poller, timeout_s)
         ser = self._serial
         try:
             first = ser.read(1)
@@ -565,6 +588,25 @@ class SerialDevice(Device):
             return bytes(first + ser.read(waiting)) if waiting else bytes(first)
         except serial.SerialException as exc:
             raise DeviceError(str(exc)) from None
+
+    @staticmethod
+    def _read_fd(fd: int, poller: select.poll, timeout_s: float) -> bytes:
+        """What has arrived on ``fd`` within ``timeout_s``; raises :class:`DeviceError` for a
+        port that went away (the pty's other end closed: EIO, or ready with nothing to read,
+        as pyserial reports it)."""
+        try:
+            if not poller.poll(max(1, int(timeout_s * 1000))):
+                return b""
+            data = os.read(fd, READ_CHUNK)
+        except OSError as exc:
+            if exc.errno in _RETRY_READ:
+                return b""
+            raise DeviceError(f"read failed: {exc}") from None
+        if not data:
+            raise DeviceError(
+                "device reports readiness to read but returned no data (device disconnected?)"
+            )
+        return data
 
     def _write_link(self, data: bytes) -> None:
         import serial
@@ -578,6 +620,7 @@ class SerialDevice(Device):
 
     def _close_link(self) -> None:
         ser, self._serial = self._serial, None
+        self._fd = self._poller = None
         if ser is not None:
             with contextlib.suppress(Exception):
                 ser.close()

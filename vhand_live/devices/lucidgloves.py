@@ -171,6 +171,82 @@ def _decode_well_formed(line: bytes, analog_max: int) -> AlphaLine | None:
     return AlphaLine(channels, flags, _NO_BAD_KEYS)
 
 
+# A glove's lines keep their keys from one line to the next (the firmware's emit order; only a
+# flag that comes or goes changes them): a decoder remembers this many recent key sequences.
+RECENT_SHAPES: Final = 4
+_BLANK_CHANNELS: Final = np.full(len(CHANNEL_NAMES), math.nan)
+_SHAPE_VALUE = rb"(\d{1,%d})" % _MAX_DIGITS
+
+
+class _LineShape:
+    """The keys of a well-formed line, in order: one regex (each key literally, each value a
+    group of 1 to ``_MAX_DIGITS`` digits) matches exactly the well-formed lines with these keys,
+    and the channel column of every value and the flags are known in advance."""
+
+    __slots__ = ("columns", "fill_from", "fill_to", "flags", "kept", "regex")
+
+    def __init__(self, pairs: list[tuple[bytes, bytes]]) -> None:
+        self.regex = re.compile(
+            b"".join(re.escape(key) + (_SHAPE_VALUE if digits else b"") for key, digits in pairs)
+        )
+        columns = [_KEY_COLUMN[key] for key, digits in pairs if digits]
+        # None when every value has a channel (the thumb's unused (AAD) has none)
+        self.kept = None if min(columns) >= 0 else np.flatnonzero(np.array(columns) >= 0)
+        self.columns = np.array([c for c in columns if c >= 0], dtype=np.intp)
+        sent = np.zeros(len(CHANNEL_NAMES), dtype=bool)
+        sent[self.columns] = True
+        missing = ~sent[_JOINT_COLUMNS]  # joints this shape lacks read their finger's curl
+        self.fill_to = _JOINT_COLUMNS[missing]
+        self.fill_from = _CURL_OF_JOINT[missing]
+        self.flags = dict.fromkeys(FLAG_NAMES, False)
+        for key, digits in pairs:
+            if not digits:
+                self.flags[_FLAG_KEY[key]] = True
+
+    def decode(self, line: bytes, limit: int) -> AlphaLine | None:
+        """The line decoded, or None when it is not a well-formed line of this shape."""
+        m = self.regex.fullmatch(line)
+        if m is None:
+            return None
+        values = np.array(list(map(int, m.groups())), dtype=np.float64)
+        if values.max() > limit:
+            return None
+        channels = _BLANK_CHANNELS.copy()
+        channels[self.columns] = values if self.kept is None else values[self.kept]
+        if self.fill_to.size:
+            channels[self.fill_to] = channels[self.fill_from]
+        return AlphaLine(channels, dict(self.flags), _NO_BAD_KEYS)
+
+
+class AlphaDecoder:
+    """:func:`decode_alpha` for one glove's stream, with the same results, faster.
+
+    A well-formed line is decoded by one match against the shape (the keys in order) of a
+    recent line, instead of key by key; any other line goes through :func:`decode_alpha`
+    (whose well-formed lines teach the decoder their shape). One decoder per reader thread.
+    """
+
+    def __init__(self, analog_max: int = 4095) -> None:
+        self.analog_max = analog_max
+        self._limit = analog_max + 1  # the analog trigger reaches max + 1 (decode_alpha)
+        self._shapes: list[_LineShape] = []
+
+    def decode(self, line: bytes) -> AlphaLine:
+        shapes = self._shapes
+        for i, shape in enumerate(shapes):
+            decoded = shape.decode(line, self._limit)
+            if decoded is not None:
+                if i:
+                    shapes.insert(0, shapes.pop(i))
+                return decoded
+        well_formed = _decode_well_formed(line, self.analog_max)
+        if well_formed is None:
+            return _decode_key_by_key(line, self.analog_max)
+        shapes.insert(0, _LineShape(_KNOWN_TOKEN.findall(line)))
+        del shapes[RECENT_SHAPES:]
+        return well_formed
+
+
 def _decode_key_by_key(line: bytes, analog_max: int) -> AlphaLine:
     values = [math.nan] * len(CHANNEL_NAMES)
     flags = dict.fromkeys(FLAG_NAMES, False)
@@ -495,6 +571,7 @@ class LucidGloves(SerialDevice):
         self.force_feedback: tuple[int, ...] | None = None  # the held servo values
         self._pending: bytes | None = None
         self._pending_lock = threading.Lock()
+        self._alpha = AlphaDecoder(analog_max)  # used by the reader thread only
         super().__init__(url, **kwargs)
 
     @classmethod
@@ -521,7 +598,7 @@ class LucidGloves(SerialDevice):
             self.encoding = "legacy"
             return parse_legacy(frame.data, self.analog_max)
         self.encoding = "alpha"
-        decoded = decode_alpha(frame.data, self.analog_max)
+        decoded = self._alpha.decode(frame.data)
         if decoded.bad_keys:
             self._count("bad_keys", len(decoded.bad_keys))
             self._rlog.warning(

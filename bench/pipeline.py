@@ -77,7 +77,11 @@ def glove_process(rate_hz: float, conn: Connection) -> None:
     """One simulated free-running glove: sends its port, streams until told to stop, then sends
     its write times (``time.time()``, one clock with the subscriber's) and its dropped writes."""
     sim = SimulatedGlove(
-        "lucidgloves", pose_source=open_close_motion(period_s=2.0), rate_hz=rate_hz, **GLOVE_OPTIONS
+        "lucidgloves",
+        # its angles: a HandPose per line (checked on construction) cost ~40 us of the glove
+        pose_source=open_close_motion(period_s=2.0).angles_at,
+        rate_hz=rate_hz,
+        **GLOVE_OPTIONS,
     ).start()
     try:
         conn.send(sim.port_path)

@@ -99,13 +99,15 @@ class LucidGlovesSim(SimProtocol):
         m = self.analog_max
         lo, hi = self.span
         v = sensors.lucidgloves_values(angles_deg)
-
-        def count(x: float) -> int:
-            return round((lo + float(x) * (hi - lo)) * m)
-
-        curls = [count(x) for x in v["curls"]]
-        joints = [[count(x) for x in j] for j in v["joints"]]
-        splay = [count(x) for x in v["splay"]]
+        # every reading in one array (a line per loop at up to 1,000/s): round half to even,
+        # as Python's round, to an ADC count
+        readings = np.concatenate([v["curls"], *v["joints"], v["splay"]])
+        counts = np.round((lo + readings * (hi - lo)) * m).astype(np.int64).tolist()
+        curls, splay = counts[:5], counts[-5:]
+        joints, at = [], 5
+        for j in v["joints"]:
+            joints.append(counts[at : at + len(j)])
+            at += len(j)
         half = m // 2
         index = curls[1]
         # Firmware gestures (glove_protocols.md section 1): trigger = index > max/2,

@@ -20,8 +20,8 @@ from vhand_live.devices.lucidgloves import (
     CURL_RANGES_DEG,
     FINGER_JOINT_DOFS,
     SPLAY_DOFS,
+    SPLAY_HALF_SPANS_DEG,
     THUMB_JOINT_DOFS,
-    splay_u,
 )
 from vhand_live.devices.ranges import (
     ABD_RANGES_DEG,
@@ -67,6 +67,27 @@ def whole_curl(
 LUCID_DIGIT_JOINTS = {"thumb": THUMB_JOINT_DOFS, **FINGER_JOINT_DOFS}
 
 
+# lucidgloves_values' tables, built once: the joint DOFs in digit order (thumb CMC, MCP, IP;
+# each finger MCP, PIP, DIP), their curl ranges, and the splay DOFs with their limits
+_JOINT_DOFS = tuple(dof for d in DIGITS for dof in LUCID_DIGIT_JOINTS[d])
+_JOINT_INDEX = np.array([DOF_INDEX[dof] for dof in _JOINT_DOFS])
+_JOINT_LO = np.array([CURL_RANGES_DEG[dof][0] for dof in _JOINT_DOFS])
+_JOINT_HI = np.array([CURL_RANGES_DEG[dof][1] for dof in _JOINT_DOFS])
+_JOINT_SLICES = []
+_start = 0
+for _d in DIGITS:
+    _JOINT_SLICES.append(slice(_start, _start + len(LUCID_DIGIT_JOINTS[_d])))
+    _start += len(LUCID_DIGIT_JOINTS[_d])
+_DIGIT_SPAN = [
+    sum(CURL_RANGES_DEG[dof][1] - CURL_RANGES_DEG[dof][0] for dof in LUCID_DIGIT_JOINTS[d])
+    for d in DIGITS
+]
+_SPLAY_INDEX = np.array([DOF_INDEX[dof] for dof in SPLAY_DOFS])
+_SPLAY_LO = np.array([ABD_RANGES_DEG[dof][0] for dof in SPLAY_DOFS])
+_SPLAY_HI = np.array([ABD_RANGES_DEG[dof][1] for dof in SPLAY_DOFS])
+_SPLAY_SPAN = np.array([2.0 * SPLAY_HALF_SPANS_DEG[dof] for dof in SPLAY_DOFS])
+
+
 def lucidgloves_values(angles_deg: FloatArray) -> dict[str, FloatArray]:
     """Normalised LucidGloves readings in [0, 1] for one pose ``(24,)``.
 
@@ -76,17 +97,24 @@ def lucidgloves_values(angles_deg: FloatArray) -> dict[str, FloatArray]:
     metacarpal, MCP, PIP, DIP). Finger joint 0 (the metacarpal, no DOF in the model) reports the
     finger's whole curl: the value the host would fall back to if the key were missing
     (glove_protocols.md section 1), a choice of the simulation, not firmware behaviour.
+
+    A curl is :func:`whole_curl` of the digit's joints over their curl ranges, a joint its
+    flexion over its curl range (clipped: hyperextension reads 0), a splay
+    :func:`vhand_live.devices.lucidgloves.splay_u`; computed as arrays (a glove at 1,000
+    samples/s calls this per line).
     """
-    curls = np.array(
-        [whole_curl(angles_deg, LUCID_DIGIT_JOINTS[d], CURL_RANGES_DEG) for d in DIGITS]
-    )
+    flex = angles_deg[_JOINT_INDEX]
     # a curl sensor reads 0 for the straight digit: hyperextension saturates at 0
-    joints = [np.array([_norm(angles_deg, dof, CURL_RANGES_DEG[dof]) for dof in THUMB_JOINT_DOFS])]
-    for i, f in enumerate(FINGERS, start=1):
-        per_joint = [_norm(angles_deg, dof, CURL_RANGES_DEG[dof]) for dof in FINGER_JOINT_DOFS[f]]
-        joints.append(np.array([curls[i], *per_joint]))
-    splay = np.array([splay_u(_a(angles_deg, dof), dof) for dof in SPLAY_DOFS])
-    return {"curls": curls, "joints": joints, "splay": splay}  # type: ignore[dict-item]
+    per_joint = np.clip((flex - _JOINT_LO) / (_JOINT_HI - _JOINT_LO), 0.0, 1.0)
+    bent = (np.clip(flex, _JOINT_LO, _JOINT_HI) - _JOINT_LO).tolist()
+    curls = np.array(
+        [sum(bent[s]) / span for s, span in zip(_JOINT_SLICES, _DIGIT_SPAN, strict=True)]
+    )
+    joints = [per_joint[_JOINT_SLICES[0]]]
+    for i, s in enumerate(_JOINT_SLICES[1:], start=1):
+        joints.append(np.concatenate(([curls[i]], per_joint[s])))
+    splay = 0.5 + np.clip(angles_deg[_SPLAY_INDEX], _SPLAY_LO, _SPLAY_HI) / _SPLAY_SPAN
+    return {"curls": curls, "joints": joints, "splay": splay}
 
 
 def cyberglove_values(angles_deg: FloatArray, sensors: int = 22) -> FloatArray:

@@ -411,7 +411,6 @@ class DeviceSource(Source):
 
         def on_sample(sample: Any) -> None:
             # runs on the driver's reader thread: calibration -> pipeline, no hand-off
-            t0 = stage_clock()
             if sample.names is not self._calibrated_names and not self._follow_channels(
                 sample.names
             ):
@@ -432,6 +431,7 @@ class DeviceSource(Source):
                 except Exception as exc:  # a bug on one sample must not stop the glove
                     internal_error(stats, rlog, label, exc)
                 return
+            t0 = stage_clock()  # this path's own calibration stage (the kernel times its own)
             try:
                 angles, mask = self._to_angles(sample.channels)
             except VHandError as exc:

@@ -719,6 +719,64 @@ def test_a_take_with_two_hands_running_captures_both_and_reloads_from_the_databa
     assert spread.max() > 10
 
 
+def _take(daemon: Daemon, control: ControlClient, name: str, hand: str | None = None) -> Any:
+    """A take of ``hand`` (none: every hand that runs) over a few frames of each."""
+    reply = control.request("take_start", group="takes", name=name, hand=hand)
+    assert reply["ok"], reply
+    _captured(daemon, 5)
+    return control.request("take_stop")
+
+
+def _captured(daemon: Daemon, frames: int, timeout_s: float = 20.0) -> None:
+    """Wait until the running take holds ``frames`` frames of each of its hands."""
+    deadline = time.monotonic() + timeout_s
+    take = daemon.take
+    assert take is not None
+    while min(len(t.stamps) for t in take.tracks.values()) < frames:
+        assert time.monotonic() < deadline, "the take captured too few frames"
+        time.sleep(0.02)
+
+
+def test_a_take_stores_the_hand_size_the_daemon_runs_each_hand_at(
+    tmp_path: Path, ctx: zmq.Context[zmq.Socket[bytes]]
+) -> None:
+    """``[model] size`` / ``[hands.X] size`` go into the stored take (it used to store the
+    default size, male-p50, whatever the hand ran at), also for a take saved at shutdown; a
+    two-hand take keeps one size, the right hand's, and the reply says so when the left differs."""
+    (tmp_path / "one").mkdir()
+    glove = {"spec": "sim:lucidgloves", "sim_rate_hz": 200.0}
+    one = _sized(tmp_path / "one", {"model": {"size": "female-p5"}, "source": glove})
+    with serving(one, ctx) as (daemon, _, control):
+        reply = _take(daemon, control, "small")
+        assert reply["ok"] and "note" not in reply, reply
+    hands = {"right": {**glove, "size": "male-p95"}, "left": {**glove, "size": "female-p50"}}
+    (tmp_path / "two").mkdir()
+    two = _sized(tmp_path / "two", {"hands": hands})
+    with serving(two, ctx) as (daemon, _, control):
+        pair = _take(daemon, control, "pair")
+        assert pair["ok"] and pair["hands"] == ["right", "left"], pair
+        assert pair["note"] == (
+            "stored at the right hand's size male-p95: an animation keeps one hand size, and "
+            "the left hand runs at female-p50"
+        )
+        for hand in ("right", "left"):
+            reply = _take(daemon, control, hand, hand=hand)
+            assert reply["ok"] and reply["hands"] == [hand] and "note" not in reply, reply
+        # a take still running at shutdown is saved by the daemon's close
+        reply = control.request("take_start", group="takes", name="at-close", hand="left")
+        assert reply["ok"], reply
+        _captured(daemon, 5)
+    # read back from the SQLite files, by a store of their own
+    with GestureDB.open(tmp_path / "one" / "vhand.sqlite") as db:
+        assert db.get_animation("takes/small").hand_size == HAND_SIZE_PRESETS["female-p5"]
+    with GestureDB.open(tmp_path / "two" / "vhand.sqlite") as db:
+        assert db.get_animation("takes/pair").hands == ("right", "left")
+        assert db.get_animation("takes/pair").hand_size == HAND_SIZE_PRESETS["male-p95"]
+        assert db.get_animation("takes/right").hand_size == HAND_SIZE_PRESETS["male-p95"]
+        assert db.get_animation("takes/left").hand_size == HAND_SIZE_PRESETS["female-p50"]
+        assert db.get_animation("takes/at-close").hand_size == HAND_SIZE_PRESETS["female-p50"]
+
+
 def test_play_and_playback_sources_take_names_as_the_command_line_does(
     tmp_path: Path, ctx: zmq.Context[zmq.Socket[bytes]]
 ) -> None:

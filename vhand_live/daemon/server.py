@@ -970,16 +970,26 @@ class Daemon:
             times, poses = merge_hand_streams(
                 {h: (np.asarray(t.stamps), t.poses(h)) for h, t in tracks.items()}
             )
+        # the size each hand's poses were made at: its [hands.X] size (not the store's default);
+        # an animation row holds one hand size, the right hand's when both are in the take
+        sizes = {h: self.channels[h].cfg.model.size for h in tracks}
+        stored_size = sizes.get("right") or next(iter(sizes.values()))
         group, name = group or take.group, name or take.name
         try:
             anim = self.db.save_take(
-                group, name, times, poses, tolerance_deg=take.tolerance_deg, source=take.source
+                group,
+                name,
+                times,
+                poses,
+                tolerance_deg=take.tolerance_deg,
+                source=take.source,
+                hand_size=hand_size(stored_size),
             )
         except VHandError as exc:
             take.error = str(exc)  # the frames stay: take_stop can save them under a new name
             raise
         self.take = None
-        return {
+        reply: dict[str, Any] = {
             "animation": f"{group}/{name}",
             "hands": list(tracks),
             "frames": {h: len(t.stamps) for h, t in tracks.items()}
@@ -988,6 +998,13 @@ class Daemon:
             "keyframes": len(anim.keyframes),
             "duration_s": round(float(times[-1] - times[0]), 3),
         }
+        if len(set(sizes.values())) > 1:
+            # a left hand of another size is said in the reply, or the difference goes unseen
+            reply["note"] = (
+                f"stored at the right hand's size {sizes['right']}: an animation keeps one hand "
+                f"size, and the left hand runs at {sizes['left']}"
+            )
+        return reply
 
     def _save_take_on_close(self) -> None:
         """Save the take at shutdown; under a fresh name if its own is refused (e.g. taken
@@ -995,7 +1012,9 @@ class Daemon:
         take = self.take
         assert take is not None
         try:
-            self._finish_take()
+            saved = self._finish_take()
+            if "note" in saved:
+                log.warning("take %s: %s", saved["animation"], saved["note"])
             return
         except VHandError as exc:
             if self.take is None:  # nothing to save (fewer than 2 frames)

@@ -185,10 +185,12 @@ def test_skin_detail_draws_creases_on_the_palm_side(renderer, rig) -> None:
     assert np.array_equal(plain.mask, detailed.mask)
 
 
-def test_resolving_only_around_the_hand_gives_the_whole_resolve(renderer, rig) -> None:
-    """The multisample resolve runs only where the hands and sleeves can cover a pixel; every
-    image is the same, to the byte, as when it runs over the whole atlas: with backgrounds and
-    a sleeve, for two hands, drawn as points, and with the hand cut by the image's edge."""
+def test_drawing_only_around_the_hands_gives_the_whole_tiles_images(renderer, rig) -> None:
+    """The GPU clears, draws, resolves and reads only where the hands and sleeves can cover a
+    pixel, and the rest of each image is filled in memory; every image, and depth_at, is the
+    same, to the byte, as when whole tiles are drawn: both presets, with backgrounds and a
+    sleeve, for two hands, drawn as points, with the hand cut by the image's edge, and from a
+    camera that does not see the hand at all."""
     from vhand_live.render.placement import pair_rig, place_pair
 
     rng = np.random.default_rng(3)
@@ -196,27 +198,40 @@ def test_resolving_only_around_the_hand_gives_the_whole_resolve(renderer, rig) -
     pair = place_pair({"right": HandPose.rest(hand="right"), "left": HandPose.rest(hand="left")})
     near = CameraRig.default(size=SIZE)
     near.by_id(0).zoom(2.5)  # the hand runs off the image
+    near.by_id(3).rotate("y", 70.0)  # the hand is beside this camera's view
     quality = RenderStyle.preset("quality")
+    fast = RenderStyle.preset("fast")
     cases = [
         (FIST, rig, quality, {}),
         (OPEN, rig, quality, {"backgrounds": images, "sleeve": Sleeve()}),
+        (OPEN, rig, fast, {"backgrounds": images, "sleeve": Sleeve()}),
         (pair, pair_rig(SIZE), quality, {}),
+        (pair, pair_rig(SIZE), fast, {}),
         (OPEN, rig, RenderStyle.preset("quality", drawing="points", point_size_px=9.0), {}),
-        (FIST, near, quality, {}),
+        (OPEN, rig, RenderStyle(drawing="lines"), {}),
+        (FIST, near, quality, {"backgrounds": images}),
+        (FIST, near, fast, {}),
     ]
+    cols, rows = (a.ravel() for a in np.meshgrid(np.arange(SIZE[0]), np.arange(SIZE[1])))
+    saw_an_empty_view = False
     for pose, cams, style, extra in cases:
         got = {}
         for whole in (True, False):
-            renderer._resolve_whole_atlas = whole
+            renderer._draw_whole_tiles = whole
             out = renderer.render(pose, cams, style=style, outputs=OUTPUTS, **extra)
             got[whole] = {
-                c: (o.rgb.copy(), o.mask.copy(), o.depth_m.copy()) for c, o in out.items()
+                c: (o.rgb.copy(), o.mask.copy(), o.depth_m.copy(), renderer.depth_at(c, cols, rows))
+                for c, o in out.items()
             }
-        renderer._resolve_whole_atlas = False
+        renderer._draw_whole_tiles = False
         for cam_id, whole_images in got[True].items():
-            for name, a, b in zip(OUTPUTS, whole_images, got[False][cam_id], strict=True):
+            for name, a, b in zip(
+                (*OUTPUTS, "depth_at"), whole_images, got[False][cam_id], strict=True
+            ):
                 assert np.array_equal(a, b), (cam_id, name)
+            saw_an_empty_view |= not np.any(whole_images[1])
         assert any(np.any(m[1] > 0) for m in got[False].values())
+    assert saw_an_empty_view
 
 
 OUTPUTS = ("rgb", "mask", "depth")

@@ -1,9 +1,15 @@
 """The hand renderer: one moderngl pipeline, two surfaces (offscreen EGL, glfw window).
 
-Offscreen, every requested camera is drawn into its own tile of one framebuffer, and the outputs
-are read back with one ``glReadPixels`` each straight into a numpy array: RGBA, whose alpha
-holds the part label (so RGB and mask come in one read), and metric depth when asked for; the
-tiles are drawn upside down so the rows come back top-down without a copy.
+Offscreen, every requested camera is drawn into its own tile of one framebuffer. The hands
+are skinned once per pose (``shaders/skin.vert`` through transform feedback, with the ambient
+occlusion), not once per camera; their skinned vertices, projected by each camera, give the
+tile's rectangle the hands (and sleeves) can cover, and the GPU clears, draws, resolves and
+reads only that rectangle (a scissor box). The rest of each image is filled in memory:
+background colour or image, label 0, depth 0 (on llvmpipe, clearing, drawing and reading
+background pixels cost as much as shading the hand; a multisampled clear four times more).
+Each output is read back with one ``glReadPixels`` per rectangle: RGBA, whose alpha holds
+the part label (so RGB and mask come in one read), and metric depth when asked for; the tiles
+are drawn upside down so the rows come back top-down.
 (A pixel-buffer-object path was measured too: on llvmpipe it only adds a copy, 0.9 ms against
 0.4 ms for nine RGBA views; the time a read waits is the rasterisation itself.)
 
@@ -54,7 +60,6 @@ from vhand_live.model.pose import HANDS, Hand, HandPose
 from vhand_live.model.skeleton import HandSize, HandSkeleton, hand_sizes
 from vhand_live.render.camera import Camera, CameraRig
 from vhand_live.render.mesh import NUM_PARTS, PART_NAMES, HandMesh, build_hand_mesh
-from vhand_live.render.skinning import apply_dual_quaternions, blend_dual_quaternions
 
 UInt8Array = NDArray[np.uint8]
 
@@ -65,17 +70,23 @@ Colors = Literal["skin", "fingers"]
 OUTPUTS: Final = ("rgb", "depth", "mask")
 # The skin shader's vertex inputs (the hand's and a sleeve's vertices): position, normal, the
 # four bone indices and weights, part label, nail, skin-detail coordinates, palmar side.
-_SKIN_VERTEX_FORMAT: Final = "3f 3f 4f 4f 1f 1f 4f 1f"
-_SKIN_VERTEX_INPUTS: Final = (
+# The skin shader's vertices (the hand's and a sleeve's) are one row of 21 floats: position,
+# normal, the four bone indices and weights (read by the skinning pass, shaders/skin.vert), then
+# part label, nail, skin-detail coordinates and palmar side (read by each camera's draw,
+# shaders/hand.vert, beside the skinned copy).
+_SKIN_PASS_LAYOUT: Final = (
+    "3f 3f 4f 4f 28x",
     "in_position",
     "in_normal",
     "in_joints",
     "in_weights",
-    "in_label",
-    "in_nail",
-    "in_detail",
-    "in_palmar",
 )
+_DRAW_PASS_LAYOUT: Final = ("56x 1f 1f 4f 1f", "in_label", "in_nail", "in_detail", "in_palmar")
+# What the skinning pass captures per vertex: world position (m), world normal, occlusion.
+_SKINNED_OUTPUTS: Final = ("out_world_m", "out_world_normal", "out_occlusion")
+_SKINNED_LAYOUT: Final = ("3f 3f 1f", "in_world_m", "in_world_normal", "in_occlusion")
+_SKINNED_BYTES: Final = 7 * 4
+_Rect = tuple[int, int, int, int]  # x, y, width, height in atlas pixels
 DRAWINGS: Final = ("solid", "lines", "points")
 LIGHTINGS: Final = ("phong", "diffuse")
 COLORS: Final = ("skin", "fingers")
@@ -98,7 +109,7 @@ FOREARM_RGB: Final = (0.55, 0.55, 0.55)
 KEY_DIR: Final = (-0.35, 0.5, 0.8)
 FILL_DIR: Final = (0.6, -0.15, 0.8)
 MAX_LIGHTS: Final = 4
-MAX_CAPSULES: Final = 24  # as in shaders/hand.vert
+MAX_CAPSULES: Final = 24  # as in shaders/skin.vert
 MSAA_SAMPLES: Final = (1, 2, 4, 8)
 PRESETS: Final = ("fast", "quality")
 # The bones that shade each other in the ambient-occlusion term: keypoint index pairs (the
@@ -173,6 +184,12 @@ def _linear(rgb: Sequence[float]) -> tuple[float, ...]:
     return tuple(c**2.2 for c in rgb)
 
 
+def _unorm8(rgb: Sequence[float]) -> tuple[int, ...]:
+    """An RGBA8 target's value for colour channels in [0, 1], rounded to nearest as GL stores
+    a clear colour (the float is the 32-bit one GL receives)."""
+    return tuple(int(np.rint(np.float32(c) * np.float32(255.0))) for c in rgb)
+
+
 def _or_zeros(values: NDArray[np.float32] | None, shape: tuple[int, ...]) -> NDArray[np.float32]:
     return np.zeros(shape, np.float32) if values is None else values
 
@@ -240,7 +257,7 @@ class RenderStyle:
     ambient_rgb : linear ambient light.
     samples : multisampling per pixel (1 = off, 2, 4, 8); colour is anti-aliased, part labels
         and depth stay exact (see ``shaders/resolve.frag``).
-    occlusion : the per-vertex ambient-occlusion term (``shaders/hand.vert``).
+    occlusion : the per-vertex ambient-occlusion term (``shaders/skin.vert``).
     subsurface : softer skin: a per-channel wrapped diffuse.
     skin_detail : procedural joint creases, palm lines and nail beds.
 
@@ -432,17 +449,39 @@ def mask_label_names(sides: Sequence[Hand] = ("right",)) -> dict[int, str]:
     return names
 
 
+@dataclass(eq=False)
+class _GLMesh:
+    """A skin-shader mesh on the GPU (a hand or a sleeve): its vertices, the copy that
+    ``shaders/skin.vert`` skins into once per pose, and the vertex arrays that draw that copy."""
+
+    num_vertices: int
+    skin: moderngl.VertexArray  # vertices -> skinned (transform feedback)
+    skinned: moderngl.Buffer  # per vertex: world position (m), world normal, occlusion
+    tris: moderngl.VertexArray
+    points: moderngl.VertexArray
+    skinned_for: tuple[Any, ...] | None = None  # the pose and occlusion switch it holds
+    world_m: FloatArray | None = None  # its skinned positions read back (the tiles' hand rects)
+
+    def skinned_world_m(self) -> FloatArray:
+        """(N, 3) the skinned vertex positions, metres (read back once per pose)."""
+        if self.world_m is None:
+            rows = np.frombuffer(self.skinned.read(), dtype="f4").reshape(self.num_vertices, -1)
+            self.world_m = rows[:, :3].astype(np.float64)
+        return self.world_m
+
+    def release(self) -> None:
+        for obj in (self.skin, self.tris, self.points, self.skinned):
+            obj.release()
+
+
 @dataclass(frozen=True)
 class _SkinnedHand:
-    """One hand of a draw: its vertex arrays, skinning uniforms (bytes) and label offset."""
+    """One hand of a draw, skinned: its mesh (and sleeve) and its label offset."""
 
-    vaos: tuple[moderngl.VertexArray, moderngl.VertexArray]
-    dq_real: bytes
-    dq_dual: bytes
-    capsule_a: bytes  # the hand's own occluder capsules (ambient occlusion)
-    capsule_b: bytes
+    side: Hand
+    mesh: _GLMesh
+    sleeve: _GLMesh | None
     label_offset: int
-    posed: tuple[Hand, FloatArray]
     hand_size_m: tuple[float, float]  # the hand's length and breadth (its skin detail scale)
 
 
@@ -517,6 +556,9 @@ class Renderer:
         self._program = ctx.program(
             vertex_shader=_shader_source("hand.vert"), fragment_shader=_shader_source("hand.frag")
         )
+        self._skin_program = ctx.program(
+            vertex_shader=_shader_source("skin.vert"), varyings=_SKINNED_OUTPUTS
+        )
         self._background_program = ctx.program(
             vertex_shader=_shader_source("background.vert"),
             fragment_shader=_shader_source("background.frag"),
@@ -529,22 +571,20 @@ class Renderer:
         )
         self._resolve_vao = ctx.vertex_array(self._resolve_program, [])
         self._ms_atlas: _MultisampleAtlas | None = None
-        self._sleeves: dict[tuple[Hand, float, float], moderngl.VertexArray] = {}
-        # each sleeve's vertices in the bind pose: the pixels it covers bound the resolve
-        self._sleeve_points: dict[tuple[Hand, float, float], FloatArray] = {}
-        # test hook: resolve every pixel of the atlas, not only those the hand can cover
-        self._resolve_whole_atlas = False
+        self._sleeves: dict[tuple[Hand, float, float], _GLMesh] = {}
+        # test hook: draw every pixel of each tile, not only those the hands can cover
+        self._draw_whole_tiles = False
         self._meshes: dict[Hand, HandMesh] = {}
-        self._vaos: dict[Hand, tuple[moderngl.VertexArray, moderngl.VertexArray]] = {}
+        self._gl_meshes: dict[Hand, _GLMesh] = {}
         self._buffers: list[moderngl.Buffer] = []
         self._atlas: _Atlas | None = None
         self._egl = False  # set by offscreen(): the context came from EGL
         self._sync = _GLSync(ctx)
-        # What the program's uniforms hold now: the last pose (hand, angles + root) and style.
-        self._posed: tuple[Hand, FloatArray] | None = None
+        # The style the program's uniforms hold now.
         self._styled: RenderStyle | None = None
-        # The last render()'s tiles: camera id -> (camera, tile origin x, y), for depth_at().
-        self._tiles_drawn: dict[int, tuple[Camera, int, int]] = {}
+        # The last render()'s tiles: camera id -> (camera, tile origin x, y, the atlas rectangle
+        # drawn or None), for depth_at().
+        self._tiles_drawn: dict[int, tuple[Camera, int, int, _Rect | None]] = {}
         self._resolved_depth = False  # the last render's depth is in the float attachment
         self._size = HandSkeleton.from_size(hand_size).size
         # hands drawn at a size other than _size (set_hand_size with a hand)
@@ -707,8 +747,8 @@ class Renderer:
             self._meshes[hand] = mesh
         return self._meshes[hand]
 
-    def _vao(self, hand: Hand) -> tuple[moderngl.VertexArray, moderngl.VertexArray]:
-        if hand not in self._vaos:
+    def _gl_mesh(self, hand: Hand) -> _GLMesh:
+        if hand not in self._gl_meshes:
             mesh = self.mesh(hand)
             data = np.concatenate(
                 [
@@ -722,40 +762,31 @@ class Renderer:
                     _or_zeros(mesh.palmar, (mesh.num_vertices,))[:, None],
                 ],
                 axis=1,
-            ).astype("f4")
-            layout, ibo = self._upload_skin(data, mesh.faces)
-            tris = self.ctx.vertex_array(self._program, [layout], index_buffer=ibo)
-            points = self.ctx.vertex_array(self._program, [layout])
-            self._vaos[hand] = (tris, points)
-        return self._vaos[hand]
+            )
+            self._gl_meshes[hand] = self._upload_skin(data, mesh.faces)
+        return self._gl_meshes[hand]
 
     def _release_meshes(self) -> None:
-        for tris, points in self._vaos.values():
-            tris.release()
-            points.release()
-        for vao in self._sleeves.values():
-            vao.release()
+        for gl_mesh in (*self._gl_meshes.values(), *self._sleeves.values()):
+            gl_mesh.release()
         self._sleeves.clear()
-        self._sleeve_points.clear()
         for buf in self._buffers:
             buf.release()
-        self._vaos.clear()
+        self._gl_meshes.clear()
         self._buffers.clear()
         self._meshes.clear()
-        self._posed = None
 
     def _set_static_uniforms(self) -> None:
         prog = self._program
         _uniform(prog, "u_nail_color").value = _linear(NAIL_RGB)
         _uniform(prog, "u_specular").value = 0.06
         _uniform(prog, "u_shininess").value = 18.0
-        _uniform(prog, "u_occlusion_strength").value = 0.9
+        _uniform(self._skin_program, "u_occlusion_strength").value = 0.9
         _uniform(prog, "u_flat_color_on").value = 0
         self._set_hand_size_uniforms()
 
     def _set_hand_size_uniforms(self) -> None:
         _uniform(self._program, "u_hand_size_m").value = _size_m(self._size)
-        self._posed = None
 
     @staticmethod
     def _capsule_radii(size: HandSize) -> FloatArray:
@@ -789,79 +820,75 @@ class Renderer:
         _uniform(prog, "u_ambient_rgb").value = style.ambient_rgb
         _uniform(prog, "u_subsurface").value = int(style.subsurface)
         _uniform(prog, "u_skin_detail").value = int(style.skin_detail)
-        _uniform(prog, "u_num_capsules").value = len(OCCLUDER_BONES) if style.occlusion else 0
 
-    def _set_pose(
-        self, pose: HandPose, index: int
-    ) -> tuple[moderngl.VertexArray, moderngl.VertexArray]:
-        if not isinstance(pose, HandPose):
-            raise ConfigError(f"pose must be a HandPose, got {type(pose).__name__}")
-        if not 0 <= index < len(pose):
-            raise ConfigError(f"pose index {index} out of range for a batch of {len(pose)}")
-        # A GUI draws one pose into several display areas: skin it once, not once per area.
-        key = np.concatenate(
-            [pose.angles_deg[index], pose.root_position_m[index], pose.root_quaternion_wxyz[index]]
-        )
-        if (
-            self._posed is None
-            or self._posed[0] != pose.hand
-            or not np.array_equal(self._posed[1], key)
-        ):
-            mesh = self.mesh(pose.hand)
-            size = self.size_of(pose.hand)
-            frames = kinematics_for(size).frames(pose[index])
-            dq = mesh.skinning_dual_quaternions(frames).astype("f4")
-            _uniform(self._program, "u_dq_real").write(np.ascontiguousarray(dq[:, :4]).tobytes())
-            _uniform(self._program, "u_dq_dual").write(np.ascontiguousarray(dq[:, 4:]).tobytes())
-            keypoints_m = frames.keypoints_m[0]
-            bones = np.array(OCCLUDER_BONES)
-            ends_a = np.zeros((MAX_CAPSULES, 4), dtype="f4")
-            ends_b = np.zeros((MAX_CAPSULES, 3), dtype="f4")
-            ends_a[: len(bones), :3] = keypoints_m[bones[:, 0]]
-            ends_a[: len(bones), 3] = self._capsule_radii(size)
-            ends_b[: len(bones)] = keypoints_m[bones[:, 1]]
-            _uniform(self._program, "u_capsule_a").write(ends_a.tobytes())
-            _uniform(self._program, "u_capsule_b").write(ends_b.tobytes())
-            _uniform(self._program, "u_hand_size_m").value = _size_m(size)
-            self._posed = (pose.hand, key)
-        return self._vao(pose.hand)
+    def _load_skin_uniforms(self, pose: HandPose, index: int, occlusion: bool) -> None:
+        """The skinning pass's uniforms for pose ``index`` of ``pose``: the bones' dual
+        quaternions and the occluder capsules."""
+        size = self.size_of(pose.hand)
+        frames = kinematics_for(size).frames(pose[index])
+        dq = self.mesh(pose.hand).skinning_dual_quaternions(frames).astype("f4")
+        prog = self._skin_program
+        _uniform(prog, "u_dq_real").write(np.ascontiguousarray(dq[:, :4]).tobytes())
+        _uniform(prog, "u_dq_dual").write(np.ascontiguousarray(dq[:, 4:]).tobytes())
+        keypoints_m = frames.keypoints_m[0]
+        bones = np.array(OCCLUDER_BONES)
+        ends_a = np.zeros((MAX_CAPSULES, 4), dtype="f4")
+        ends_b = np.zeros((MAX_CAPSULES, 3), dtype="f4")
+        ends_a[: len(bones), :3] = keypoints_m[bones[:, 0]]
+        ends_a[: len(bones), 3] = self._capsule_radii(size)
+        ends_b[: len(bones)] = keypoints_m[bones[:, 1]]
+        _uniform(prog, "u_capsule_a").write(ends_a.tobytes())
+        _uniform(prog, "u_capsule_b").write(ends_b.tobytes())
+        _uniform(prog, "u_num_capsules").value = len(OCCLUDER_BONES) if occlusion else 0
 
-    def _skin_hands(self, pose: Hands, index: int) -> list[_SkinnedHand]:
-        """Each hand to draw with its skinning uniforms and label offset, skinned once."""
+    def _skin_hands(
+        self, pose: Hands, index: int, style: RenderStyle, sleeve: Sleeve | None = None
+    ) -> list[_SkinnedHand]:
+        """Each hand to draw (and its sleeve), skinned once per pose: a GUI draws one pose into
+        several display areas, a render into several tiles, all from one skinned copy."""
         instances = hand_instances(pose)
         offsets = label_offsets([side for side, _ in instances])
         skinned = []
         for side, hand_pose in instances:
-            vaos = self._set_pose(hand_pose, index)
-            skinned.append(
-                _SkinnedHand(
-                    vaos,
-                    _uniform(self._program, "u_dq_real").read(),
-                    _uniform(self._program, "u_dq_dual").read(),
-                    _uniform(self._program, "u_capsule_a").read(),
-                    _uniform(self._program, "u_capsule_b").read(),
-                    offsets[side],
-                    (hand_pose.hand, self._posed[1] if self._posed else np.empty(0)),
-                    _size_m(self.size_of(side)),
+            if not 0 <= index < len(hand_pose):
+                raise ConfigError(
+                    f"pose index {index} out of range for a batch of {len(hand_pose)}"
                 )
+            key = (
+                np.concatenate(
+                    [
+                        hand_pose.angles_deg[index],
+                        hand_pose.root_position_m[index],
+                        hand_pose.root_quaternion_wxyz[index],
+                    ]
+                ).tobytes(),
+                style.occlusion,
+            )
+            mesh = self._gl_mesh(side)
+            sleeve_mesh = self._sleeve_mesh(side, sleeve) if sleeve is not None else None
+            stale = [m for m in (mesh, sleeve_mesh) if m is not None and m.skinned_for != key]
+            if stale:
+                if self.window is None and self._atlas is not None:
+                    # a draw needs a complete framebuffer bound, even one that rasterises
+                    # nothing (an EGL context without a surface has none of its own)
+                    self._atlas.color_only.use()
+                self._load_skin_uniforms(hand_pose, index, style.occlusion)
+                for m in stale:
+                    m.skin.transform(m.skinned, moderngl.POINTS, vertices=m.num_vertices)
+                    m.skinned_for, m.world_m = key, None
+            skinned.append(
+                _SkinnedHand(side, mesh, sleeve_mesh, offsets[side], _size_m(self.size_of(side)))
             )
         return skinned
 
-    def _use_hand(self, hand: _SkinnedHand, many: bool) -> None:
-        """Load one hand's skinning uniforms (a no-op when it is the only hand)."""
-        prog = self._program
-        if many:
-            _uniform(prog, "u_dq_real").write(hand.dq_real)
-            _uniform(prog, "u_dq_dual").write(hand.dq_dual)
-            _uniform(prog, "u_capsule_a").write(hand.capsule_a)
-            _uniform(prog, "u_capsule_b").write(hand.capsule_b)
-            _uniform(prog, "u_hand_size_m").value = hand.hand_size_m
-            self._posed = hand.posed
-        _uniform(prog, "u_label_offset").value = hand.label_offset
+    def _use_hand(self, hand: _SkinnedHand) -> None:
+        """Load one hand's shading uniforms."""
+        _uniform(self._program, "u_hand_size_m").value = hand.hand_size_m
+        _uniform(self._program, "u_label_offset").value = hand.label_offset
 
     def _draw_mesh(
         self,
-        vaos: tuple[moderngl.VertexArray, moderngl.VertexArray],
+        mesh: _GLMesh,
         camera: Camera,
         style: RenderStyle,
         flip_y: bool,
@@ -873,7 +900,7 @@ class Renderer:
         _uniform(self._program, "u_projection").write(proj.T.astype("f4").tobytes())
         ctx = self.ctx
         ctx.front_face = "cw" if flip_y else "ccw"
-        tris, points = vaos
+        tris, points = mesh.tris, mesh.points
         if style.drawing == "solid":
             ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
             ctx.wireframe = False
@@ -980,52 +1007,48 @@ class Renderer:
         if not chosen:
             raise ConfigError("no cameras to render")
         images = self._check_backgrounds(backgrounds, chosen)
-        hands = self._skin_hands(pose, index)
+        hands = self._skin_hands(pose, index, style, sleeve)
         self._set_style(style)
-        sleeve_vaos = [
-            self._sleeve_vao(hand.posed[0], sleeve) if sleeve is not None else None
-            for hand in hands
-        ]
         atlas_size, origins = self._tiles([c.size for c in chosen])
         atlas = self._ensure_atlas_at_least(atlas_size)
-        used = (0, 0, *atlas_size)
+        rects = self._hand_rects(hands, chosen, origins, style)
         draw_into: _Atlas | _MultisampleAtlas = atlas
         if style.samples > 1:
             draw_into = self._ensure_multisample_atlas(atlas.size, style.samples)
-        # alpha 0: the background's part label
-        draw_into.color_only.clear(*style.background_rgb, 0.0, viewport=used)
         # the fragment shader's depth write costs time: skip it when not wanted (multisampling
         # needs it: the resolve tells hand from background by it)
-        target = draw_into.color_only
-        if "depth" in wanted or style.samples > 1:
-            draw_into.depth_only.clear(0.0, 0.0, 0.0, 0.0, viewport=used)
-            target = draw_into.full
+        with_depth = "depth" in wanted or style.samples > 1
+        target = draw_into.full if with_depth else draw_into.color_only
         _uniform(self._program, "u_label_in_alpha").value = 1
-        target.use()
-        for cam, (x, y) in zip(chosen, origins, strict=True):
-            w, h = cam.size
-            target.viewport = (x, y, w, h)
+        for cam, (x, y), rect in zip(chosen, origins, rects, strict=True):
+            if rect is None:
+                continue  # no hand in this view: its images are the background alone
+            # alpha 0: the background's part label
+            draw_into.color_only.clear(*style.background_rgb, 0.0, viewport=rect)
+            if with_depth:
+                draw_into.depth_only.clear(0.0, 0.0, 0.0, 0.0, viewport=rect)
+            target.use()
+            target.viewport = (x, y, *cam.size)
+            target.scissor = rect
             if cam.id in images:
-                self._draw_background(images[cam.id], flip_y=True)
-            for hand, sleeve_vao in zip(hands, sleeve_vaos, strict=True):
-                self._use_hand(hand, len(hands) > 1)
-                self._draw_mesh(hand.vaos, cam, style, flip_y=True)
-                if sleeve_vao is not None and sleeve is not None:
-                    self._draw_sleeve(sleeve_vao, sleeve)
+                self._draw_background(
+                    images[cam.id], flip_y=True, rect=(rect[0] - x, rect[1] - y, *rect[2:])
+                )
+            for hand in hands:
+                self._use_hand(hand)
+                self._draw_mesh(hand.mesh, cam, style, flip_y=True)
+                if hand.sleeve is not None and sleeve is not None:
+                    self._draw_sleeve(hand.sleeve, sleeve)
+            target.scissor = None  # type: ignore[assignment]
             self._sync.flush()
         if isinstance(draw_into, _MultisampleAtlas):
-            rects = (
-                [used]
-                if self._resolve_whole_atlas
-                else self._hand_rects(hands, sleeve, chosen, origins, style)
-            )
-            self._resolve(
-                draw_into, atlas, used, rects, style.background_rgb, images, chosen, origins
-            )
-        self._tiles_drawn = {c.id: (c, x, y) for c, (x, y) in zip(chosen, origins, strict=True)}
+            self._resolve(draw_into, atlas, [r for r in rects if r is not None])
+        self._tiles_drawn = {
+            c.id: (c, x, y, rect) for c, (x, y), rect in zip(chosen, origins, rects, strict=True)
+        }
         self._resolved_depth = isinstance(draw_into, _MultisampleAtlas)
         self._sync.finish()
-        return self._read(atlas, atlas_size, chosen, origins, wanted)
+        return self._read(atlas, atlas_size, chosen, origins, rects, wanted, style, images)
 
     @staticmethod
     def _check_backgrounds(
@@ -1048,50 +1071,63 @@ class Renderer:
             out[cid] = np.ascontiguousarray(arr)
         return out
 
-    def _draw_background(self, image: UInt8Array, flip_y: bool) -> None:
+    def _draw_background(self, image: UInt8Array, flip_y: bool, rect: _Rect | None = None) -> None:
+        """Draw ``image`` over the viewport; with ``rect`` (x, y, w, h in image pixels, row 0 on
+        top, the scissor box drawn) only that part of it is uploaded."""
         h, w = image.shape[:2]
         tex = self._background_textures.get((w, h))
         if tex is None:
             tex = self.ctx.texture((w, h), 3, dtype="f1")
             tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
             self._background_textures[(w, h)] = tex
-        tex.write(image.tobytes())
+        if rect is None:
+            tex.write(image.tobytes())
+        else:
+            # texture row r holds image row r, so the rectangle is the same in both
+            x0, y0, rw, rh = rect
+            tex.write(
+                np.ascontiguousarray(image[y0 : y0 + rh, x0 : x0 + rw]).tobytes(),
+                viewport=rect,
+            )
         tex.use(0)
         _uniform(self._background_program, "u_image").value = 0
         _uniform(self._background_program, "u_flip").value = int(flip_y)
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
         self._background_vao.render(moderngl.TRIANGLES, vertices=3)
 
-    def _upload_skin(
-        self, data: FloatArray, faces: NDArray[Any]
-    ) -> tuple[tuple[Any, ...], moderngl.Buffer]:
-        """GL buffers of skin-shader vertices (the hand's and a sleeve's share one layout) and
-        the vertex-array layout that reads them; the buffers are released with the meshes."""
-        vbo = self.ctx.buffer(np.ascontiguousarray(data, dtype="f4").tobytes())
-        ibo = self.ctx.buffer(np.ascontiguousarray(faces, dtype="i4").tobytes())
+    def _upload_skin(self, data: FloatArray, faces: NDArray[Any]) -> _GLMesh:
+        """A skin-shader mesh (the hand's and a sleeve's vertices share one layout) on the GPU:
+        its vertex and index buffers, the buffer its skinned copy goes to, and the vertex
+        arrays of both passes; released with the meshes."""
+        ctx = self.ctx
+        vbo = ctx.buffer(np.ascontiguousarray(data, dtype="f4").tobytes())
+        ibo = ctx.buffer(np.ascontiguousarray(faces, dtype="i4").tobytes())
         self._buffers += [vbo, ibo]
-        return (vbo, _SKIN_VERTEX_FORMAT, *_SKIN_VERTEX_INPUTS), ibo
+        n = len(data)
+        skinned = ctx.buffer(reserve=n * _SKINNED_BYTES)
+        skin = ctx.vertex_array(self._skin_program, [(vbo, *_SKIN_PASS_LAYOUT)])
+        layout = [(skinned, *_SKINNED_LAYOUT), (vbo, *_DRAW_PASS_LAYOUT)]
+        tris = ctx.vertex_array(self._program, layout, index_buffer=ibo)
+        points = ctx.vertex_array(self._program, layout)
+        return _GLMesh(n, skin, skinned, tris, points)
 
-    def _sleeve_vao(self, hand: Hand, sleeve: Sleeve) -> moderngl.VertexArray:
+    def _sleeve_mesh(self, hand: Hand, sleeve: Sleeve) -> _GLMesh:
         key = (hand, sleeve.wrist_gap_m, sleeve.radius_scale)
         cached = self._sleeves.get(key)
         if cached is not None:
             return cached
         mesh = self.mesh(hand)
         data, faces = _sleeve_geometry(mesh, HandSkeleton.from_size(self.size_of(hand)), sleeve)
-        layout, ibo = self._upload_skin(data, faces)
-        vao = self.ctx.vertex_array(self._program, [layout], index_buffer=ibo)
-        self._sleeves[key] = vao
-        self._sleeve_points[key] = data[:, :3].copy()
-        return vao
+        self._sleeves[key] = self._upload_skin(data, faces)
+        return self._sleeves[key]
 
-    def _draw_sleeve(self, vao: moderngl.VertexArray, sleeve: Sleeve) -> None:
+    def _draw_sleeve(self, mesh: _GLMesh, sleeve: Sleeve) -> None:
         prog = self._program
         _uniform(prog, "u_flat_color_on").value = 1
         _uniform(prog, "u_flat_color").value = _linear(sleeve.srgb)
         # both sides: the inside of the tube shows past its open end
         self.ctx.disable(moderngl.CULL_FACE)
-        vao.render(moderngl.TRIANGLES)
+        mesh.tris.render(moderngl.TRIANGLES)
         _uniform(prog, "u_flat_color_on").value = 0
 
     def _ensure_multisample_atlas(self, size: tuple[int, int], samples: int) -> _MultisampleAtlas:
@@ -1119,43 +1155,30 @@ class Renderer:
     def _hand_rects(
         self,
         hands: Sequence[_SkinnedHand],
-        sleeve: Sleeve | None,
         cams: Sequence[Camera],
         origins: Sequence[tuple[int, int]],
         style: RenderStyle,
-    ) -> list[tuple[int, int, int, int]]:
-        """Per tile, the atlas rectangle the hands (and sleeves) can cover, padded: outside
-        it every sample of a pixel is the background's, so only these need the resolve.
+    ) -> list[_Rect | None]:
+        """Per tile, the atlas rectangle the hands (and sleeves) can cover, padded, or None
+        when they cover none of it: outside it every pixel (every sample) is the background's,
+        so the GPU clears, draws, resolves and reads only these, and the rest of each image
+        is filled in memory (on a CPU rasteriser, clearing and drawing background pixels cost
+        about as much as shading the hand).
 
-        The hands are skinned on the CPU as the vertex shader skins them (same dual
-        quaternions, same mesh) and projected by each camera; a camera that has any of them
-        behind it gets its whole tile.
+        The points are the skinned vertices the draws use (read back from the skinning pass);
+        a camera that has any of them behind it gets its whole tile.
         """
-        from vhand_live.model.kinematics import FOREARM_NODE
-
+        if self._draw_whole_tiles:
+            return [(x, y, *cam.size) for cam, (x, y) in zip(cams, origins, strict=True)]
         points = []
         for hand in hands:
-            side = hand.posed[0]
-            mesh = self.mesh(side)
-            dq = np.concatenate(
-                [
-                    np.frombuffer(hand.dq_real, dtype="f4").reshape(-1, 4),
-                    np.frombuffer(hand.dq_dual, dtype="f4").reshape(-1, 4),
-                ],
-                axis=1,
-            ).astype(np.float64)
-            blended = blend_dual_quaternions(
-                dq, mesh.joints.astype(np.int64), mesh.weights.astype(np.float64)
-            )
-            points.append(apply_dual_quaternions(blended, mesh.vertices_m)[0])
-            if sleeve is not None:
-                local = self._sleeve_points[(side, sleeve.wrist_gap_m, sleeve.radius_scale)]
-                rigid = np.broadcast_to(dq[FOREARM_NODE], (len(local), 8))
-                points.append(apply_dual_quaternions(rigid, local)[0])
+            points.append(hand.mesh.skinned_world_m())
+            if hand.sleeve is not None:
+                points.append(hand.sleeve.skinned_world_m())
         world = np.concatenate(points)
         # a sample lies within a pixel of a covered pixel's centre; points are point_size wide
         pad = 2 + (math.ceil(style.point_size_px / 2.0) if style.drawing == "points" else 0)
-        rects = []
+        rects: list[_Rect | None] = []
         for cam, (x, y) in zip(cams, origins, strict=True):
             w, h = cam.size
             px, z = cam.project(world)
@@ -1167,38 +1190,13 @@ class Renderer:
             hi = np.ceil(px.max(axis=0)).astype(int) + pad + 1
             x0, y0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
             x1, y1 = min(int(hi[0]), w), min(int(hi[1]), h)
-            if x1 > x0 and y1 > y0:
-                rects.append((x + x0, y + y0, x1 - x0, y1 - y0))
+            rects.append((x + x0, y + y0, x1 - x0, y1 - y0) if x1 > x0 and y1 > y0 else None)
         return rects
 
-    def _resolve(
-        self,
-        ms: _MultisampleAtlas,
-        atlas: _Atlas,
-        used: tuple[int, int, int, int],
-        rects: Sequence[tuple[int, int, int, int]],
-        background_rgb: tuple[float, float, float],
-        images: Mapping[int, UInt8Array],
-        cams: Sequence[Camera],
-        origins: Sequence[tuple[int, int]],
-    ) -> None:
+    def _resolve(self, ms: _MultisampleAtlas, atlas: _Atlas, rects: Sequence[_Rect]) -> None:
         """Average the colour samples, keep the nearest sample's label and depth
-        (``shaders/resolve.frag``), into the single-sample atlas the reads come from.
-
-        The resolve shader runs only inside ``rects`` (on a CPU rasteriser it costs about a
-        third of a multisampled frame over the whole atlas, most of it background); the rest
-        of the atlas is drawn as the multisampled one was: the background colour, label and
-        depth 0, and the background images.
-        """
-        if list(rects) != [used]:
-            atlas.color_only.clear(*background_rgb, 0.0, viewport=used)
-            atlas.depth_only.clear(0.0, 0.0, 0.0, 0.0, viewport=used)
-            if images:
-                atlas.color_only.use()
-                for cam, (x, y) in zip(cams, origins, strict=True):
-                    if cam.id in images:
-                        atlas.color_only.viewport = (x, y, *cam.size)
-                        self._draw_background(images[cam.id], flip_y=True)
+        (``shaders/resolve.frag``), into the single-sample atlas the reads come from, inside
+        ``rects`` (the rest of each image is the background's)."""
         prog = self._resolve_program
         ms.color.use(0)
         ms.depth_m.use(1)
@@ -1228,15 +1226,26 @@ class Renderer:
         """
         if camera_id not in self._tiles_drawn or self._atlas is None:
             raise ConfigError(f"camera {camera_id!r} was not in the last render")
-        cam, x, y = self._tiles_drawn[camera_id]
+        cam, x, y, rect = self._tiles_drawn[camera_id]
         cols = np.asarray(cols, np.int64).reshape(-1)
         rows = np.asarray(rows, np.int64).reshape(-1)
         w, h = cam.size
         if cols.shape != rows.shape or np.any((cols < 0) | (cols >= w) | (rows < 0) | (rows >= h)):
             raise ConfigError(f"pixels must be (K,) columns and rows inside {w}x{h}")
         out = np.zeros(cols.shape, np.float32)
-        if cols.size == 0:
+        if rect is None:
             return out
+        # only the hands' rectangle was drawn this time (outside it the buffers hold older
+        # frames); tiles are drawn upside down: image row r is framebuffer row y + r
+        inside = (
+            (cols >= rect[0] - x)
+            & (cols < rect[0] - x + rect[2])
+            & (rows >= rect[1] - y)
+            & (rows < rect[1] - y + rect[3])
+        )
+        if not inside.any():
+            return out
+        cols, rows = cols[inside], rows[inside]
         c0, r0 = int(cols.min()), int(rows.min())
         bw, bh = int(cols.max()) - c0 + 1, int(rows.max()) - r0 + 1
         window = np.empty((bh, bw), np.float32)
@@ -1245,8 +1254,8 @@ class Renderer:
             self._atlas.full.read_into(
                 window, viewport=(x + c0, y + r0, bw, bh), components=1, attachment=1, dtype="f4"
             )
-            return np.asarray(window[rows - r0, cols - c0], dtype=np.float32)
-        # tiles are drawn upside down: image row r is framebuffer row y + r
+            out[inside] = window[rows - r0, cols - c0]
+            return out
         self._atlas.color_only.read_into(
             window, viewport=(x + c0, y + r0, bw, bh), components=1, attachment=-1, dtype="f4"
         )
@@ -1254,7 +1263,9 @@ class Renderer:
         proj = cam.projection_gl
         hit = d < 1.0
         # window depth -> NDC z -> eye distance, inverting the projection's third row
-        out[hit] = proj[2, 3] / ((2.0 * d[hit] - 1.0) + proj[2, 2])
+        seen = np.zeros(d.shape, np.float32)
+        seen[hit] = proj[2, 3] / ((2.0 * d[hit] - 1.0) + proj[2, 2])
+        out[inside] = seen
         return out
 
     def _ensure_atlas_at_least(self, size: tuple[int, int]) -> _Atlas:
@@ -1273,20 +1284,38 @@ class Renderer:
         used: tuple[int, int],
         cams: Sequence[Camera],
         origins: Sequence[tuple[int, int]],
+        rects: Sequence[_Rect | None],
         wanted: Sequence[str],
+        style: RenderStyle,
+        images: Mapping[int, UInt8Array],
     ) -> dict[int, RenderOutput]:
+        """The outputs: each image is its background (colour or image, label 0, depth 0) with
+        the hands' rectangle read back from the atlas over it."""
         aw, ah = used
-        viewport = (0, 0, aw, ah)
         rgb = depth = mask = None
+        drawn = [r for r in rects if r is not None]
         if "rgb" in wanted or "mask" in wanted:
             # RGBA comes back as a plain copy; asking the driver for RGB converts per pixel
             rgba = np.empty((ah, aw, 4), dtype=np.uint8)
-            atlas.full.read_into(rgba, viewport=viewport, components=4, attachment=0)
+            rgba[...] = (*_unorm8(style.background_rgb), 0)
+            for cam, (x, y) in zip(cams, origins, strict=True):
+                if cam.id in images:
+                    w, h = cam.size
+                    rgba[y : y + h, x : x + w, :3] = images[cam.id]
+            for rx, ry, rw, rh in drawn:
+                block = np.empty((rh, rw, 4), dtype=np.uint8)
+                atlas.full.read_into(block, viewport=(rx, ry, rw, rh), components=4, attachment=0)
+                rgba[ry : ry + rh, rx : rx + rw] = block
             rgb = rgba[..., :3] if "rgb" in wanted else None
             mask = rgba[..., 3] if "mask" in wanted else None
         if "depth" in wanted:
-            depth = np.empty((ah, aw), dtype=np.float32)
-            atlas.full.read_into(depth, viewport=viewport, components=1, attachment=1, dtype="f4")
+            depth = np.zeros((ah, aw), dtype=np.float32)
+            for rx, ry, rw, rh in drawn:
+                block_m = np.empty((rh, rw), dtype=np.float32)
+                atlas.full.read_into(
+                    block_m, viewport=(rx, ry, rw, rh), components=1, attachment=1, dtype="f4"
+                )
+                depth[ry : ry + rh, rx : rx + rw] = block_m
         out: dict[int, RenderOutput] = {}
         for cam, (x, y) in zip(cams, origins, strict=True):
             w, h = cam.size
@@ -1320,7 +1349,7 @@ class Renderer:
             raise ConfigError(f"rect must have a positive width and height, got {tuple(rect)}")
         fb_h = fbo.size[1]
         gl_rect = (x, fb_h - y - h, w, h)
-        hands = self._skin_hands(pose, index)
+        hands = self._skin_hands(pose, index, style)
         self._set_style(style)
         _uniform(self._program, "u_label_in_alpha").value = 0
         fbo.use()
@@ -1328,8 +1357,8 @@ class Renderer:
         fbo.scissor = gl_rect
         fbo.clear(*style.background_rgb, 1.0, viewport=gl_rect)
         for hand in hands:
-            self._use_hand(hand, len(hands) > 1)
-            self._draw_mesh(hand.vaos, camera.resized((w, h)), style, flip_y=False)
+            self._use_hand(hand)
+            self._draw_mesh(hand.mesh, camera.resized((w, h)), style, flip_y=False)
         fbo.scissor = None  # type: ignore[assignment]
         # leave the state 2-D overlays (a GUI drawn on top) expect
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
@@ -1388,6 +1417,7 @@ class Renderer:
             obj.release()
         self._background_program.release()
         self._resolve_program.release()
+        self._skin_program.release()
         self._program.release()
         self.ctx.release()
         if self._egl:

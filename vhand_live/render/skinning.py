@@ -1,7 +1,7 @@
 """Dual-quaternion skinning (Kavan et al. 2007): the CPU reference of the vertex shader.
 
 Blending rigid transforms as unit dual quaternions keeps the skin's volume where linear blend
-skinning collapses it (the "candy wrapper" of a pronated wrist). ``shaders/hand.vert`` runs the
+skinning collapses it (the "candy wrapper" of a pronated wrist). ``shaders/skin.vert`` runs the
 same arithmetic on the GPU; the tests hold the two equal.
 
 A dual quaternion is stored as 8 numbers ``[rw, rx, ry, rz, dw, dx, dy, dz]``: the rotation

@@ -6,9 +6,15 @@ Prints one JSON object:
   manifest entry and text file, and the shard's FreiHAND and COCO exports), rendered by
   ``build_dataset`` on a LocalCluster of 1 and then 2 worker processes (each worker warmed up
   first: its renderer, its skin template, its shaders; each timed shard adapts the template
-  to its subject). The floor is the 1-worker rate, measured in the same run; ``scaling`` = 2 workers
-  / 1 worker (target >= 1.7 on two free cores; on cores shared with other work it says how
-  much is left: ``load_average_1min`` around each phase says how busy the machine was).
+  to its subject). ``images_per_s`` is the steady rate: the frames of the shards that end
+  after every worker's first one, over the time from the last of those first ends to the
+  last shard's end, so that connecting the client and filling the pipeline (a fixed cost,
+  which weighed more the faster the run) stay out of it; ``images_per_s_whole_run`` counts
+  them. Each worker renders ``--shards-per-worker`` shards of ``--frames-per-shard`` frames
+  (default 8 x 6: 48 images a worker; 3 x 3 was too few for a stable figure). The floor is
+  the 1-worker rate, measured in the same run; ``scaling`` = 2 workers / 1 worker (target
+  >= 1.7 on two free cores; on cores shared with other work it says how much is left:
+  ``load_average_1min`` around each phase says how busy the machine was).
 - ``render``: frames/s of the nine-camera rig at 640x480 (RGB + depth + mask) with the
   ``fast`` and the ``quality`` preset in this process, frames interleaved (median, slowest
   1%), and their ratio.
@@ -16,6 +22,7 @@ Prints one JSON object:
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import shutil
@@ -100,14 +107,20 @@ def dataset_rate(tmp: Path, workers: int, shards_per_worker: int, per_shard: int
         )
         seconds = time.perf_counter() - t0
     frames = workers * shards_per_worker * per_shard
+    # progress() is called once before any shard (frames already done), then once per shard
+    ends = np.array(done[1:])
+    # the workers start together, so their first shards end together: the clock runs from the
+    # end of every worker's first shard to the last shard's end, and counts the shards between
+    steady_s = float(ends[-1] - ends[workers - 1])
     # per-shard wall time per image, from the completion times of the shards
-    gaps = np.diff(np.array([t0, *done[1:]]))
+    gaps = np.diff(np.array([t0, *ends]))
     per_image_s = gaps[gaps > 0] * workers / per_shard
     return {
         "workers": workers,
         "images": frames,
         "seconds": round(seconds, 2),
-        "images_per_s": round(frames / seconds, 3),
+        "images_per_s": round((frames - workers * per_shard) / steady_s, 3),
+        "images_per_s_whole_run": round(frames / seconds, 3),
         "median_s_per_image": round(float(np.median(per_image_s)), 3),
         "p99_s_per_image": round(float(np.percentile(per_image_s, 99)), 3),
     }
@@ -148,16 +161,24 @@ def load_average() -> float:
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--shards-per-worker", type=int, default=8)
+    parser.add_argument("--frames-per-shard", type=int, default=6)
+    parser.add_argument("--render-frames", type=int, default=10, help="nine-view frames a preset")
+    args = parser.parse_args()
+    if args.shards_per_worker < 2 or args.frames_per_shard < 1 or args.render_frames < 1:
+        parser.error("--shards-per-worker must be >= 2, the other counts >= 1")
+    sizes = {"shards_per_worker": args.shards_per_worker, "per_shard": args.frames_per_shard}
     tmp = Path(tempfile.mkdtemp(prefix="vhand-bench-dataset-"))
     load = {"start": load_average()}
     try:
-        one = dataset_rate(tmp, workers=1, shards_per_worker=3, per_shard=3)
+        one = dataset_rate(tmp, workers=1, **sizes)
         load["after_1_worker"] = load_average()
-        two = dataset_rate(tmp, workers=2, shards_per_worker=3, per_shard=3)
+        two = dataset_rate(tmp, workers=2, **sizes)
         load["after_2_workers"] = load_average()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    rates = render_rates(5)
+    rates = render_rates(args.render_frames)
     load["end"] = load_average()
     fast, quality = rates["fast"], rates["quality"]
     print(

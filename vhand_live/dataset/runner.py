@@ -167,8 +167,9 @@ def build_dataset(
         def top_up() -> None:
             # two shards per worker: one rendering, one queued behind it; re-read each time,
             # since a cluster may grow (dask-jobqueue, Kubernetes) or lose workers meanwhile
+            # (the count alone: without n_workers=0 every call ships every worker's record)
             nonlocal in_flight
-            workers_now = len(client.scheduler_info().get("workers", {})) or 1
+            workers_now = int(client.scheduler_info(n_workers=0).get("n_workers", 0)) or 1
             while queue and in_flight < 2 * workers_now:
                 running.add(submit(queue.pop(0)))
                 in_flight += 1

@@ -279,6 +279,35 @@ def test_backgrounds_from_records_and_user_images(tmp_path: Path) -> None:
     assert reds > 0.05 and blues > 0.05 and reds + blues > 0.9
 
 
+@settings(max_examples=40, deadline=None)
+@given(
+    src_h=st.integers(1, 40),
+    src_w=st.integers(2, 40),
+    out_h=st.integers(1, 90),
+    out_w=st.integers(1, 90),
+    channels=st.sampled_from([(), (3,)]),
+    seed=st.integers(0, 2**16),
+)
+def test_bilinear_resampling_is_the_four_neighbour_mean_to_the_bit(
+    src_h: int, src_w: int, out_h: int, out_w: int, channels: tuple[int, ...], seed: int
+) -> None:
+    """Backgrounds interpolate along x once per source row, then between rows; each pixel is
+    still its four neighbours weighted as the textbook formula weighs them, to the bit (a
+    dataset's bytes must not move with how the resampling is organised)."""
+    image = np.random.default_rng(seed).uniform(0.0, 255.0, (src_h, src_w, *channels))
+    ys, xs = np.linspace(0.0, src_h - 1.0, out_h), np.linspace(0.0, src_w - 1.0, out_w)
+    y0 = np.minimum(ys.astype(np.int64), max(src_h - 2, 0))
+    x0 = np.minimum(xs.astype(np.int64), max(src_w - 2, 0))
+    y1, x1 = np.minimum(y0 + 1, src_h - 1), np.minimum(x0 + 1, src_w - 1)
+    expected = np.empty((out_h, out_w, *channels))
+    for i, j in itertools.product(range(out_h), range(out_w)):
+        fy, fx = ys[i] - y0[i], xs[j] - x0[j]
+        top = image[y0[i], x0[j]] * (1.0 - fx) + image[y0[i], x1[j]] * fx
+        bottom = image[y1[i], x0[j]] * (1.0 - fx) + image[y1[i], x1[j]] * fx
+        expected[i, j] = top * (1.0 - fy) + bottom * fy
+    assert np.array_equal(variety._bilinear(image, out_h, out_w), expected)
+
+
 # ------------------------------------------------------------------ shards on a cluster
 @pytest.mark.timeout(600)
 def test_a_shards_bytes_do_not_depend_on_how_long_its_frames_take(

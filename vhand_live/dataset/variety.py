@@ -226,9 +226,10 @@ def _bilinear(image: NDArray[Any], out_h: int, out_w: int) -> NDArray[Any]:
     y1, x1 = np.minimum(y0 + 1, h - 1), np.minimum(x0 + 1, w - 1)
     fy = (ys - y0).reshape((-1, 1) + (1,) * (image.ndim - 2))
     fx = (xs - x0).reshape((1, -1) + (1,) * (image.ndim - 2))
-    top = image[y0][:, x0] * (1.0 - fx) + image[y0][:, x1] * fx
-    bottom = image[y1][:, x0] * (1.0 - fx) + image[y1][:, x1] * fx
-    out: NDArray[Any] = top * (1.0 - fy) + bottom * fy
+    # along x once per source row, then between rows: the same products and sums per pixel
+    # as interpolating each output pixel from its four neighbours, a third of the work
+    across = image[:, x0] * (1.0 - fx) + image[:, x1] * fx
+    out: NDArray[Any] = across[y0] * (1.0 - fy) + across[y1] * fy
     return out
 
 
@@ -256,8 +257,10 @@ def render_background(record: Record, size: tuple[int, int], image_dir: Path | N
         if image_dir is None:
             raise ConfigError("a background image was planned but no images folder is set")
         return _image_background(image_dir / record["file"], size, rng)
-    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
-    xs, ys = xs / max(w, h), ys / max(w, h)
+    # a row and a column that broadcast: the same values as full coordinate grids, without them
+    xs = np.arange(w, dtype=np.float64)[None, :] / max(w, h)
+    ys = np.arange(h, dtype=np.float64)[:, None] / max(w, h)
+    t: NDArray[Any]
     if kind == "plain":
         t = np.zeros((h, w))
     elif kind == "gradient":
@@ -278,8 +281,12 @@ def render_background(record: Record, size: tuple[int, int], image_dir: Path | N
     else:
         raise ConfigError(f"unknown background kind {kind!r}")
     a, b = _colours(rng, 2)
-    image = a[None, None, :] * (1.0 - t[..., None]) + b[None, None, :] * t[..., None]
-    return np.ascontiguousarray(np.clip(image * 255.0 + 0.5, 0, 255).astype(np.uint8))
+    t = np.broadcast_to(t, (h, w))[..., None]
+    image = a[None, None, :] * (1.0 - t)
+    image += b[None, None, :] * t
+    image *= 255.0
+    image += 0.5
+    return np.ascontiguousarray(np.clip(image, 0, 255, out=image).astype(np.uint8))
 
 
 def _image_background(path: Path, size: tuple[int, int], rng: np.random.Generator) -> UInt8Image:

@@ -44,3 +44,14 @@ def depth_to_mm_kernel(
         for c in range(depth_m.shape[1]):
             mm = depth_m[r, c] * scale_mm_per_m + 0.5
             out[r, c] = np.uint16(mm) if 0.5 < mm < max_mm + 0.5 else 0
+
+
+@numba.njit(cache=True, nogil=True)
+def rgb_into_rgba(rgb: NDArray[np.uint8], out: NDArray[np.uint8], alpha: int) -> None:
+    # numpy's strided copy into three of four channels costs ~2.6 ms for 640x480; this ~0.3
+    for r in range(rgb.shape[0]):
+        for c in range(rgb.shape[1]):
+            out[r, c, 0] = rgb[r, c, 0]
+            out[r, c, 1] = rgb[r, c, 1]
+            out[r, c, 2] = rgb[r, c, 2]
+            out[r, c, 3] = alpha

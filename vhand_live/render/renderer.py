@@ -1020,26 +1020,24 @@ class Renderer:
         with_depth = "depth" in wanted or style.samples > 1
         target = draw_into.full if with_depth else draw_into.color_only
         _uniform(self._program, "u_label_in_alpha").value = 1
+        # one framebuffer for the whole frame: on llvmpipe every switch (a clear through another
+        # one) ends a batch of work, and the thread waits when too many are queued
+        target.use()
         for cam, (x, y), rect in zip(chosen, origins, rects, strict=True):
             if rect is None:
                 continue  # no hand in this view: its images are the background alone
-            # alpha 0: the background's part label
-            draw_into.color_only.clear(*style.background_rgb, 0.0, viewport=rect)
-            if with_depth:
-                draw_into.depth_only.clear(0.0, 0.0, 0.0, 0.0, viewport=rect)
-            target.use()
             target.viewport = (x, y, *cam.size)
             target.scissor = rect
-            if cam.id in images:
-                self._draw_background(
-                    images[cam.id], flip_y=True, rect=(rect[0] - x, rect[1] - y, *rect[2:])
-                )
+            self._draw_background(
+                images.get(cam.id), style.background_rgb, (rect[0] - x, rect[1] - y, *rect[2:])
+            )
+            # the hands need no scissor: they lie inside the rectangle by its construction
+            target.scissor = None  # type: ignore[assignment]
             for hand in hands:
                 self._use_hand(hand)
                 self._draw_mesh(hand.mesh, cam, style, flip_y=True)
                 if hand.sleeve is not None and sleeve is not None:
                     self._draw_sleeve(hand.sleeve, sleeve)
-            target.scissor = None  # type: ignore[assignment]
             self._sync.flush()
         if isinstance(draw_into, _MultisampleAtlas):
             self._resolve(draw_into, atlas, [r for r in rects if r is not None])
@@ -1071,29 +1069,36 @@ class Renderer:
             out[cid] = np.ascontiguousarray(arr)
         return out
 
-    def _draw_background(self, image: UInt8Array, flip_y: bool, rect: _Rect | None = None) -> None:
-        """Draw ``image`` over the viewport; with ``rect`` (x, y, w, h in image pixels, row 0 on
-        top, the scissor box drawn) only that part of it is uploaded."""
-        h, w = image.shape[:2]
-        tex = self._background_textures.get((w, h))
-        if tex is None:
-            tex = self.ctx.texture((w, h), 3, dtype="f1")
-            tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
-            self._background_textures[(w, h)] = tex
-        if rect is None:
-            tex.write(image.tobytes())
-        else:
+    def _draw_background(
+        self, image: UInt8Array | None, rgb: tuple[float, float, float], rect: _Rect
+    ) -> None:
+        """Reset the bound framebuffer inside the scissor box ``rect`` (x, y, w, h in image
+        pixels, row 0 on top): ``image`` there (only that part of it is uploaded), or ``rgb``,
+        label 0, depth 0, and the z-buffer at the far plane (``shaders/background.frag``)."""
+        prog = self._background_program
+        if image is not None:
+            h, w = image.shape[:2]
+            tex = self._background_textures.get((w, h))
+            if tex is None:
+                tex = self.ctx.texture((w, h), 3, dtype="f1")
+                tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+                self._background_textures[(w, h)] = tex
             # texture row r holds image row r, so the rectangle is the same in both
             x0, y0, rw, rh = rect
             tex.write(
-                np.ascontiguousarray(image[y0 : y0 + rh, x0 : x0 + rw]).tobytes(),
-                viewport=rect,
+                np.ascontiguousarray(image[y0 : y0 + rh, x0 : x0 + rw]).tobytes(), viewport=rect
             )
-        tex.use(0)
-        _uniform(self._background_program, "u_image").value = 0
-        _uniform(self._background_program, "u_flip").value = int(flip_y)
-        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+            tex.use(0)
+            _uniform(prog, "u_image").value = 0
+        _uniform(prog, "u_use_image").value = int(image is not None)
+        _uniform(prog, "u_rgb").value = rgb
+        _uniform(prog, "u_flip").value = 1
+        ctx = self.ctx
+        ctx.disable(moderngl.CULL_FACE)
+        ctx.enable(moderngl.DEPTH_TEST)
+        ctx.depth_func = "1"  # always: the far-plane triangle overwrites the old depth
         self._background_vao.render(moderngl.TRIANGLES, vertices=3)
+        ctx.depth_func = "<"
 
     def _upload_skin(self, data: FloatArray, faces: NDArray[Any]) -> _GLMesh:
         """A skin-shader mesh (the hand's and a sleeve's vertices share one layout) on the GPU:
@@ -1297,11 +1302,16 @@ class Renderer:
         if "rgb" in wanted or "mask" in wanted:
             # RGBA comes back as a plain copy; asking the driver for RGB converts per pixel
             rgba = np.empty((ah, aw, 4), dtype=np.uint8)
-            rgba[...] = (*_unorm8(style.background_rgb), 0)
-            for cam, (x, y) in zip(cams, origins, strict=True):
-                if cam.id in images:
-                    w, h = cam.size
-                    rgba[y : y + h, x : x + w, :3] = images[cam.id]
+            # one 32-bit word per pixel: numpy broadcasts a 4-byte pixel ~70x slower
+            pixel = np.array((*_unorm8(style.background_rgb), 0), dtype=np.uint8)
+            rgba.view(np.uint32).fill(pixel.view(np.uint32)[0])
+            if images:
+                from vhand_live.recorder.pixel_packing import rgb_into_rgba
+
+                for cam, (x, y) in zip(cams, origins, strict=True):
+                    if cam.id in images:
+                        w, h = cam.size
+                        rgb_into_rgba(images[cam.id], rgba[y : y + h, x : x + w], 0)
             for rx, ry, rw, rh in drawn:
                 block = np.empty((rh, rw, 4), dtype=np.uint8)
                 atlas.full.read_into(block, viewport=(rx, ry, rw, rh), components=4, attachment=0)

@@ -54,6 +54,14 @@ def spec(tmp: Path, name: str, frames: int, per_shard: int, seed: int) -> object
     return load_spec(path)
 
 
+def process_cpu_s() -> float:
+    """CPU seconds of this process, every thread (a worker's llvmpipe and PNG threads too)."""
+    import psutil
+
+    times = psutil.Process().cpu_times()
+    return float(times.user + times.system)
+
+
 def warm_worker(size: tuple[int, int]) -> None:
     from vhand_live.dataset.shard import TEMPLATE_HAND_SIZE, subject_mesh, worker_renderer
     from vhand_live.model import HandPose
@@ -98,6 +106,8 @@ def dataset_rate(tmp: Path, workers: int, shards_per_worker: int, per_shard: int
         build_dataset(warm, tmp / f"warm{workers}", scheduler=cluster.scheduler_address)
         timed = spec(tmp, f"timed{workers}", workers * shards_per_worker * per_shard, per_shard, 1)
         done: list[float] = []
+        workers_cpu0 = client.run(process_cpu_s)
+        main_cpu0 = time.process_time()
         t0 = time.perf_counter()
         build_dataset(
             timed,
@@ -106,6 +116,9 @@ def dataset_rate(tmp: Path, workers: int, shards_per_worker: int, per_shard: int
             progress=lambda n, total: done.append(time.perf_counter()),
         )
         seconds = time.perf_counter() - t0
+        main_cpu_s = time.process_time() - main_cpu0
+        workers_cpu = client.run(process_cpu_s)
+    workers_cpu_s = sum(workers_cpu[a] - workers_cpu0[a] for a in workers_cpu0)
     frames = workers * shards_per_worker * per_shard
     # progress() is called once before any shard (frames already done), then once per shard
     ends = np.array(done[1:])
@@ -123,6 +136,11 @@ def dataset_rate(tmp: Path, workers: int, shards_per_worker: int, per_shard: int
         "images_per_s_whole_run": round(frames / seconds, 3),
         "median_s_per_image": round(float(np.median(per_image_s)), 3),
         "p99_s_per_image": round(float(np.percentile(per_image_s, 99)), 3),
+        # how many cores the worker processes kept busy (all their threads) and the client's
+        # process (client, scheduler, planning, index writes): one worker already near 2 of
+        # 2 cores leaves a second one little to add
+        "worker_processes_cores_busy": round(workers_cpu_s / seconds, 2),
+        "client_process_cores_busy": round(main_cpu_s / seconds, 2),
     }
 
 

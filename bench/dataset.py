@@ -29,8 +29,12 @@ import shutil
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from vhand_live.dataset.spec import DatasetSpec
 
 os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")
 
@@ -46,7 +50,7 @@ animations = 0.0
 """
 
 
-def spec(tmp: Path, name: str, frames: int, per_shard: int, seed: int) -> object:
+def spec(tmp: Path, name: str, frames: int, per_shard: int, seed: int) -> DatasetSpec:
     from vhand_live.dataset.spec import load_spec
 
     path = tmp / f"{name}.toml"
@@ -56,7 +60,7 @@ def spec(tmp: Path, name: str, frames: int, per_shard: int, seed: int) -> object
 
 def process_cpu_s() -> float:
     """CPU seconds of this process, every thread (a worker's llvmpipe and PNG threads too)."""
-    import psutil
+    import psutil  # type: ignore[import-untyped]
 
     times = psutil.Process().cpu_times()
     return float(times.user + times.system)

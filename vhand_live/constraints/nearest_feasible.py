@@ -18,10 +18,12 @@ other, ``|mcp_p - mcp_a| <= factor[a, p, subrange(mcp_a)]`` for all ordered pair
 convex: each finger's influence factor depends on which subrange its own flexion is in.
 The feasible set is the union of 81 closed convex cells (one subrange per finger, boundaries
 closed on both sides, a boundary value taking the looser lower subrange when the pose is
-tested). The exact nearest point is the best of the cells' nearest points; cells whose lower bound
-exceeds the best so far are skipped (see :func:`_project_mcp`). A cell's nearest point is first
-guessed in closed form (which pair constraints are active; a guess counts only once its KKT
-conditions prove it, see :func:`_cell_by_active_set`); the QP solves the rest.
+tested). The exact nearest point is the best of the cells' nearest points: every cell gets a
+lower bound, and the cells are solved best first while their bound is below the best cost found
+(see :func:`_project_mcp`). A cell's nearest point is first taken from the two finger pairs that
+gave its bound (:func:`_cell_by_split`, exact when it satisfies the cell), then guessed in closed
+form (which pair constraints are active; a guess counts only once its KKT conditions prove it,
+see :func:`_cell_by_active_set`); the QP solves the rest.
 """
 
 from __future__ import annotations
@@ -226,25 +228,35 @@ def qp_diag_ws(
 
 @numba.njit(cache=True, inline="always")
 def _subrange(theta: float, bounds: FloatArray) -> int:
-    if theta <= bounds[0]:
-        return 0
-    if theta <= bounds[1]:
-        return 1
-    return 2
+    # 0 up to bounds[0], 1 up to bounds[1], else 2, without branches: on scattered input a
+    # mispredicted branch costs more than the whole sum
+    return 2 - int(theta <= bounds[0]) - int(theta <= bounds[1])
+
+
+@numba.njit(cache=True, inline="always")
+def _pair_violation(
+    xi: float, xj: float, i: int, j: int, si: int, sj: int, infl: FloatArray
+) -> float:
+    # the larger of the two ordered rules' violations, |xi - xj| - infl[i, j, si] and
+    # |xi - xj| - infl[j, i, sj]: the same number (subtraction rounds monotonically)
+    return abs(xj - xi) - min(infl[i, j, si], infl[j, i, sj])
 
 
 @numba.njit(cache=True)
 def _mcp_violation(x: FloatArray, bounds: FloatArray, infl: FloatArray) -> float:
-    """Largest inter-finger violation (deg) of four MCP flexions."""
-    worst = 0.0
-    for a in range(4):
-        sa = _subrange(x[a], bounds)
-        for p in range(4):
-            if p != a:
-                v = abs(x[p] - x[a]) - infl[a, p, sa]
-                if v > worst:
-                    worst = v
-    return worst
+    """Largest inter-finger violation (deg) of four MCP flexions (0 when none)."""
+    x0, x1, x2, x3 = x[0], x[1], x[2], x[3]
+    s0, s1 = _subrange(x0, bounds), _subrange(x1, bounds)
+    s2, s3 = _subrange(x2, bounds), _subrange(x3, bounds)
+    return max(
+        0.0,
+        _pair_violation(x0, x1, 0, 1, s0, s1, infl),
+        _pair_violation(x0, x2, 0, 2, s0, s2, infl),
+        _pair_violation(x0, x3, 0, 3, s0, s3, infl),
+        _pair_violation(x1, x2, 1, 2, s1, s2, infl),
+        _pair_violation(x1, x3, 1, 3, s1, s3, infl),
+        _pair_violation(x2, x3, 2, 3, s2, s3, infl),
+    )
 
 
 @numba.njit(cache=True)
@@ -316,31 +328,9 @@ def _band_pair(
     return True
 
 
-@numba.njit(cache=True)
-def _pair_lower_bound(
-    x0i: float,
-    x0j: float,
-    wi: float,
-    wj: float,
-    li: float,
-    hi: float,
-    lj: float,
-    hj: float,
-    bound: float,
-    tmp: FloatArray,
-) -> float:
-    """Cost of the nearest point of ``{x_i in [li, hi], x_j in [lj, hj], |x_i - x_j| <= bound}``
-    (``inf`` when empty): a lower bound on those two fingers' share of a cell's cost."""
-    if li > hi or lj > hj:
-        return np.inf
-    if not _band_pair(x0i, x0j, wi, wj, li, hi, lj, hj, 1.0, -bound, bound, -1, tmp):
-        return np.inf
-    return wi * (tmp[0] - x0i) ** 2 + wj * (tmp[1] - x0j) ** 2
-
-
 # Finger pairs (i < j) and the three ways to split four fingers into two disjoint pairs.
 _PAIRS = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]], dtype=np.int64)
-_MATCHINGS = np.array([[0, 5], [1, 4], [2, 3]], dtype=np.int64)  # rows index _PAIRS
+_SPLITS = np.array([[0, 5], [1, 4], [2, 3]], dtype=np.int64)  # rows index _PAIRS
 
 
 # Most multiplier or violation round-off the active-set guess accepts (deg, times a weight).
@@ -358,6 +348,7 @@ def _cell_by_active_set(
     x: FloatArray,
     fs: FloatArray,
     js: NDArray[np.int64],
+    n_start: int = 0,
 ) -> bool:
     """Nearest point ``x`` of ``{cell_min <= x <= cell_max, |x_i - x_j| <= pair_max[4i + j]}``
     by guessing the active pair constraints, each guess solved in closed form and the answer
@@ -373,11 +364,14 @@ def _cell_by_active_set(
     and ``x`` satisfies every pair constraint, ``x`` satisfies the KKT conditions of this
     convex QP, so it is its minimum. Guesses grow from none (the clipped input) by the most
     violated pair and shrink by a multiplier of the wrong sign, at most ``_KKT_MAX_STEPS``.
-    ``fs``: >= 15 floats, ``js``: >= 18 ints of scratch.
+    ``fs``: >= 15 floats, ``js``: >= 18 ints of scratch. The first guess may be given:
+    ``n_start`` (<= 3) pair constraints forming a forest, ``x_i - x_j = sign * bound`` with
+    ``i, j, sign`` at ``js[8 + e]``, ``js[11 + e]``, ``fs[4 + e]`` (any guess is only a
+    starting point: the answer is still proven by its KKT conditions).
     """
     off, sign, grad = fs[0:4], fs[4:7], fs[7:11]
     tree, root, edge_i, edge_j, side = js[0:4], js[4:8], js[8:11], js[11:14], js[14:18]
-    ne = 0
+    ne = n_start
     for _step in range(_KKT_MAX_STEPS):
         for k in range(4):
             tree[k] = k
@@ -475,14 +469,16 @@ def _solve_cell(
     x: FloatArray,
     fs: FloatArray,
     js: NDArray[np.int64],
+    n_start: int = 0,
 ) -> float:
     """Nearest point ``x`` of one subrange cell; returns its cost (``inf`` if empty).
 
     ``cell_lo[3 * k + s]``, ``cell_hi[3 * k + s]``: finger k's interval in subrange s;
     ``A_rows``: 80 floats for the QP's constraint rows.
 
-    The closed-form active-set guess first (:func:`_cell_by_active_set`), the QP when it
-    proves nothing. ``fs``: >= 39 floats, ``js``: >= 18 ints of scratch.
+    The closed-form active-set guess first (:func:`_cell_by_active_set`, from the first
+    guess ``n_start`` there describes, in ``fs[24:]`` and ``js``), the QP when it proves
+    nothing. ``fs``: >= 39 floats, ``js``: >= 18 ints of scratch.
     """
     cell_min, cell_max, pair_max = fs[0:4], fs[4:8], fs[8:24]
     for k in range(4):
@@ -493,7 +489,7 @@ def _solve_cell(
     for i in range(4):
         for j in range(i + 1, 4):
             pair_max[4 * i + j] = min(infl[i, j, sub[i]], infl[j, i, sub[j]])
-    if _cell_by_active_set(x0, w, cell_min, cell_max, pair_max, x, fs[24:39], js):
+    if _cell_by_active_set(x0, w, cell_min, cell_max, pair_max, x, fs[24:39], js, n_start):
         cost = 0.0
         for k in range(4):
             x[k] = min(max(x[k], cell_min[k]), cell_max[k])
@@ -527,22 +523,82 @@ def _solve_cell(
     return cost
 
 
+@numba.njit(cache=True, inline="always")
+def _pair_nearest(
+    x0i: float,
+    x0j: float,
+    wi: float,
+    wj: float,
+    li: float,
+    hi: float,
+    lj: float,
+    hj: float,
+    bound: float,
+) -> tuple[float, float, float]:
+    """Nearest point ``(x_i, x_j)`` of ``{x_i in [li, hi], x_j in [lj, hj], |x_j - x_i| <=
+    bound}`` and its cost (``inf`` when the set is empty).
+
+    Closed form as in :func:`_band_pair` (slope 1): the clipped point when it satisfies the
+    bound, else the nearest point on the violated side's line ``x_j = x_i + c``, a clip of
+    the line's one-dimensional minimum. Written with selects rather than branches, for the
+    same reason as :func:`_subrange`.
+    """
+    a = min(max(x0i, li), hi)
+    b = min(max(x0j, lj), hj)
+    box_cost = wi * (a - x0i) ** 2 + wj * (b - x0j) ** 2
+    c = bound if b > a else -bound
+    t_lo = max(li, lj - c)
+    t_hi = min(hi, hj - c)
+    t = min(max((wi * x0i + wj * (x0j - c)) / (wi + wj), t_lo), t_hi)
+    line_cost = wi * (t - x0i) ** 2 + wj * (t + c - x0j) ** 2
+    inside = abs(b - a) <= bound
+    cost = box_cost if inside else (line_cost if t_lo <= t_hi else np.inf)
+    if not (li <= hi and lj <= hj):
+        cost = np.inf
+    return (a, b, cost) if inside else (t, t + c, cost)
+
+
 @numba.njit(cache=True)
-def _cell_pairs_possible(
-    sub: NDArray[np.int64], cell_lo: FloatArray, cell_hi: FloatArray, infl: FloatArray
-) -> bool:
-    """False when some pair of the cell's finger intervals is farther apart than its bound
-    (the cell is then empty); True does not prove it non-empty."""
-    for i in range(4):
-        if cell_lo[3 * i + sub[i]] > cell_hi[3 * i + sub[i]]:
-            return False
-        for j in range(i + 1, 4):
-            bound = min(infl[i, j, sub[i]], infl[j, i, sub[j]])
-            ci, cj = 3 * i + sub[i], 3 * j + sub[j]
-            gap = max(cell_lo[ci] - cell_hi[cj], cell_lo[cj] - cell_hi[ci])
-            if gap > bound:
-                return False
-    return True
+def _cell_by_split(
+    x0: FloatArray,
+    w: FloatArray,
+    sub: NDArray[np.int64],
+    cell_lo: FloatArray,
+    cell_hi: FloatArray,
+    infl: FloatArray,
+    split: int,
+    x: FloatArray,
+    start_sign: FloatArray,
+    start_i: NDArray[np.int64],
+    start_j: NDArray[np.int64],
+) -> int:
+    """The cell's nearest point when the two pairs of split ``split`` (a row of _SPLITS) have
+    nearest points that together satisfy the cell's other pair bounds.
+
+    Their costs sum to a lower bound on the cell's cost (each pair's share is at least its
+    own minimum), so a point of the cell that reaches it is the cell's minimum: the unique
+    one, the problem being strictly convex: returns -1. Otherwise (``x`` then meaningless)
+    the number of the split's pair bounds its point holds as equalities, written as a first
+    guess for :func:`_cell_by_active_set` (``start_i``, ``start_j``, ``start_sign``).
+    """
+    n_active = 0
+    for h in range(2):
+        p = _SPLITS[split, h]
+        i, j = _PAIRS[p, 0], _PAIRS[p, 1]
+        ci, cj = 3 * i + sub[i], 3 * j + sub[j]
+        bound = min(infl[i, j, sub[i]], infl[j, i, sub[j]])
+        x[i], x[j], _ = _pair_nearest(
+            x0[i], x0[j], w[i], w[j], cell_lo[ci], cell_hi[ci], cell_lo[cj], cell_hi[cj], bound
+        )
+        if abs(x[j] - x[i]) >= bound:
+            start_i[n_active], start_j[n_active] = i, j
+            start_sign[n_active] = 1.0 if x[i] > x[j] else -1.0
+            n_active += 1
+    worst = 0.0
+    for p in range(6):
+        i, j = _PAIRS[p, 0], _PAIRS[p, 1]
+        worst = max(worst, _pair_violation(x[i], x[j], i, j, sub[i], sub[j], infl))
+    return -1 if worst <= VIOLATION_TOL else n_active
 
 
 @numba.njit(cache=True)
@@ -559,15 +615,16 @@ def _project_mcp(
 ) -> bool:
     """Exact weighted nearest point of the four MCP flexions under the symmetric rule.
 
-    Branch and bound over the 81 subrange cells: an incumbent cell is solved first (the input's
-    own, else the cell of a feasible point toward the fingers' common value);
-    every cell whose box distance is below the best cost (found finger by finger, pruning on
-    the partial sums) gets a lower bound, the larger of its box distance and, over the three
+    Branch and bound over the 81 subrange cells, best first: every cell gets a lower bound on
+    its cost, the larger of its box distance (a sum over the fingers) and, over the three
     splits of the fingers into two pairs, the sum of the two pairs' own nearest-point costs
-    (memoised per pair and pair of subranges). Those cells are then solved in order of their
-    bound while it is below the best cost: one or two cells per infeasible pose in practice,
-    each by the closed-form active-set guess of :func:`_cell_by_active_set` (proven by KKT)
-    and, in the ~3 % of cells where no guess is proven, the QP.
+    (:func:`_pair_cost_bound`, 54 of them: 6 pairs times 3 x 3 subranges, shared by the
+    cells). The cells are then solved in order of their bound while it is below the best cost
+    found: on scattered input the bound is tight enough that the first cell solved is the
+    answer in ~85 % of poses and 1.2 cells are solved per pose. A cell is solved by the
+    closed-form active-set guess of :func:`_cell_by_active_set` (proven by KKT) and, where no
+    guess is proven, the QP. Every step up to the solves is straight-line arithmetic over
+    fixed-size tables (no data-dependent branches to mispredict).
     """
     # The box holds every cell, so its nearest point (the clipped input), when feasible, is
     # the answer: the common case for streams, and for every input inside the limits.
@@ -578,138 +635,74 @@ def _project_mcp(
     # scratch carved from the caller's workspace (no allocation per pose)
     # per finger k and subrange s, at 3 * k + s: the cell's interval and its box distance
     cell_lo, cell_hi, box_lb = ws[0:12], ws[12:24], ws[24:36]
-    own = -1
     for k in range(4):
         for s in range(3):
             clo, chi = _cell_interval(lo[k], hi[k], s, bounds)
+            d = max(clo - x0[k], x0[k] - chi, 0.0)
             cell_lo[3 * k + s] = clo
             cell_hi[3 * k + s] = chi
-            if clo > chi:
-                box_lb[3 * k + s] = np.inf
-            elif x0[k] < clo:
-                box_lb[3 * k + s] = w[k] * (clo - x0[k]) ** 2
-            elif x0[k] > chi:
-                box_lb[3 * k + s] = w[k] * (x0[k] - chi) ** 2
-            else:
-                box_lb[3 * k + s] = 0.0
+            box_lb[3 * k + s] = w[k] * d * d if clo <= chi else np.inf
+    # pair p's bound at 9 * p + 3 * si + sj (finger i of the pair in subrange si, j in sj)
+    pair_lb = ws[307:361]
+    for p in range(6):
+        i, j = _PAIRS[p, 0], _PAIRS[p, 1]
+        for si in range(3):
+            for sj in range(3):
+                ci, cj = 3 * i + si, 3 * j + sj
+                pair_lb[9 * p + 3 * si + sj] = _pair_nearest(
+                    x0[i], x0[j], w[i], w[j], cell_lo[ci], cell_hi[ci], cell_lo[cj],
+                    cell_hi[cj], min(infl[i, j, si], infl[j, i, sj]),
+                )[2]  # fmt: skip
+    # cell s0 + 3 s1 + 9 s2 + 27 s3; the splits {01, 23}, {02, 13}, {03, 12} are pairs
+    # (0, 5), (1, 4), (2, 3) of _PAIRS
+    cell_lb = ws[226:307]
+    for s3 in range(3):
+        for s2 in range(3):
+            for s1 in range(3):
+                for s0 in range(3):
+                    box = box_lb[s0] + box_lb[3 + s1] + box_lb[6 + s2] + box_lb[9 + s3]
+                    m01 = pair_lb[3 * s0 + s1] + pair_lb[45 + 3 * s2 + s3]
+                    m02 = pair_lb[9 + 3 * s0 + s2] + pair_lb[36 + 3 * s1 + s3]
+                    m03 = pair_lb[18 + 3 * s0 + s3] + pair_lb[27 + 3 * s1 + s2]
+                    cell_lb[s0 + 3 * s1 + 9 * s2 + 27 * s3] = max(box, m01, m02, m03)
     sub = iw[0:4]
     A = ws[36:116]  # the QP's (20, 4) rows, shaped only when it runs
     b = ws[116:136]
-    x, tmp = ws[136:140], ws[140:142]
+    x = ws[136:140]
     fws = ws[142:226]
     iws = iw[4:29]
     fs, js = ws[407:446], iw[29:47]
-    # Incumbent, first choice: the clipped input's own cell, when no pair of its intervals is
-    # already too far apart (for inputs just outside the constraints it holds the optimum).
     best = np.inf
-    own = 0
-    scale = 1
-    for k in range(4):
-        sub[k] = _subrange(out[k], bounds)
-        own += sub[k] * scale
-        scale *= 3
-    if _cell_pairs_possible(sub, cell_lo, cell_hi, infl):
-        best = _solve_cell(x0, w, sub, cell_lo, cell_hi, infl, A, b, fws, iws, x, fs, js)
-        if best < np.inf:
-            for k in range(4):
-                out[k] = x[k]
-    if best == np.inf:
-        # Second choice: shrink the clipped input toward the fingers' common value (all
-        # fingers at one value is always feasible) until it is feasible, and solve that cell.
-        common_lo, common_hi = lo[0], hi[0]
-        num = 0.0
-        den = 0.0
-        for k in range(4):
-            common_lo = max(common_lo, lo[k])
-            common_hi = min(common_hi, hi[k])
-            num += w[k] * x0[k]
-            den += w[k]
-        if common_lo <= common_hi:
-            centre = min(max(num / den, common_lo), common_hi)
-            feasible_t, infeasible_t = 0.0, 1.0
-            for _ in range(10):
-                t = 0.5 * (feasible_t + infeasible_t)
-                for k in range(4):
-                    x[k] = centre + t * (out[k] - centre)
-                if _mcp_violation(x, bounds, infl) <= VIOLATION_TOL:
-                    feasible_t = t
-                else:
-                    infeasible_t = t
-            best = 0.0
-            own = 0
-            scale = 1
-            for k in range(4):
-                out[k] = centre + feasible_t * (out[k] - centre)
-                best += w[k] * (out[k] - x0[k]) ** 2
-                sub[k] = _subrange(out[k], bounds)
-                own += sub[k] * scale
-                scale *= 3
-            cost = _solve_cell(x0, w, sub, cell_lo, cell_hi, infl, A, b, fws, iws, x, fs, js)
-            if cost < best:
-                best = cost
-                for k in range(4):
-                    out[k] = x[k]
-    # Candidate cells: those whose box distance (a sum over the fingers) is below the best
-    # cost, walked finger by finger so a partial sum already above it skips all its cells.
-    cell_lb, open_cells = ws[226:307], iw[47:128]
-    pair_lb = ws[307:361]  # per pair p and subranges si, sj at 9 * p + 3 * si + sj
-    pair_lb[:] = -1.0  # -1: not computed yet
-    n_open = 0
-    for s0 in range(3):
-        lb0 = box_lb[s0]
-        if lb0 >= best:
-            continue
-        for s1 in range(3):
-            lb1 = lb0 + box_lb[3 + s1]
-            if lb1 >= best:
-                continue
-            for s2 in range(3):
-                lb2 = lb1 + box_lb[6 + s2]
-                if lb2 >= best:
-                    continue
-                for s3 in range(3):
-                    lb = lb2 + box_lb[9 + s3]
-                    cell = s0 + 3 * s1 + 9 * s2 + 27 * s3
-                    if lb >= best or cell == own:
-                        continue
-                    sub[0], sub[1], sub[2], sub[3] = s0, s1, s2, s3
-                    for mm in range(3):
-                        v = 0.0
-                        for h in range(2):
-                            p = _MATCHINGS[mm, h]
-                            i, j = _PAIRS[p, 0], _PAIRS[p, 1]
-                            si, sj = sub[i], sub[j]
-                            if pair_lb[9 * p + 3 * si + sj] < 0.0:
-                                ci, cj = 3 * i + si, 3 * j + sj
-                                pair_lb[9 * p + 3 * si + sj] = _pair_lower_bound(
-                                    x0[i], x0[j], w[i], w[j], cell_lo[ci], cell_hi[ci],
-                                    cell_lo[cj], cell_hi[cj],
-                                    min(infl[i, j, si], infl[j, i, sj]), tmp,
-                                )  # fmt: skip
-                            v += pair_lb[9 * p + 3 * si + sj]
-                        lb = max(lb, v)
-                        if lb >= best:
-                            break  # pruned already: the other splits cannot lower it
-                    if lb < best:
-                        cell_lb[n_open] = lb
-                        open_cells[n_open] = cell
-                        n_open += 1
-    # Solve the candidates in order of their bound while it is below the best cost.
     while True:
         pick = -1
         least = best
-        for c in range(n_open):
+        for c in range(81):
             if cell_lb[c] < least:
                 least = cell_lb[c]
                 pick = c
         if pick < 0:
             break
         cell_lb[pick] = np.inf
-        code = open_cells[pick]
+        code = pick
         for k in range(4):
             sub[k] = code % 3
             code //= 3
-        cost = _solve_cell(x0, w, sub, cell_lo, cell_hi, infl, A, b, fws, iws, x, fs, js)
+        s0, s1, s2, s3 = sub[0], sub[1], sub[2], sub[3]
+        m01 = pair_lb[3 * s0 + s1] + pair_lb[45 + 3 * s2 + s3]
+        m02 = pair_lb[9 + 3 * s0 + s2] + pair_lb[36 + 3 * s1 + s3]
+        m03 = pair_lb[18 + 3 * s0 + s3] + pair_lb[27 + 3 * s1 + s2]
+        split = 0 if m01 >= max(m02, m03) else (1 if m02 >= m03 else 2)
+        n_start = _cell_by_split(
+            x0, w, sub, cell_lo, cell_hi, infl, split, x, fs[28:31], js[8:11], js[11:14]
+        )
+        if n_start < 0:
+            cost = 0.0
+            for k in range(4):
+                cost += w[k] * (x[k] - x0[k]) ** 2
+        else:
+            cost = _solve_cell(
+                x0, w, sub, cell_lo, cell_hi, infl, A, b, fws, iws, x, fs, js, n_start
+            )
         if cost < best:
             best = cost
             for k in range(4):

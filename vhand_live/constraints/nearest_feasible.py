@@ -643,16 +643,29 @@ def _project_mcp(
             cell_hi[3 * k + s] = chi
             box_lb[3 * k + s] = w[k] * d * d if clo <= chi else np.inf
     # pair p's bound at 9 * p + 3 * si + sj (finger i of the pair in subrange si, j in sj)
+    # (the cost of _pair_nearest, its loop invariants hoisted: 54 of them per pose)
     pair_lb = ws[307:361]
     for p in range(6):
         i, j = _PAIRS[p, 0], _PAIRS[p, 1]
+        x0i, x0j, wi, wj = x0[i], x0[j], w[i], w[j]
+        inv = 1.0 / (wi + wj)
         for si in range(3):
+            li, hi_ = cell_lo[3 * i + si], cell_hi[3 * i + si]
+            a = min(max(x0i, li), hi_)
+            cost_i = wi * (a - x0i) ** 2
+            infl_i = infl[i, j, si]
             for sj in range(3):
-                ci, cj = 3 * i + si, 3 * j + sj
-                pair_lb[9 * p + 3 * si + sj] = _pair_nearest(
-                    x0[i], x0[j], w[i], w[j], cell_lo[ci], cell_hi[ci], cell_lo[cj],
-                    cell_hi[cj], min(infl[i, j, si], infl[j, i, sj]),
-                )[2]  # fmt: skip
+                lj, hj = cell_lo[3 * j + sj], cell_hi[3 * j + sj]
+                b = min(max(x0j, lj), hj)
+                bound = min(infl_i, infl[j, i, sj])
+                c = bound if b > a else -bound
+                t_lo, t_hi = max(li, lj - c), min(hi_, hj - c)
+                t = min(max((wi * x0i + wj * (x0j - c)) * inv, t_lo), t_hi)
+                line_cost = wi * (t - x0i) ** 2 + wj * (t + c - x0j) ** 2
+                cost = cost_i + wj * (b - x0j) ** 2
+                if abs(b - a) > bound:
+                    cost = line_cost if t_lo <= t_hi else np.inf
+                pair_lb[9 * p + 3 * si + sj] = cost if (li <= hi_ and lj <= hj) else np.inf
     # cell s0 + 3 s1 + 9 s2 + 27 s3; the splits {01, 23}, {02, 13}, {03, 12} are pairs
     # (0, 5), (1, 4), (2, 3) of _PAIRS
     cell_lb = ws[226:307]

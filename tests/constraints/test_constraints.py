@@ -461,3 +461,146 @@ def test_cell_active_set_solves_chains_without_the_qp() -> None:
         ok, x_qp = _cell_qp(start, w, lo, hi, pm)
         assert ok
         np.testing.assert_allclose(x, x_qp, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------- MCP search
+# Values where the MCP search changes its mind: the limits, the subrange boundaries, a hair to
+# either side, and far outside (finite extremes).
+MCP_EDGES = [-30.0, 30.0, 60.0, 90.0]
+mcp_values = st.one_of(
+    st.floats(-60, 130, allow_nan=False),
+    st.sampled_from(MCP_EDGES).flatmap(
+        lambda edge: st.sampled_from([0.0, 1e-12, -1e-12, 1e-7, -1e-7, 0.5, -0.5]).map(
+            lambda offset: edge + offset
+        )
+    ),
+    st.sampled_from([-1e12, -1e6, 1e6, 1e12]),
+)
+
+
+def _cell_qp_rows(
+    lo: np.ndarray, hi: np.ndarray, pair_max: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    rows, rhs = [], []
+    for k in range(4):
+        rows += [np.eye(4)[k], -np.eye(4)[k]]
+        rhs += [hi[k], -lo[k]]
+    for i in range(4):
+        for j in range(i + 1, 4):
+            if pair_max[4 * i + j] != np.inf:
+                d = np.eye(4)[i] - np.eye(4)[j]
+                rows += [d, -d]
+                rhs += [pair_max[4 * i + j]] * 2
+    return np.array(rows), np.array(rhs)
+
+
+def mcp_brute_force(engine: ConstraintEngine, x0: np.ndarray) -> list[tuple[float, np.ndarray]]:
+    """Every non-empty subrange cell's nearest point to the four MCP flexions ``x0`` and its
+    cost, cheapest first: each cell's QP solved by the dual active-set solver, none skipped."""
+    lim = engine.limits_deg[list(MCP_FLEX)]
+    b0, b1 = engine.config.subrange_bounds_deg
+    infl = engine.config.influence_deg
+    w = engine.config.weights[list(MCP_FLEX)]
+    # subrange s of a finger: [lo, b0], [b0, b1], [b1, hi] (closed, as the cells are)
+    edges = [(lim[k, 0], min(lim[k, 1], b0), max(lim[k, 0], b0), min(lim[k, 1], b1),
+              max(lim[k, 0], b1), lim[k, 1]) for k in range(4)]  # fmt: skip
+    found = []
+    for sub in np.ndindex(3, 3, 3, 3):
+        lo = np.array([edges[k][2 * s] for k, s in enumerate(sub)])
+        hi = np.array([edges[k][2 * s + 1] for k, s in enumerate(sub)])
+        if np.any(lo > hi):
+            continue
+        pair_max = np.full(16, np.inf)
+        for i in range(4):
+            for j in range(i + 1, 4):
+                pair_max[4 * i + j] = min(infl[i, j, sub[i]], infl[j, i, sub[j]])
+        rows, rhs = _cell_qp_rows(lo, hi, pair_max)
+        x = np.empty(4)
+        if nearest_feasible.qp_diag(x0, w, rows, rhs, len(rows), x):
+            found.append((float(np.sum(w * (x - x0) ** 2)), np.clip(x, lo, hi)))
+    return sorted(found, key=lambda cell: cell[0])
+
+
+_MCP_WEIGHTS = np.ones(24)
+_MCP_WEIGHTS[list(MCP_FLEX)] = [0.5, 1.0, 3.0, 1.7]
+WEIGHTED = ConstraintEngine(ConstraintConfig.interactive().replace(weights=_MCP_WEIGHTS))
+
+
+@settings(max_examples=300)
+@given(
+    st.lists(mcp_values, min_size=4, max_size=4),
+    st.sampled_from([INTERACTIVE, STREAMING, WEIGHTED]),
+)
+def test_mcp_search_is_the_brute_force_minimum(
+    values: list[float], engine: ConstraintEngine
+) -> None:
+    """The pruned, best-first search returns the cheapest of all 81 cells' nearest points
+    (its cost to round-off; the point itself unless another cell is as cheap)."""
+    x0 = np.array(values)
+    ang = np.zeros(24)
+    ang[list(MCP_FLEX)] = x0
+    out = engine.project_angles(ang)[list(MCP_FLEX)]
+    w = engine.config.weights[list(MCP_FLEX)]
+    cost = float(np.sum(w * (out - x0) ** 2))
+    cells = mcp_brute_force(engine, x0)
+    best_cost, best_x = cells[0]
+    scale = max(1.0, best_cost)
+    assert abs(cost - best_cost) <= 1e-9 * scale
+    ang[list(MCP_FLEX)] = out
+    assert engine.violation_deg(ang)[0] <= FEASIBLE_TOL
+    runner_up = next((c for c, x in cells[1:] if np.abs(x - best_x).max() > 1e-6), np.inf)
+    if np.abs(x0).max() <= 1e3 and runner_up > best_cost + 1e-6 * scale:
+        np.testing.assert_allclose(out, best_x, atol=1e-7)
+
+
+@pytest.mark.parametrize("extreme", [1e200, -1e200, 1.7e308, -1.7e308])
+def test_mcp_search_returns_a_feasible_pose_when_costs_overflow(extreme: float) -> None:
+    """Beyond ~1e154 deg every squared distance is inf: the pose is still made feasible."""
+    ang = np.zeros((3, 24))
+    ang[0, list(MCP_FLEX)] = [extreme, -extreme, 0.0, extreme]
+    ang[1, list(MCP_FLEX)] = [extreme, extreme, extreme, -extreme]
+    ang[2, list(MCP_FLEX)] = [-extreme, 50.0, extreme, 0.0]
+    for engine in (INTERACTIVE, STREAMING):
+        out = engine.project_angles(ang)
+        assert np.all(np.isfinite(out))
+        assert np.all(engine.violation_deg(out) <= FEASIBLE_TOL)
+
+
+@settings(max_examples=300)
+@given(st.integers(0, 2**32 - 1), st.integers(0, 2))
+def test_cell_split_bound_point_is_the_qp_minimum(seed: int, split: int) -> None:
+    """Where the two pairs of a split prove a cell's nearest point, it is the QP's; otherwise
+    the pair bounds it holds are a starting guess from which the active-set guess still
+    proves only the QP's minimum."""
+    rng = np.random.default_rng(seed)
+    x0 = rng.uniform(-60, 120, 4)
+    w = rng.choice([1.0, 0.5, 3.0], 4) * rng.uniform(0.5, 2.0, 4)
+    config = INTERACTIVE.config
+    bounds, infl = config.subrange_bounds_deg, config.influence_deg
+    sub = rng.integers(0, 3, 4)
+    edges = [-30.0, bounds[0], bounds[1], 90.0]
+    cell_lo = np.array([edges[s] for k in range(4) for s in range(3)])
+    cell_hi = np.array([edges[s + 1] for k in range(4) for s in range(3)])
+    lo, hi = cell_lo[3 * np.arange(4) + sub], cell_hi[3 * np.arange(4) + sub]
+    pair_max = np.full(16, np.inf)
+    for i in range(4):
+        for j in range(i + 1, 4):
+            pair_max[4 * i + j] = min(infl[i, j, sub[i]], infl[j, i, sub[j]])
+    rows, rhs = _cell_qp_rows(lo, hi, pair_max)
+    x_qp = np.empty(4)
+    ok = nearest_feasible.qp_diag(x0, w, rows, rhs, len(rows), x_qp)
+    x, sign, ij = np.empty(4), np.empty(3), np.empty(6, dtype=np.int64)
+    n_start = nearest_feasible._cell_by_split(
+        x0, w, sub, cell_lo, cell_hi, infl, split, x, sign, ij[:3], ij[3:]
+    )
+    if n_start < 0:
+        assert ok
+        np.testing.assert_allclose(x, x_qp, atol=1e-7)
+        return
+    fs, js = np.empty(15), np.zeros(18, dtype=np.int64)
+    fs[4 : 4 + n_start], js[8 : 8 + n_start], js[11 : 11 + n_start] = (
+        sign[:n_start], ij[:n_start], ij[3 : 3 + n_start],
+    )  # fmt: skip
+    if nearest_feasible._cell_by_active_set(x0, w, lo, hi, pair_max, x, fs, js, n_start):
+        assert ok
+        np.testing.assert_allclose(x, x_qp, atol=1e-7)

@@ -587,9 +587,11 @@ def _cell_by_split(
         i, j = _PAIRS[p, 0], _PAIRS[p, 1]
         ci, cj = 3 * i + sub[i], 3 * j + sub[j]
         bound = min(infl[i, j, sub[i]], infl[j, i, sub[j]])
-        x[i], x[j], _ = _pair_nearest(
+        x[i], x[j], cost = _pair_nearest(
             x0[i], x0[j], w[i], w[j], cell_lo[ci], cell_hi[ci], cell_lo[cj], cell_hi[cj], bound
         )
+        if cost == np.inf:
+            return 0  # an empty cell
         if abs(x[j] - x[i]) >= bound:
             start_i[n_active], start_j[n_active] = i, j
             start_sign[n_active] = 1.0 if x[i] > x[j] else -1.0
@@ -720,7 +722,50 @@ def _project_mcp(
             best = cost
             for k in range(4):
                 out[k] = x[k]
-    return best < np.inf
+    if best == np.inf:
+        # Every cost overflowed (an input beyond ~1e154 deg) or no cell was solved: still
+        # return a feasible pose, the clipped input shrunk toward the fingers' common value.
+        return _shrink_to_feasible(x0, w, lo, hi, bounds, infl, out, x)
+    return True
+
+
+@numba.njit(cache=True)
+def _shrink_to_feasible(
+    x0: FloatArray,
+    w: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    bounds: FloatArray,
+    infl: FloatArray,
+    out: FloatArray,
+    x: FloatArray,
+) -> bool:
+    """Move ``out`` (the clipped input) toward the fingers' common value (all fingers at one
+    value is always feasible) until it is feasible (bisection); False when the fingers' limits
+    share no value."""
+    common_lo, common_hi = lo[0], hi[0]
+    num = 0.0
+    den = 0.0
+    for k in range(4):
+        common_lo = max(common_lo, lo[k])
+        common_hi = min(common_hi, hi[k])
+        num += w[k] * min(max(x0[k], lo[k]), hi[k])
+        den += w[k]
+    if not common_lo <= common_hi:
+        return False
+    centre = min(max(num / den, common_lo), common_hi)
+    feasible_t, infeasible_t = 0.0, 1.0
+    for _ in range(40):
+        t = 0.5 * (feasible_t + infeasible_t)
+        for k in range(4):
+            x[k] = centre + t * (out[k] - centre)
+        if _mcp_violation(x, bounds, infl) <= VIOLATION_TOL:
+            feasible_t = t
+        else:
+            infeasible_t = t
+    for k in range(4):
+        out[k] = centre + feasible_t * (out[k] - centre)
+    return True
 
 
 @numba.njit(cache=True)

@@ -596,11 +596,22 @@ def _cell_by_split(
             start_i[n_active], start_j[n_active] = i, j
             start_sign[n_active] = 1.0 if x[i] > x[j] else -1.0
             n_active += 1
-    worst = 0.0
+    worst, most = VIOLATION_TOL, -1
     for p in range(6):
         i, j = _PAIRS[p, 0], _PAIRS[p, 1]
-        worst = max(worst, _pair_violation(x[i], x[j], i, j, sub[i], sub[j], infl))
-    return -1 if worst <= VIOLATION_TOL else n_active
+        v = _pair_violation(x[i], x[j], i, j, sub[i], sub[j], infl)
+        if v > worst:
+            worst, most = v, p
+    if most < 0:
+        return -1
+    if most != _SPLITS[split, 0] and most != _SPLITS[split, 1]:
+        # the guess's first step would add the most violated pair: add it now (it joins
+        # the split's two pairs, so the guess stays a forest)
+        i, j = _PAIRS[most, 0], _PAIRS[most, 1]
+        start_i[n_active], start_j[n_active] = i, j
+        start_sign[n_active] = 1.0 if x[i] > x[j] else -1.0
+        n_active += 1
+    return n_active
 
 
 @numba.njit(cache=True)
@@ -722,9 +733,11 @@ def _project_mcp(
             best = cost
             for k in range(4):
                 out[k] = x[k]
-    if best == np.inf:
-        # Every cost overflowed (an input beyond ~1e154 deg) or no cell was solved: still
-        # return a feasible pose, the clipped input shrunk toward the fingers' common value.
+    if best == np.inf or _mcp_violation(out, bounds, infl) > VIOLATION_TOL:
+        # Every cost overflowed (an input beyond ~1e154 deg), no cell was solved, or the
+        # round-off of an input far outside (~1e12 deg: the sums the closed forms take lose
+        # 1e-4 deg) left the cell's point a hair outside: still return a feasible pose,
+        # shrunk toward the fingers' common value.
         return _shrink_to_feasible(x0, w, lo, hi, bounds, infl, out, x)
     return True
 

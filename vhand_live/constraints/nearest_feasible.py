@@ -311,21 +311,18 @@ def _band_pair(
     a = min(max(x0a, alo), ahi)
     b = min(max(x0b, blo), bhi)
     gap = b - slope * a
-    if clo - VIOLATION_TOL <= gap <= chi + VIOLATION_TOL:
-        out[0] = a
-        out[1] = b
-        return True
+    inside = clo - VIOLATION_TOL <= gap <= chi + VIOLATION_TOL
+    # Both answers are computed and one is selected (no branch on the data, as in
+    # :func:`_subrange`); the line's is unused, and may be inf, when the clipped point is in.
     c = chi if gap > chi else clo
     # on the line b = slope * a + c, with both coordinates in their boxes
     lo = max(alo, (blo - c) / slope)
     hi = min(ahi, (bhi - c) / slope)
-    if lo > hi:
-        return False
-    a = (wa * x0a + wb * slope * (x0b - c)) / (wa + wb * slope * slope)
-    a = min(max(a, lo), hi)
-    out[0] = a
-    out[1] = min(max(slope * a + c, blo), bhi)
-    return True
+    t = (wa * x0a + wb * slope * (x0b - c)) / (wa + wb * slope * slope)
+    t = min(max(t, lo), hi)
+    out[0] = a if inside else t
+    out[1] = b if inside else min(max(slope * t + c, blo), bhi)
+    return inside or lo <= hi
 
 
 # Finger pairs (i < j) and the three ways to split four fingers into two disjoint pairs.

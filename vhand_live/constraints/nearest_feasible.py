@@ -628,13 +628,16 @@ def _project_mcp(
     Branch and bound over the 81 subrange cells, best first: every cell gets a lower bound on
     its cost, the larger of its box distance (a sum over the fingers) and, over the three
     splits of the fingers into two pairs, the sum of the two pairs' own nearest-point costs
-    (:func:`_pair_cost_bound`, 54 of them: 6 pairs times 3 x 3 subranges, shared by the
+    (:func:`_pair_nearest`, 54 of them: 6 pairs times 3 x 3 subranges, shared by the
     cells). The cells are then solved in order of their bound while it is below the best cost
-    found: on scattered input the bound is tight enough that the first cell solved is the
-    answer in ~85 % of poses and 1.2 cells are solved per pose. A cell is solved by the
-    closed-form active-set guess of :func:`_cell_by_active_set` (proven by KKT) and, where no
-    guess is proven, the QP. Every step up to the solves is straight-line arithmetic over
-    fixed-size tables (no data-dependent branches to mispredict).
+    found: on uniform input over the limits widened by 20 deg (the interactive preset), 1.5
+    cells per pose, where the old search with an incumbent solved 2 plus a bisection. A cell
+    is solved by its bounding split's pairs when their point satisfies it
+    (:func:`_cell_by_split`, a quarter of the solves), else by the closed-form active-set
+    guess of :func:`_cell_by_active_set` (proven by KKT, ~1.3 guesses per solve from the
+    split's start), and where no guess is proven, the QP. Every step up to the solves is
+    straight-line arithmetic over fixed-size tables (no data-dependent branches to
+    mispredict).
     """
     # The box holds every cell, so its nearest point (the clipped input), when feasible, is
     # the answer: the common case for streams, and for every input inside the limits.

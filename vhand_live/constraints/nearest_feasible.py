@@ -32,7 +32,10 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from vhand_live.kernel_cache import guard_kernel_cache
 from vhand_live.model.dofs import DIP_FLEX, MCP_ABD, MCP_FLEX, NUM_DOFS, PIP_FLEX
+
+guard_kernel_cache()  # before any kernel of this module loads from numba's cache
 
 FloatArray = NDArray[np.float64]
 

@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 
 from vhand_live.constraints.engine import CHANGE_EPS_DEG
 from vhand_live.constraints.nearest_feasible import _WS_FLOATS, _WS_INTS, project_one_ws
+from vhand_live.kernel_cache import guard_kernel_cache
 from vhand_live.model.dofs import NUM_DOFS, NUM_KEYPOINTS
 from vhand_live.model.kinematics import (
     KEYPOINTS_WORKSPACE,
@@ -46,6 +47,8 @@ from vhand_live.smoothing.one_euro import (
     one_euro_row,
     start_state,
 )
+
+guard_kernel_cache()  # before any kernel of this module loads from numba's cache
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vhand_live.constraints.nearest_feasible import project_one_ws, workspace
+from vhand_live.kernel_cache import guard_kernel_cache
 from vhand_live.model.dofs import DIP_FLEX, NUM_DOFS, NUM_KEYPOINTS, PIP_FLEX
 from vhand_live.model.kinematics import (
     A1_SIGN,
@@ -33,6 +34,8 @@ from vhand_live.model.kinematics import (
     place_points,
 )
 from vhand_live.model.rotation_kernels import quat_to_matrix_into
+
+guard_kernel_cache()  # before any kernel of this module loads from numba's cache
 
 FloatArray = NDArray[np.float64]
 

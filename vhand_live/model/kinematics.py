@@ -29,6 +29,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from vhand_live.kernel_cache import guard_kernel_cache
 from vhand_live.model.dofs import (
     DIP_FLEX,
     MCP_ABD,
@@ -47,6 +48,8 @@ from vhand_live.model.dofs import (
 from vhand_live.model.pose import HandPose
 from vhand_live.model.rotation_kernels import quat_to_matrix_into
 from vhand_live.model.skeleton import ABDUCTION_SIGN, HandSize, HandSkeleton
+
+guard_kernel_cache()  # before any kernel of this module loads from numba's cache
 
 FloatArray = NDArray[np.float64]
 

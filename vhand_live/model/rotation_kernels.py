@@ -13,6 +13,10 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from vhand_live.kernel_cache import guard_kernel_cache
+
+guard_kernel_cache()  # before any kernel of this module loads from numba's cache
+
 FloatArray = NDArray[np.float64]
 
 

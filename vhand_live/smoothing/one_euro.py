@@ -35,8 +35,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vhand_live.errors import ConfigError
+from vhand_live.kernel_cache import guard_kernel_cache
 from vhand_live.model.dofs import NUM_DOFS
 from vhand_live.model.pose import Hand, HandPose
+
+guard_kernel_cache()  # before any kernel of this module loads from numba's cache
 
 FloatArray = NDArray[np.float64]
 TWO_PI = 2.0 * math.pi

@@ -57,6 +57,7 @@ from numpy.typing import ArrayLike, NDArray
 from vhand_live.constraints.engine import ConstraintEngine
 from vhand_live.errors import FitError
 from vhand_live.fitting.keypoints import FitResult, KeypointFitter
+from vhand_live.kernel_cache import guard_kernel_cache
 from vhand_live.model.kinematics import kinematics_for
 from vhand_live.model.pose import Hand, HandPose
 from vhand_live.model.skeleton import HandSize
@@ -77,6 +78,8 @@ from vhand_live.vision.placement import (
     transform_points,
 )
 from vhand_live.wire import CameraModel, Observation, ObservationView
+
+guard_kernel_cache()  # before any kernel of this module loads from numba's cache
 
 FloatArray = NDArray[np.float64]
 

@@ -31,8 +31,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vhand_live.errors import FitError
+from vhand_live.kernel_cache import guard_kernel_cache
 from vhand_live.model.dofs import KEYPOINT_PARENTS
 from vhand_live.model.pose import Hand
+
+guard_kernel_cache()  # before any kernel of this module loads from numba's cache
 
 if TYPE_CHECKING:
     from vhand_live.vision.fitting import CameraView

@@ -37,10 +37,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vhand_live.errors import ConfigError
+from vhand_live.kernel_cache import guard_kernel_cache
 from vhand_live.model.dofs import KEYPOINT_PARENTS, NUM_KEYPOINTS
 from vhand_live.model.kinematics import HandFrames, kinematics_for
 from vhand_live.model.pose import HandPose
 from vhand_live.model.skeleton import HandSize
+
+guard_kernel_cache()  # before any kernel of this module loads from numba's cache
 
 FloatArray = NDArray[np.float64]
 

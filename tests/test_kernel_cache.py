@@ -1,0 +1,87 @@
+"""The kernel-cache guard: a change to any kernel module clears every cached kernel, an unchanged
+tree keeps them, and the guard looks where numba really writes."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+from vhand_live import kernel_cache
+from vhand_live.kernel_cache import (
+    FINGERPRINT_FILE,
+    KERNEL_MODULES,
+    PACKAGE_DIR,
+    cache_dir_for,
+    invalidate_stale_caches,
+)
+
+
+def test_every_module_that_imports_numba_is_a_kernel_module() -> None:
+    importing = {
+        path.relative_to(PACKAGE_DIR).as_posix()
+        for path in PACKAGE_DIR.rglob("*.py")
+        if re.search(r"^import numba|^from numba", path.read_text(), re.MULTILINE)
+    }
+    assert importing == set(KERNEL_MODULES)
+
+
+def _fake_tree(root: Path) -> tuple[list[Path], list[Path]]:
+    """Two kernel modules in two folders, each with numba-style cache files and a .pyc."""
+    sources, cached = [], []
+    for folder, stem in (("model", "chain"), ("daemon", "sample")):
+        source = root / folder / f"{stem}.py"
+        source.parent.mkdir(parents=True)
+        source.write_text(f"# {stem} v1\n")
+        sources.append(source)
+        pycache = source.parent / "__pycache__"
+        pycache.mkdir()
+        for name in (f"{stem}.kernel-12.py311.nbi", f"{stem}.kernel-12.py311.1.nbc"):
+            (pycache / name).write_bytes(b"machine code")
+            cached.append(pycache / name)
+        (pycache / f"{stem}.cpython-311.pyc").write_bytes(b"bytecode")
+    return sources, cached
+
+
+def test_an_inlined_module_changed_clears_every_kernel_cache_once(tmp_path: Path) -> None:
+    sources, cached = _fake_tree(tmp_path)
+    # the first check has no fingerprint: caches from before it may be stale, so they go
+    assert sorted(invalidate_stale_caches(sources, None)) == sorted(cached)
+    stamp = cache_dir_for(sources[0], None) / FINGERPRINT_FILE
+    assert stamp.is_file()
+    for path in cached:  # numba compiles them again
+        path.write_bytes(b"machine code")
+    assert invalidate_stale_caches(sources, None) == []  # nothing changed: all kept
+    assert all(path.exists() for path in cached)
+    sources[0].write_text("# chain v2: the inlined kernel changed\n")
+    removed = invalidate_stale_caches(sources, None)
+    # the caller's cache (the other module's) goes too, and only cache files go
+    assert sorted(removed) == sorted(cached)
+    assert all(p.exists() for p in tmp_path.rglob("*.pyc"))
+    assert invalidate_stale_caches(sources, None) == []
+
+
+def test_the_guard_finds_the_caches_numba_writes(tmp_path: Path) -> None:
+    """A real kernel compiled under NUMBA_CACHE_DIR: its cache files are where the guard looks,
+    the fingerprint is stored beside them, and a changed fingerprint clears them."""
+    cache = tmp_path / "numba-cache"
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+    compile_one = (
+        "import numpy as np\n"
+        "from vhand_live.recorder.pixel_packing import rgb_into_rgba\n"
+        "rgb_into_rgba(np.zeros((2, 2, 3), np.uint8), np.zeros((2, 2, 4), np.uint8), 255)\n"
+    )
+    subprocess.run([sys.executable, "-c", compile_one], env=env, check=True, timeout=300)
+    where = cache_dir_for(PACKAGE_DIR / "recorder/pixel_packing.py", str(cache))
+    written = sorted(where.glob("pixel_packing.rgb_into_rgba-*"))
+    assert {path.suffix for path in written} == {".nbi", ".nbc"}
+    stamp = cache_dir_for(PACKAGE_DIR / KERNEL_MODULES[0], str(cache)) / FINGERPRINT_FILE
+    current = kernel_cache.sources_fingerprint([PACKAGE_DIR / m for m in KERNEL_MODULES])
+    assert stamp.read_text().strip() == current
+    stamp.write_text("a fingerprint of other sources\n")  # as after an upgrade
+    subprocess.run([sys.executable, "-c", "import vhand_live.recorder.pixel_packing"],
+                   env=env, check=True, timeout=300)  # fmt: skip
+    assert not any(path.exists() for path in written)
+    assert stamp.read_text().strip() == current

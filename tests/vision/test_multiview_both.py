@@ -4,6 +4,7 @@ detections: a perfect detector plus pixel noise, no MediaPipe)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,10 +13,21 @@ import pytest
 from vhand_live.model import HandPose, kinematics_for
 from vhand_live.render.camera import CameraRig
 from vhand_live.vision.detector import HandDetection
-from vhand_live.vision.fitting import camera_view
-from vhand_live.vision.fusion import group_detections, triangulate
+from vhand_live.vision.fitting import CameraView, camera_view
+from vhand_live.vision.fusion import (
+    WHOLE_HAND_WEIGHT,
+    GroupPrior,
+    group_detections,
+    pair_disagreement,
+    triangulate,
+)
 from vhand_live.vision.hand_identity import HandIdentityTracker
-from vhand_live.vision.multiview import RIG_TRACKER, MultiViewConfig, assign_hands
+from vhand_live.vision.multiview import (
+    RIG_TRACKER,
+    HandHistory,
+    MultiViewConfig,
+    assign_hands,
+)
 from vhand_live.vision.rig import Rig
 
 RIG = Rig.from_entries(CameraRig.default().rig_cameras())
@@ -136,6 +148,131 @@ def test_a_view_that_sees_one_hand_and_a_hand_one_view_sees() -> None:
     assert [d is not None for d in hands["left"]] == [False, True, True]
     err = np.linalg.norm(fused(hands["left"]) - truth_keypoints(poses["left"]), axis=1)
     assert np.median(err) < 0.005
+
+
+def touching(gap_m: float) -> dict[str, HandPose]:
+    """The left hand ``gap_m`` beside the right one at the same height: at 2 cm they overlap."""
+    return {
+        "right": HandPose.from_angles(
+            {"index_mcp_flex": 30.0, "middle_pip_flex": 45.0}, position_m=(0.0, 0.02, 0.0)
+        ),
+        "left": HandPose.from_angles(
+            {"ring_mcp_flex": 70.0, "thumb_ip_flex": 20.0},
+            position_m=(gap_m, 0.02, 0.0),
+            hand="left",
+        ),
+    }
+
+
+# MediaPipe where the hands overlap: in camera 3 (view 1) each hand's detection takes its wrist,
+# thumb and index (11 keypoints) from the other hand, and keeps its own middle, ring and pinky
+MIXED = 11
+
+
+def mix_view(found: list[list[HandDetection]], view: int = 1) -> None:
+    a, b = found[view]
+    pa, pb = a.keypoints_px.copy(), b.keypoints_px.copy()
+    pa[:MIXED], pb[:MIXED] = b.keypoints_px[:MIXED], a.keypoints_px[:MIXED]
+    found[view] = [replace(a, keypoints_px=pa), replace(b, keypoints_px=pb)]
+
+
+def true_index(view: int, side: str) -> int:
+    """Where :func:`detections` lists a true hand in a view (odd views reversed)."""
+    return (side == "left") if view % 2 == 0 else (side == "right")
+
+
+def views_of(found: list[list[HandDetection]]) -> list[list[CameraView]]:
+    return [
+        [
+            camera_view(
+                d.keypoints_px,
+                SUB.cameras[i].camera_model(),
+                d.confidence,
+                np.asarray(SUB.cameras[i].world_from_camera),
+            )
+            for d in dets
+        ]
+        for i, dets in enumerate(found)
+    ]
+
+
+def sides_of(groups: list[list[tuple[int, int]]]) -> list[str | None]:
+    """Each group's true hand (by the fingers its detections follow), None for a mixed group."""
+    out: list[str | None] = []
+    for group in groups:
+        sides = {next(s for s in ("right", "left") if true_index(v, s) == k) for v, k in group}
+        out.append(sides.pop() if len(sides) == 1 else None)
+    return out
+
+
+def test_the_whole_hand_counts_not_only_the_keypoints_that_agree() -> None:
+    found = detections(touching(0.06), HONEST, noise_px=2.0, seed=3)
+    per_view = views_of(found)
+    right0 = per_view[0][true_index(0, "right")]
+    right1 = per_view[1][true_index(1, "right")]
+    clean = pair_disagreement(right0, right1)
+    # camera 3's detection keeps 11 of the right hand's keypoints; its fingers are elsewhere
+    # (off by three outlier thresholds): the median still agrees, the other 10 rays count
+    moved = right1.keypoints_px.copy()
+    moved[MIXED:] += 3.0 * right1.outlier_threshold_px
+    partial = camera_view(
+        moved,
+        SUB.cameras[1].camera_model(),
+        right1.confidence,
+        np.asarray(SUB.cameras[1].world_from_camera),
+    )
+    assert clean < 0.2
+    assert pair_disagreement(right0, partial) >= clean + WHOLE_HAND_WEIGHT * 9 / 21
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_last_instants_hands_keep_overlapping_detections_in_their_groups(seed: int) -> None:
+    found = detections(touching(0.02), ALL_SWAPPED, noise_px=2.0, seed=seed)
+    mix_view(found)
+    per_view = views_of(found)
+    last = detections(touching(0.025), HONEST, noise_px=2.0, seed=100 + seed)
+    priors = [
+        GroupPrior(side, [last[v][true_index(v, side)].keypoints_px for v in range(3)])  # type: ignore[arg-type]
+        for side in ("right", "left")
+    ]
+    labels = [[(d.hand, d.score) for d in dets] for dets in found]
+    groups = group_detections(per_view, priors, labels)
+    assert sides_of(groups) == ["right", "left"]
+    assert all(len(g) == 3 for g in groups)
+
+
+def test_tracking_keeps_touching_hands_apart_where_one_instant_cannot() -> None:
+    """The left hand closes in on the right one (labels swapped in every view once they
+    touch, camera 3 mixing the hands): with the last instant's groups each side keeps its own
+    detections; by geometry at one instant alone some instant mixes them."""
+    gaps = [0.10, 0.075, 0.05, 0.03, 0.02, 0.02]
+
+    def run(keep_history: bool) -> list[bool]:
+        tracker = HandIdentityTracker(RIG_TRACKER)
+        history: dict[str, HandHistory] = {}
+        kept: list[bool] = []
+        for frame, gap in enumerate(gaps):
+            labels = HONEST if gap > 0.04 else ALL_SWAPPED
+            found = detections(touching(gap), labels, noise_px=2.0, seed=frame)
+            if gap < 0.04:
+                mix_view(found)
+            originals = [[d.keypoints_px for d in dets] for dets in found]
+            hands = assign_hands(
+                SUB, found, tracker, frame / 30.0, history=history if keep_history else None
+            )
+            kept.append(
+                set(hands) == {"right", "left"}
+                and all(
+                    d is not None
+                    and np.array_equal(d.keypoints_px, originals[v][true_index(v, side)])
+                    for side, dets in hands.items()
+                    for v, d in enumerate(dets)
+                )
+            )
+        return kept
+
+    assert all(run(keep_history=True))
+    assert not all(run(keep_history=False))
 
 
 def test_rig_config_accepts_both_and_still_refuses_nonsense(tmp_path: Path) -> None:

@@ -443,41 +443,106 @@ def _crosses(origins: FloatArray, ends: FloatArray, triangles: FloatArray) -> Bo
     )
 
 
-# Two hands in several views. Pairing a detection with a group costs its pair's disagreement
-# (median reprojection error over the outlier threshold, capped here); opening a second group
-# costs NEW_GROUP_COST, so a detection joins a group it agrees with (cost <= 1) and starts the
-# other hand when it disagrees with every group.
+# Two hands in several views. Pairing a detection with a group costs its disagreement with the
+# group's members (median reprojection error over the outlier threshold, capped here, plus the
+# share of the whole hand's keypoints that disagree, WHOLE_HAND_WEIGHT each); opening a second
+# group costs NEW_GROUP_COST, so a detection joins a group it agrees with and starts the other
+# hand when it disagrees with every group.
 NEW_GROUP_COST: Final = 1.0
 _PAIR_COST_CAP: Final = 10.0
+# Where the hands overlap, half of one hand's keypoints can agree with the other hand's in
+# another view (the median then passes): the share of all 21 keypoints whose rays disagree
+# (beyond either view's outlier threshold) is added at this weight.
+WHOLE_HAND_WEIGHT: Final = 0.5
+# The previous instant: a detection that lies where a hand's prior (its last detection in the
+# same view, moved by the tracker's predicted wrist motion) says costs its mean keypoint
+# distance over the outlier threshold (capped at _PRIOR_COST_CAP), at PRIOR_WEIGHT; a label that
+# differs from the prior's side adds LABEL_WEIGHT times its score (a weak vote: MediaPipe's
+# labels differ between views and flip when the hands cross).
+PRIOR_WEIGHT: Final = 1.0
+_PRIOR_COST_CAP: Final = 3.0
+LABEL_WEIGHT: Final = 0.25
+
+
+@dataclass(frozen=True)
+class GroupPrior:
+    """What the previous instant says about one hand, for :func:`group_detections`.
+
+    Attributes
+    ----------
+    side : the hand's side after tracking.
+    keypoints_px : per view, (21, 2) undistorted pixels where the hand is expected in that view
+        now (None where nothing is known for that view).
+    """
+
+    side: Hand
+    keypoints_px: Sequence[FloatArray | None]
 
 
 def pair_disagreement(a: CameraView, b: CameraView) -> float:
     """How much two views' keypoints disagree about being one hand: the DLT of the two,
-    reprojected, median error per view over its outlier threshold, averaged (<= 1: same hand)."""
+    reprojected, median error per view over its outlier threshold, averaged (<= 1: same hand),
+    plus :data:`WHOLE_HAND_WEIGHT` times the share of the keypoints both saw that disagree."""
     views = (a, b)
     projections = np.stack([v.camera_from_world[:3] for v in views])
     normalised = np.stack([v.normalised_px_m[:, :2] for v in views])
     conf = np.stack([v.confidence for v in views])
-    if np.count_nonzero((conf > 0).all(axis=0)) < MIN_VIEW_KEYPOINTS:
+    both = (conf > 0).all(axis=0)
+    if np.count_nonzero(both) < MIN_VIEW_KEYPOINTS:
         return _PAIR_COST_CAP
     focal = np.array([[v.K[0, 0], v.K[1, 1]] for v in views])
     points = dlt_points(projections, normalised, conf)
     err = _reprojection_px(projections, normalised, focal, points)
     thresholds = np.array([v.outlier_threshold_px for v in views])
     score = float(np.mean(_medians_seen(err, conf) / thresholds))
-    return min(score, _PAIR_COST_CAP) if np.isfinite(score) else _PAIR_COST_CAP
+    if not np.isfinite(score):
+        return _PAIR_COST_CAP
+    disagreeing = np.asarray((err > thresholds[:, None]).any(axis=0))[both]
+    score += WHOLE_HAND_WEIGHT * float(np.mean(disagreeing))
+    return min(score, _PAIR_COST_CAP)
 
 
-def group_detections(per_view: Sequence[Sequence[CameraView]]) -> list[list[tuple[int, int]]]:
+def prior_disagreement(view: CameraView, expected_px: FloatArray | None) -> float:
+    """How far a detection lies from where a hand was expected in its view: mean distance of
+    the keypoints it saw over its outlier threshold, capped (0 when nothing was expected)."""
+    if expected_px is None:
+        return 0.0
+    seen = (view.confidence > 0) & np.all(np.isfinite(expected_px), axis=1)
+    if not seen.any():
+        return 0.0
+    dist = np.linalg.norm(view.keypoints_px[seen] - expected_px[seen], axis=1)
+    return min(float(dist.mean()) / view.outlier_threshold_px, _PRIOR_COST_CAP)
+
+
+def group_detections(
+    per_view: Sequence[Sequence[CameraView]],
+    priors: Sequence[GroupPrior] = (),
+    labels: Sequence[Sequence[tuple[Hand, float]]] | None = None,
+) -> list[list[tuple[int, int]]]:
+    """The groups of :func:`group_hands`, without the prior each came from."""
+    return [group for group, _ in group_hands(per_view, priors, labels)]
+
+
+def group_hands(
+    per_view: Sequence[Sequence[CameraView]],
+    priors: Sequence[GroupPrior] = (),
+    labels: Sequence[Sequence[tuple[Hand, float]]] | None = None,
+) -> list[tuple[list[tuple[int, int]], Hand | None]]:
     """Up to two hands from several views' detections (each view up to two): groups of
     ``(view index, detection index)``, at most one detection of a view per group.
 
     The view with the most (then the most confident) detections seeds the groups; every other
     view's detections go to the groups they agree with geometrically
-    (:func:`pair_disagreement` against the group's seed), trying every assignment of that view
-    (a detection may open the second group, at :data:`NEW_GROUP_COST`). A detection that
-    fits no group once both exist is left out. Handedness labels play no part: MediaPipe's can
-    differ between views of one hand.
+    (:func:`pair_disagreement` against each of the group's members, averaged), trying every
+    assignment of that view (a detection may open the second group, at
+    :data:`NEW_GROUP_COST`). A detection that fits no group once both exist is left out.
+
+    ``priors`` (the previous instant's hands, at most two) open the groups, in their order:
+    a detection's cost to join one adds :func:`prior_disagreement` (:data:`PRIOR_WEIGHT`) and,
+    when ``labels`` (per view and detection, MediaPipe's label and score) name the other
+    side, :data:`LABEL_WEIGHT` times the score. Labels play no other part: MediaPipe's can
+    differ between views of one hand. Groups that no detection joined are dropped; the others
+    keep their order (a prior's group first), each with its prior's side (None for a new one).
     """
     order = sorted(
         range(len(per_view)),
@@ -486,26 +551,44 @@ def group_detections(per_view: Sequence[Sequence[CameraView]]) -> list[list[tupl
             -sum(float(v.confidence.sum()) for v in per_view[i]),
         ),
     )
-    groups: list[list[tuple[int, int]]] = []
-    seeds: list[CameraView] = []
+    priors = list(priors)[:2]
+    groups: list[list[tuple[int, int]]] = [[] for _ in priors]
+    members: list[list[CameraView]] = [[] for _ in priors]
+
+    def join_cost(i: int, d: int, det: CameraView, s: int) -> float:
+        cost = 0.0
+        if members[s]:
+            cost += float(np.mean([pair_disagreement(det, m) for m in members[s]]))
+        if s < len(priors):
+            prior = priors[s]
+            expected = prior.keypoints_px[i] if i < len(prior.keypoints_px) else None
+            cost += PRIOR_WEIGHT * prior_disagreement(det, expected)
+            if labels is not None and labels[i][d][0] != prior.side:
+                cost += LABEL_WEIGHT * float(np.clip(labels[i][d][1], 0.0, 1.0))
+        return cost
+
+    # each detection's slot: an existing group, a new one, or None (left out, at twice
+    # NEW_GROUP_COST so that it is the last resort; with priors also above the most a prior
+    # can add, so that only geometry leaves a detection out)
+    left_out = 2.0 * NEW_GROUP_COST
+    if priors:
+        left_out += PRIOR_WEIGHT * _PRIOR_COST_CAP + LABEL_WEIGHT
     for i in order:
         dets = list(per_view[i])[:2]
         if not dets:
             continue
         best: tuple[float, tuple[int | None, ...]] = (np.inf, ())
-        # each detection's slot: an existing group, a new one, or None (left out, at twice
-        # NEW_GROUP_COST so that it is the last resort)
         slots: list[int | None] = [*range(2), None]
         for choice in _assignments(len(dets), slots):
             opened = sorted(s for s in choice if s is not None and s >= len(groups))
             if opened != list(range(len(groups), len(groups) + len(opened))):
                 continue  # new groups are numbered on from the existing ones
             cost = 0.0
-            for det, s in zip(dets, choice, strict=True):
+            for d, (det, s) in enumerate(zip(dets, choice, strict=True)):
                 if s is None:
-                    cost += 2.0 * NEW_GROUP_COST
+                    cost += left_out
                 elif s < len(groups):
-                    cost += pair_disagreement(det, seeds[s])
+                    cost += join_cost(i, d, det, s)
                 else:
                     cost += NEW_GROUP_COST
             if cost < best[0]:
@@ -515,9 +598,11 @@ def group_detections(per_view: Sequence[Sequence[CameraView]]) -> list[list[tupl
                 continue
             if s >= len(groups):
                 groups.append([])
-                seeds.append(dets[d])
+                members.append([])
             groups[s].append((i, d))
-    return groups
+            members[s].append(dets[d])
+    sides = [p.side for p in priors] + [None] * (len(groups) - len(priors))
+    return [(g, side) for g, side in zip(groups, sides, strict=True) if g]
 
 
 def _assignments(n: int, slots: Sequence[int | None]) -> list[tuple[int | None, ...]]:

@@ -109,13 +109,20 @@ class HandIdentityTracker:
             return None
         return track
 
+    def prediction(self, side: Hand, stamp: float) -> tuple[FloatArray, FloatArray] | None:
+        """``(last wrist, wrist predicted at stamp)`` of a side's fresh track, or None."""
+        track = self._fresh(side, stamp)
+        if track is None:
+            return None
+        return track.wrist, track.wrist + track.velocity * (stamp - track.stamp)
+
     def _cost(self, candidate: HandCandidate, side: Hand, stamp: float) -> float:
         cfg = self.config
         cost = 0.0 if candidate.claimed == side else cfg.label_weight * candidate.score
-        track = self._fresh(side, stamp)
-        if track is None:
+        motion = self.prediction(side, stamp)
+        if motion is None:
             return cost + cfg.new_track_cost
-        predicted = track.wrist + track.velocity * (stamp - track.stamp)
+        track, predicted = self._tracks[side], motion[1]
         cost += float(np.linalg.norm(candidate.wrist - predicted)) / cfg.gate
         if candidate.keypoints is not None and track.shape is not None:
             shape = hand_shape(candidate.keypoints)

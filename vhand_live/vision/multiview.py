@@ -30,7 +30,7 @@ from collections import deque
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from multiprocessing.connection import Connection
-from typing import Any, Final, Protocol, TypeVar, cast
+from typing import TYPE_CHECKING, Any, Final, Protocol, TypeVar, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,15 +38,19 @@ from numpy.typing import NDArray
 from vhand_live.errors import ConfigError, DeviceError, VHandError
 from vhand_live.model.pose import Hand
 from vhand_live.vision.detector import HandDetection, select_hand
-from vhand_live.vision.fusion import dlt_points, group_detections, vote_hand
+from vhand_live.vision.fusion import GroupPrior, dlt_points, group_hands, vote_hand
 from vhand_live.vision.hand_identity import HandCandidate, HandIdentityTracker, TrackerConfig
 from vhand_live.vision.observation import observation_frames
 from vhand_live.vision.rig import Rig
 from vhand_live.vision.sources import Frame, open_frames, source_kind
 from vhand_live.wire import DEFAULT_OBSERVE, ObservationView, encode_observation
 
+if TYPE_CHECKING:
+    from vhand_live.vision.fitting import CameraView
+
 log = logging.getLogger(__name__)
 UInt8Array = NDArray[np.uint8]
+FloatArray = NDArray[np.float64]
 
 SYNC_MODES: Final = ("index", "time")
 # Frames of different inputs are the same instant within this many seconds (``--sync time``):
@@ -142,12 +146,64 @@ RIG_TRACKER: Final = TrackerConfig(gate=0.05)
 DEFAULT_DEPTH_M: Final = 0.5
 
 
+@dataclass
+class HandHistory:
+    """One side's hand at the last instant, as :func:`assign_hands` left it: its detection's
+    undistorted pixels per view (None where that view did not see it) and its triangulated
+    keypoints (None for a one-view hand)."""
+
+    keypoints_px: list[FloatArray | None]
+    points_m: FloatArray | None = None
+
+
+def _project_px(K: FloatArray, camera_from_world: FloatArray, points_m: FloatArray) -> FloatArray:
+    """(N, 2) pixels of world points (NaN behind the camera)."""
+    pc = points_m @ camera_from_world[:3, :3].T + camera_from_world[:3, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        px = (pc @ K.T)[:, :2] / pc[:, 2:3]
+    return np.where(pc[:, 2:3] > 0, px, np.nan)
+
+
+def group_priors(
+    per_view: Sequence[Sequence[CameraView]],
+    history: dict[Hand, HandHistory],
+    tracker: HandIdentityTracker,
+    stamp: float,
+) -> list[GroupPrior]:
+    """Where each hand tracked at the last instant is expected in each view now: its last
+    detection there moved by the tracker's predicted wrist motion (projected into the view),
+    or, in a view that did not see it, its last triangulated keypoints moved by that motion.
+    Sides whose track is stale give none."""
+    priors = []
+    for side, past in history.items():
+        motion = tracker.prediction(side, stamp)
+        if motion is None:
+            continue
+        last, predicted = np.asarray(motion[0], float), np.asarray(motion[1], float)
+        expected: list[FloatArray | None] = []
+        for i, views in enumerate(per_view):
+            px = past.keypoints_px[i] if i < len(past.keypoints_px) else None
+            if not views or (px is None and past.points_m is None):
+                expected.append(None)
+                continue
+            K, cfw = views[0].K, views[0].camera_from_world
+            if px is not None:
+                shift = np.diff(_project_px(K, cfw, np.stack([last, predicted])), axis=0)[0]
+                expected.append(px + (shift if np.all(np.isfinite(shift)) else 0.0))
+            else:
+                assert past.points_m is not None
+                expected.append(_project_px(K, cfw, past.points_m + (predicted - last)))
+        priors.append(GroupPrior(side, expected))
+    return priors
+
+
 def assign_hands(
     rig: Rig,
     found: Sequence[Sequence[HandDetection]],
     tracker: HandIdentityTracker,
     stamp: float,
     last_depth_m: dict[int, float] | None = None,
+    history: dict[Hand, HandHistory] | None = None,
 ) -> dict[Hand, list[HandDetection | None]]:
     """Up to two hands of one instant from every view's detections (up to two per view).
 
@@ -158,6 +214,10 @@ def assign_hands(
     with the vote as the claim. Returns, per side, the detection of each view (None where that
     view did not see that hand), relabelled with the side. ``last_depth_m`` (camera index ->
     distance of the last fused wrist) is read and updated to place one-view hands.
+    ``history`` (side -> :class:`HandHistory`) is read and replaced: the last instant's hands,
+    expected where the tracker predicts them (:func:`group_priors`), open the groups, so that a
+    detection that tracked a hand in its view stays with it where the hands overlap and their
+    detections of different hands agree geometrically; MediaPipe's labels then are a weak vote.
     """
     from vhand_live.vision.fitting import camera_view
 
@@ -176,14 +236,23 @@ def assign_hands(
         for i, dets in enumerate(found)
     ]
     ranked = [sorted(dets, key=lambda d: -d.score)[:2] for dets in found]
-    groups = group_detections(per_view)
+    past = {} if history is None else history
+    priors = group_priors(per_view, past, tracker, stamp)
+    labels = [[(d.hand, d.score) for d in dets] for dets in ranked]
+    grouped = group_hands(per_view, priors, labels)
+    groups = [group for group, _ in grouped]
     candidates = []
-    for group in groups:
+    points: list[FloatArray | None] = []
+    for group, kept_side in grouped:
         dets = [ranked[i][k] for i, k in group]
         voted = vote_hand((d.hand, d.score) for d in dets)
         total = sum(d.score for d in dets)
         claimed: Hand = voted or max(dets, key=lambda d: d.score).hand
         agreeing = sum(d.score for d in dets if d.hand == claimed)
+        if kept_side is not None:
+            # the group continues a tracked hand in its views: that, not the labels (which
+            # flip where the hands cross), is the claim the tracker weighs
+            claimed, agreeing = kept_side, total
         views = [per_view[i][k] for i, k in group]
         if len(views) >= 2:
             pts = dlt_points(
@@ -203,15 +272,20 @@ def assign_hands(
             v = views[0]
             wrist = v.centre_m + v.rays()[0] * depths.get(group[0][0], DEFAULT_DEPTH_M)
         shape = pts if np.all(np.isfinite(pts)) else None
+        points.append(shape)
         score = agreeing / total if total > 0 else 0.0
         candidates.append(HandCandidate(claimed, score, wrist, shape))
     sides = tracker.assign(candidates, stamp)
     out: dict[Hand, list[HandDetection | None]] = {}
-    for group, side in zip(groups, sides, strict=True):
+    past.clear()
+    for group, side, shape in zip(groups, sides, points, strict=True):
         per_side: list[HandDetection | None] = [None] * len(found)
+        seen_px: list[FloatArray | None] = [None] * len(found)
         for i, k in group:
             per_side[i] = replace(ranked[i][k], hand=side)
+            seen_px[i] = per_view[i][k].keypoints_px
         out[side] = per_side
+        past[side] = HandHistory(seen_px, shape)
     return out
 
 
@@ -493,6 +567,7 @@ class MultiViewBridge:
         self.tracker = HandIdentityTracker(RIG_TRACKER)
         self._fitters: dict[Hand, Any] = {}
         self._depths: dict[int, float] = {}
+        self._history: dict[Hand, HandHistory] = {}
         static = config.static_images
         if static is None:
             static = all(source_kind(s) in ("folder", "image") for s in config.inputs)
@@ -584,7 +659,9 @@ class MultiViewBridge:
         ref = next((f for f in instant if f is not None), None)
         stamp = t_wall0 + (0.0 if ref is None else ref.time_s)
         t = time.perf_counter()
-        hands = assign_hands(self.config.rig, found, self.tracker, stamp, self._depths)
+        hands = assign_hands(
+            self.config.rig, found, self.tracker, stamp, self._depths, self._history
+        )
         result = InstantResult(index, [None] * len(found), timings_s=timings)
         result.stamp = stamp if hands else None
         result.timings_s["assign"] = time.perf_counter() - t

@@ -445,15 +445,16 @@ def _crosses(origins: FloatArray, ends: FloatArray, triangles: FloatArray) -> Bo
 
 # Two hands in several views. Pairing a detection with a group costs its disagreement with the
 # group's members (median reprojection error over the outlier threshold, capped here, plus the
-# share of the whole hand's keypoints that disagree, WHOLE_HAND_WEIGHT each); opening a second
+# share of the whole hand's keypoints that disagree, at WHOLE_HAND_WEIGHT); opening a second
 # group costs NEW_GROUP_COST, so a detection joins a group it agrees with and starts the other
 # hand when it disagrees with every group.
 NEW_GROUP_COST: Final = 1.0
 _PAIR_COST_CAP: Final = 10.0
 # Where the hands overlap, half of one hand's keypoints can agree with the other hand's in
 # another view (the median then passes): the share of all 21 keypoints whose rays disagree
-# (beyond either view's outlier threshold) is added at this weight.
-WHOLE_HAND_WEIGHT: Final = 0.5
+# (beyond either view's outlier threshold) is added at this weight (0.5 lost views of one hand
+# whose hidden keypoints MediaPipe guessed: BOOK's left, README two-hand rig table).
+WHOLE_HAND_WEIGHT: Final = 0.25
 # The previous instant: a detection that lies where a hand's prior (its last detection in the
 # same view, moved by the tracker's predicted wrist motion) says costs its mean keypoint
 # distance over the outlier threshold (capped at _PRIOR_COST_CAP), at PRIOR_WEIGHT; a label that

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import inspect
 import logging
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import replace
@@ -15,16 +16,20 @@ import pytest
 import zmq
 
 from tests.daemon.test_daemon import Running, constrained, daemon_config
+from tests.endpoints import free_endpoint
 from tests.fakes.daemon import NullPipeline
+from vhand_live.client import ObservationSender
 from vhand_live.daemon import Daemon
-from vhand_live.daemon.config import config_from_mapping
-from vhand_live.daemon.sources import DeviceSource
+from vhand_live.daemon.config import EndpointConfig, config_from_mapping
+from vhand_live.daemon.sockets import SocketFactory
+from vhand_live.daemon.sources import DeviceSource, ObservationSource
 from vhand_live.daemon.status import DaemonStats
 from vhand_live.devices.base import Device
 from vhand_live.devices.calibration import Calibration
 from vhand_live.errors import ConfigError
 from vhand_live.model import HandPose
 from vhand_live.rate_limited_log import RateLimitedLog
+from vhand_live.wire import encode_observation
 
 DEVICE_DEFAULTS = {
     name: p.default
@@ -229,3 +234,44 @@ def test_a_profile_for_other_channels_is_reported_not_applied(
             assert r.daemon.pipeline is not None and r.daemon.pipeline.latest() is None
         finally:
             r.close()
+
+
+class SlowObservationSink:
+    """A pipeline whose handling of one observation outlasts the source's stop (as a kernel
+    that compiles on a loaded machine does), until the test releases it."""
+
+    def __init__(self) -> None:
+        self.entered = threading.Event()
+        self.release = threading.Event()
+
+    def warm_up_fitter(self) -> None:
+        pass
+
+    def submit_observation(self, obs: object, received: float, source: str = "") -> bool:
+        self.entered.set()
+        self.release.wait(20.0)
+        return True
+
+
+def test_a_stop_that_times_out_mid_observation_does_not_hold_the_daemons_close() -> None:
+    """The daemon's close terminates the ZeroMQ context after stopping its sources; a source
+    thread still busy then must still close its sockets, or that term waits forever."""
+    factory = SocketFactory(EndpointConfig(observe=free_endpoint()))
+    src = ObservationSource(factory, DaemonStats(), RateLimitedLog(logging.getLogger("test")))
+    sink = SlowObservationSink()
+    src.start(sink)  # type: ignore[arg-type]
+    closer = threading.Thread(target=factory.close, name="test-close")
+    try:
+        with ObservationSender(src.endpoint) as sender:
+            assert sender.wait_for_subscriber(5.0)
+            message = encode_observation(seq=1, stamp=time.time(), angles_deg={"index_pip_flex": 9})
+            while not sink.entered.wait(0.1):
+                sender.send(message)
+        src.stop()  # gives up after its join timeout: the thread is inside the observation
+        closer.start()
+        closer.join(0.5)
+        assert closer.is_alive()  # the term waits for the source's sockets...
+    finally:
+        sink.release.set()
+    closer.join(30.0)
+    assert not closer.is_alive()  # ...which the thread closes once its observation is done

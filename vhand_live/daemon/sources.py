@@ -98,6 +98,8 @@ class Source(ABC):
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+            if self._thread.is_alive():  # busy with one measurement: it ends after it
+                log.warning("%s: still busy after 2 s; it stops after that measurement", self.label)
             self._thread = None
         self.state = "stopped"
 
@@ -183,10 +185,16 @@ class ObservationSource(Source):
     def _close_sockets(self) -> None:
         sock, monitor = self._sock, self._monitor
         self._sock = self._monitor = None
-        if sock is not None and monitor is not None:
+        if sock is None:
+            return
+        # Step by step, whatever fails: when a stop timed out (this thread was busy with one
+        # observation's fit) the daemon's close has already begun terminating the context,
+        # which refuses disable_monitor, and a socket left open would hold that term forever.
+        with contextlib.suppress(zmq.ZMQError):
             sock.disable_monitor()
+        if monitor is not None:
             monitor.close(linger=0)
-            sock.close(linger=0)
+        sock.close(linger=0)
 
     def restart_sequence(self) -> None:
         """Forget the last ``seq`` seen (the source was selected again: a new stream)."""
@@ -213,6 +221,8 @@ class ObservationSource(Source):
                     except zmq.Again:
                         break
                     self._handle(frames, pipeline)
+        except zmq.ContextTerminated:
+            pass  # the daemon closed while this thread finished its last observation
         finally:
             self._close_sockets()
 

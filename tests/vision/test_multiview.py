@@ -3,6 +3,7 @@ fused observation per instant over a real ZeroMQ socket, and the local multi-vie
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import threading
@@ -67,10 +68,10 @@ def rig_folders(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Pa
     return rig_path, folders, list(poses.values())
 
 
-def test_fused_observations_reach_a_subscriber_and_fit(
-    rig_folders: tuple[Path, list[Path], list],
-) -> None:
-    rig_path, folders, truths = rig_folders
+@contextlib.contextmanager
+def observation_subscriber(expected: int) -> Iterator[tuple[str, list[wire.Observation]]]:
+    """A bound SUB on ``observation`` polled on its own thread, as the daemon does, until
+    ``expected`` observations arrived; yields its endpoint and the decoded observations."""
     ctx = zmq.Context()
     sub = ctx.socket(zmq.SUB)
     sub.setsockopt(zmq.LINGER, 0)
@@ -79,33 +80,45 @@ def test_fused_observations_reach_a_subscriber_and_fit(
     received: list[wire.Observation] = []
     stop = threading.Event()
 
-    def daemon_loop() -> None:  # like the daemon: the SUB's own thread polls it
-        while len(received) < 2 and not stop.is_set():
+    def daemon_loop() -> None:
+        while len(received) < expected and not stop.is_set():
             if sub.poll(100):
                 received.append(wire.decode_observation(sub.recv_multipart()))
 
     thread = threading.Thread(target=daemon_loop)
     thread.start()
     try:
+        yield f"tcp://127.0.0.1:{port}", received
+    finally:
+        stop.set()
+        thread.join()
+        sub.close(0)
+        ctx.term()
+
+
+def wait_for(received: list[wire.Observation], count: int, timeout_s: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while len(received) < count and time.monotonic() < deadline:
+        time.sleep(0.05)
+
+
+def test_fused_observations_reach_a_subscriber_and_fit(
+    rig_folders: tuple[Path, list[Path], list],
+) -> None:
+    rig_path, folders, truths = rig_folders
+    with observation_subscriber(expected=2) as (endpoint, received):
         bridge = MultiViewBridge(
             MultiViewConfig(
                 rig=Rig.load(rig_path),
                 inputs=[str(f) for f in folders],
-                observe=f"tcp://127.0.0.1:{port}",
+                observe=endpoint,
                 local_fit=True,
                 hand_size="male-p50",
                 connect_timeout_s=5.0,
             )
         )
         results = list(bridge.instants())
-        deadline = time.monotonic() + 30.0
-        while len(received) < len(results) and time.monotonic() < deadline:
-            time.sleep(0.05)
-    finally:
-        stop.set()
-        thread.join()
-        sub.close(0)
-        ctx.term()
+        wait_for(received, len(results))
     assert len(results) == 2
     assert len(received) == 2
     for obs, res, truth in zip(received, results, truths, strict=True):
@@ -218,42 +231,20 @@ def test_a_hand_only_one_view_sees_goes_with_its_world_landmarks(
         for image in sorted(folders[0].iterdir()):
             cv2.imwrite(str(folder / image.name), np.zeros((480, 640, 3), np.uint8))
         blank.append(folder)
-    ctx = zmq.Context()
-    sub = ctx.socket(zmq.SUB)
-    sub.setsockopt(zmq.LINGER, 0)
-    port = sub.bind_to_random_port("tcp://127.0.0.1")
-    sub.setsockopt(zmq.SUBSCRIBE, b"observation")
-    received: list[wire.Observation] = []
-    stop = threading.Event()
-
-    def daemon_loop() -> None:  # like the daemon: the SUB's own thread polls it
-        while len(received) < 2 and not stop.is_set():
-            if sub.poll(100):
-                received.append(wire.decode_observation(sub.recv_multipart()))
-
-    thread = threading.Thread(target=daemon_loop)
-    thread.start()
-    try:
+    with observation_subscriber(expected=2) as (endpoint, received):
         rig = Rig.load(rig_path)
         bridge = MultiViewBridge(
             MultiViewConfig(
                 rig=rig,
                 inputs=[str(folders[0]), *map(str, blank)],
-                observe=f"tcp://127.0.0.1:{port}",
+                observe=endpoint,
                 local_fit=True,
                 hand_size="male-p50",
                 connect_timeout_s=5.0,
             )
         )
         results = list(bridge.instants())
-        deadline = time.monotonic() + 30.0
-        while len(received) < len(results) and time.monotonic() < deadline:
-            time.sleep(0.05)
-    finally:
-        stop.set()
-        thread.join()
-        sub.close(0)
-        ctx.term()
+        wait_for(received, len(results))
     assert len(results) == len(received) == 2
     for obs, res in zip(received, results, strict=True):
         assert [d is not None for d in res.detections] == [True, False, False]

@@ -268,10 +268,10 @@ def test_tracked_hands_keep_their_sides_when_the_labels_swap() -> None:
     assert len(extra) == 2
 
 
-def test_bridge_publishes_both_hands_of_a_pair(tmp_path: Path) -> None:
-    """``hand="both"``: two rendered hands in one frame -> two observations with that frame's
-    stamp and opposite sides, each near its own hand's projected keypoints."""
-    from vhand_live.model import kinematics_for
+def pair_frames(tmp_path: Path, frames: int) -> tuple[dict[str, HandPose], Any, Path, Path]:
+    """Both hands, relaxed and placed side by side, rendered by the pair rig's camera 0 into
+    ``frames`` identical images in a folder; returns the poses, the rig, the folder and the
+    camera's calibration file."""
     from vhand_live.render.placement import pair_rig, place_pair
 
     relaxed = {"index_mcp_flex": 20.0, "middle_mcp_flex": 25.0, "thumb_cmc_abd": 20.0}
@@ -281,10 +281,19 @@ def test_bridge_publishes_both_hands_of_a_pair(tmp_path: Path) -> None:
     folder.mkdir()
     with Renderer.offscreen((640, 480)) as renderer:
         rgb = renderer.render(pair, rig, cameras=[0])[0].rgb
-    for i in range(2):
+    for i in range(frames):
         cv2.imwrite(str(folder / f"f{i}.png"), np.ascontiguousarray(rgb[..., ::-1]))
     calibration = tmp_path / "camera0.json"
     calibration.write_text(json.dumps({"K": rig[0].K.tolist(), "size": [640, 480]}))
+    return pair, rig, folder, calibration
+
+
+def test_bridge_publishes_both_hands_of_a_pair(tmp_path: Path) -> None:
+    """``hand="both"``: two rendered hands in one frame -> two observations with that frame's
+    stamp and opposite sides, each near its own hand's projected keypoints."""
+    from vhand_live.model import kinematics_for
+
+    pair, rig, folder, calibration = pair_frames(tmp_path, frames=2)
     stand_in = DaemonStandIn([pair["right"]])
     try:
         bridge = VisionBridge(
@@ -317,18 +326,8 @@ def test_the_overlay_draws_both_hands(tmp_path: Path) -> None:
     """``hand="both"`` with an overlay: each hand's corrected pose (the daemon answers both
     hands of a frame) is placed on its own hand and drawn."""
     from vhand_live.model import kinematics_for
-    from vhand_live.render.placement import pair_rig, place_pair
 
-    relaxed = {"index_mcp_flex": 20.0, "middle_mcp_flex": 25.0, "thumb_cmc_abd": 20.0}
-    pair = place_pair({s: HandPose.from_angles(relaxed, hand=s) for s in ("right", "left")})  # type: ignore[arg-type]
-    rig = pair_rig((640, 480))
-    folder = tmp_path / "frames"
-    folder.mkdir()
-    with Renderer.offscreen((640, 480)) as renderer:
-        rgb = renderer.render(pair, rig, cameras=[0])[0].rgb
-    cv2.imwrite(str(folder / "f0.png"), np.ascontiguousarray(rgb[..., ::-1]))
-    calibration = tmp_path / "camera0.json"
-    calibration.write_text(json.dumps({"K": rig[0].K.tolist(), "size": [640, 480]}))
+    pair, rig, folder, calibration = pair_frames(tmp_path, frames=1)
     stand_in = DaemonStandIn([pair["right"], pair["left"]], match_hand=True)
     try:
         bridge = VisionBridge(

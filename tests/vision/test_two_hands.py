@@ -4,7 +4,9 @@ compared with the truth (vision/two_hand_loop.py; the README's table is its full
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -13,16 +15,13 @@ import zmq
 pytest.importorskip("mediapipe", reason="the vision extra (mediapipe) is not installed")
 
 
-def test_both_hands_of_a_sign_reach_the_daemon_on_their_own_sides(tmp_path: Path) -> None:
+def run_sign(tmp_path: Path, evaluate: Callable[..., list[Any]], cameras: list[int]) -> list[Any]:
+    """SIGN through ``evaluate`` (one of two_hand_loop's loops) to a real daemon with a right
+    and a left observation channel; its per-hand results."""
     from tests.daemon.test_daemon import running
     from tests.daemon.test_hands import two_hands
     from vhand_live.db import GestureDB
-    from vhand_live.vision.two_hand_loop import (
-        TwoHandLink,
-        evaluate_two_hands,
-        summary,
-        two_hand_table,
-    )
+    from vhand_live.vision.two_hand_loop import TwoHandLink
 
     cfg = two_hands(tmp_path, "observation", "observation")
     ctx = zmq.Context()
@@ -32,13 +31,17 @@ def test_both_hands_of_a_sign_reach_the_daemon_on_their_own_sides(tmp_path: Path
             link = TwoHandLink(ends["observe"], ends["pub"], timeout_s=5.0)
             try:
                 assert link.wait_ready(10.0)
-                results = evaluate_two_hands(
-                    db, link, signs=["asl-two-handed/sign"], cameras=[0], fps=10.0
-                )
+                return evaluate(db, link, signs=["asl-two-handed/sign"], cameras=cameras, fps=10.0)
             finally:
                 link.close()
     finally:
         ctx.term()
+
+
+def test_both_hands_of_a_sign_reach_the_daemon_on_their_own_sides(tmp_path: Path) -> None:
+    from vhand_live.vision.two_hand_loop import evaluate_two_hands, summary, two_hand_table
+
+    results = run_sign(tmp_path, evaluate_two_hands, cameras=[0])
     table = two_hand_table(results)
     stats = summary(results)
     assert {r.hand for r in results} == {"right", "left"}, table
@@ -57,31 +60,9 @@ def test_the_rig_fuses_each_hand_of_a_sign_and_places_it_in_the_world(tmp_path: 
     """The same sign seen by cameras 0, 3 and 6 as one rig (``vhand vision --rig --hand
     both``): each hand's views fused by the daemon on its own channel, placed in the rig's
     world."""
-    from tests.daemon.test_daemon import running
-    from tests.daemon.test_hands import two_hands
-    from vhand_live.db import GestureDB
-    from vhand_live.vision.two_hand_loop import (
-        TwoHandLink,
-        evaluate_two_hands_rig,
-        summary,
-        two_hand_table,
-    )
+    from vhand_live.vision.two_hand_loop import evaluate_two_hands_rig, summary, two_hand_table
 
-    cfg = two_hands(tmp_path, "observation", "observation")
-    ctx = zmq.Context()
-    try:
-        with running(cfg, ctx) as r, GestureDB.open(tmp_path / "g.sqlite") as db:
-            ends = r.daemon.endpoints
-            link = TwoHandLink(ends["observe"], ends["pub"], timeout_s=5.0)
-            try:
-                assert link.wait_ready(10.0)
-                results = evaluate_two_hands_rig(
-                    db, link, signs=["asl-two-handed/sign"], cameras=[0, 3, 6], fps=10.0
-                )
-            finally:
-                link.close()
-    finally:
-        ctx.term()
+    results = run_sign(tmp_path, evaluate_two_hands_rig, cameras=[0, 3, 6])
     table = two_hand_table(results)
     stats = summary(results)
     assert {r.hand for r in results} == {"right", "left"}, table

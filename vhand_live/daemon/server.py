@@ -881,10 +881,9 @@ class Daemon:
                 "seq": seqs[only],
                 "angles_deg": gesture.pose.to_dict()["angles_deg"],
             }
-        # a gesture row holds one hand size: the right hand's (its ``pose``); a left hand of
-        # another size is said in the reply, or the difference would go unseen
+        stored_size, size_note = stored_hand_size(sizes, "a gesture")
         gesture = self.db.save_gesture(
-            group, name, poses, hand_size=hand_size(sizes["right"]), overwrite=overwrite
+            group, name, poses, hand_size=hand_size(stored_size), overwrite=overwrite
         )
         reply: dict[str, Any] = {
             "gesture": gesture.key,
@@ -893,11 +892,8 @@ class Daemon:
             "seq": seqs,
             "angles_deg": {h: p.to_dict()["angles_deg"] for h, p in gesture.poses.items()},
         }
-        if sizes["left"] != sizes["right"]:
-            reply["note"] = (
-                f"stored at the right hand's size {sizes['right']}: a gesture keeps one hand "
-                f"size, and the left hand runs at {sizes['left']}"
-            )
+        if size_note:
+            reply["note"] = size_note
         return reply
 
     def cmd_take_start(
@@ -970,10 +966,9 @@ class Daemon:
             times, poses = merge_hand_streams(
                 {h: (np.asarray(t.stamps), t.poses(h)) for h, t in tracks.items()}
             )
-        # the size each hand's poses were made at: its [hands.X] size (not the store's default);
-        # an animation row holds one hand size, the right hand's when both are in the take
+        # the size each hand's poses were made at: its [hands.X] size (not the store's default)
         sizes = {h: self.channels[h].cfg.model.size for h in tracks}
-        stored_size = sizes.get("right") or next(iter(sizes.values()))
+        stored_size, size_note = stored_hand_size(sizes, "an animation")
         group, name = group or take.group, name or take.name
         try:
             anim = self.db.save_take(
@@ -998,12 +993,8 @@ class Daemon:
             "keyframes": len(anim.keyframes),
             "duration_s": round(float(times[-1] - times[0]), 3),
         }
-        if len(set(sizes.values())) > 1:
-            # a left hand of another size is said in the reply, or the difference goes unseen
-            reply["note"] = (
-                f"stored at the right hand's size {sizes['right']}: an animation keeps one hand "
-                f"size, and the left hand runs at {sizes['left']}"
-            )
+        if size_note:
+            reply["note"] = size_note
         return reply
 
     def _save_take_on_close(self) -> None:
@@ -1108,3 +1099,17 @@ class Daemon:
             # observations without their own camera pose are placed relative to camera 0
             self.camera0.moved(reply["camera"])
         return reply
+
+
+def stored_hand_size(sizes: Mapping[Hand, str], row: str) -> tuple[str, str | None]:
+    """The one hand size a database row of ``sizes``' hands keeps (the right hand's when both
+    are in it), and the reply's note when the left hand runs at another size (or the difference
+    would go unseen). ``row`` names the row in that note ("a gesture", "an animation")."""
+    stored = sizes.get("right") or next(iter(sizes.values()))
+    left = sizes.get("left")
+    if "right" in sizes and left is not None and left != stored:
+        return stored, (
+            f"stored at the right hand's size {stored}: {row} keeps one hand size, and the "
+            f"left hand runs at {left}"
+        )
+    return stored, None

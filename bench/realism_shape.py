@@ -48,6 +48,7 @@ def main() -> None:
     style = RenderStyle.preset("quality")
     t0 = time.perf_counter()
     report: dict = {"bench": "realism_shape", "gestures": list(poses)}
+    defaults = {flag: getattr(mesh_module, flag) for flag in SWITCHES}
     with (
         Renderer.offscreen(size=(640, 480)) as renderer,
         MediaPipeHands(static_images=True, max_hands=1) as detector,
@@ -58,8 +59,9 @@ def main() -> None:
             mesh_module._build_right.cache_clear()
             renderer.use_meshes([mesh_module.build_hand_mesh("male-p50")])
             report[name] = summary(measure(renderer, detector, rig, poses, style))
-    for flag in SWITCHES:
-        setattr(mesh_module, flag, True)
+    for flag, value in defaults.items():  # the mesh as the package builds it
+        setattr(mesh_module, flag, value)
+    mesh_module._build_right.cache_clear()
     floor = report[FLOOR]
     for name in args.variants.split(","):
         if name != FLOOR and floor["median_error"] and report[name]["median_error"]:

@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 import zmq
+from pipeline import cpu_s
 
 GESTURES = ("basic/open", "basic/fist", "basic/point", "asl-letters/V")
 STEPS_PER_GESTURE = 12
@@ -223,13 +224,7 @@ def fusion_timings() -> dict:
 
 def _cpu_s(pids: list[int]) -> float:
     """CPU seconds (user + system, all threads) the processes have used so far (Linux /proc)."""
-    total = 0
-    for pid in pids:
-        # the fields after the command's closing parenthesis start at field 3 (state);
-        # utime and stime are fields 14 and 15 (proc(5))
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        total += int(fields[11]) + int(fields[12])
-    return total / os.sysconf("SC_CLK_TCK")
+    return sum(cpu_s(pid) for pid in pids)
 
 
 def bridge_rate(root: Path, cameras: tuple[int, ...], workers: int | None = None) -> dict:

@@ -678,7 +678,6 @@ class Renderer:
                 self._template = None  # one size for all: built as before, from its field
                 self._own_sizes.clear()
                 self._size = new
-                self._set_hand_size_uniforms()
             return
         if hand not in HANDS:
             raise ConfigError(f"hand must be 'right' or 'left', got {hand!r}")
@@ -720,10 +719,9 @@ class Renderer:
                 sizes.pop() if len(sizes) == 1 else next(m.size for m in given if m.hand == "right")
             )
             self._own_sizes = {m.hand: m.size for m in given if m.size != size}
-            if size != self._size:
-                self._size = size
-                # the shading's bone radii and the skin detail scale follow the hand size
-                self._set_hand_size_uniforms()
+            # the shading's bone radii and the skin detail scale follow each hand's size
+            # (``_use_hand`` loads them per hand before its draw)
+            self._size = size
         self._meshes.update({m.hand: m for m in given})
         if given:
             self._template = given[0]
@@ -783,10 +781,6 @@ class Renderer:
         _uniform(prog, "u_shininess").value = 18.0
         _uniform(self._skin_program, "u_occlusion_strength").value = 0.9
         _uniform(prog, "u_flat_color_on").value = 0
-        self._set_hand_size_uniforms()
-
-    def _set_hand_size_uniforms(self) -> None:
-        _uniform(self._program, "u_hand_size_m").value = _size_m(self._size)
 
     @staticmethod
     def _capsule_radii(size: HandSize) -> FloatArray:

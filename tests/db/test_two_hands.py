@@ -136,7 +136,7 @@ def test_migration_from_version_2_reads_old_rows_as_their_hand(new_db) -> None:
         ],
     )
     with GestureDB.open(path, seed=False) as d:
-        assert d.schema_version() == SCHEMA_VERSION == 3
+        assert d.schema_version() == SCHEMA_VERSION
         g = d.get_gesture("old/l")
         assert g.hands == ("left",) and g.pose.allclose(pose(11, "left"))
         a = d.get_animation("old/a")

@@ -14,7 +14,10 @@ A two-hand gesture or inline keyframe carries ``"poses": {"right": vhand.pose/1,
 vhand.pose/1}`` in place of ``"pose"`` (each with its own root); a one-hand item keeps
 ``"pose"``, so documents written before two hands import unchanged and a one-hand reader of a
 new document still finds its ``pose``. Import takes either field (``poses`` with one hand is a
-one-hand item).
+one-hand item). A two-hand gesture or animation also carries ``"hand_sizes": {"right":
+{"length_mm", "breadth_mm"}, "left": {...}}``, each hand's own size, beside ``hand_size`` (the
+right hand's, as a one-hand reader expects); a document without it (written before hands had
+their own sizes) gives both hands its ``hand_size``.
 
 Export then import reproduces every field, timestamps included: poses are exported as the
 stored text (floats in Python's shortest round-trip repr) and imported without re-normalising,
@@ -45,9 +48,9 @@ from vhand_live.db.posejson import (
     hand_poses_from_json,
     is_two_hand_map,
 )
-from vhand_live.db.records import Animation, Gesture, Keyframe
+from vhand_live.db.records import Animation, Gesture, Keyframe, SizeSpec
 from vhand_live.errors import DatabaseError, NotFoundError, VHandError
-from vhand_live.model.pose import HandPose
+from vhand_live.model.pose import Hand, HandPose
 from vhand_live.model.skeleton import HandSize
 
 if TYPE_CHECKING:
@@ -59,6 +62,16 @@ CONFLICT_POLICIES: Final = ("error", "skip", "replace")
 
 def _size_dict(size: HandSize) -> dict[str, float]:
     return {"length_mm": size.length_mm, "breadth_mm": size.breadth_mm}
+
+
+def sizes_entry(sizes: Mapping[Hand, HandSize]) -> dict[str, Any]:
+    """``{"hand_size": ...}`` of one hand, and ``"hand_sizes"`` per hand too for two (the
+    right hand's size stays ``hand_size``, so a one-hand reader finds what it always did)."""
+    first = sizes.get("right") or next(iter(sizes.values()))
+    entry: dict[str, Any] = {"hand_size": _size_dict(first)}
+    if len(sizes) == 2:
+        entry["hand_sizes"] = {hand: _size_dict(sizes[hand]) for hand in HANDS}
+    return entry
 
 
 def poses_entry(poses: HandPoses) -> dict[str, Any]:
@@ -79,7 +92,7 @@ def gesture_to_dict(g: Gesture) -> dict[str, Any]:
         "group": g.group,
         "name": g.name,
         **poses_entry(g.poses),
-        "hand_size": _size_dict(g.hand_size),
+        **sizes_entry(g.hand_sizes),
         "notes": g.notes,
         "builtin": g.builtin,
         "created_at": g.created_at,
@@ -96,7 +109,7 @@ def animation_to_dict(a: Animation) -> dict[str, Any]:
         "source": a.source,
         "tolerance_deg": a.tolerance_deg,
         "notes": a.notes,
-        "hand_size": _size_dict(a.hand_size),
+        **sizes_entry(a.hand_sizes),
         "builtin": a.builtin,
         "created_at": a.created_at,
         "updated_at": a.updated_at,
@@ -200,7 +213,7 @@ class _GestureEntry:
     group: str
     name: str
     pose_json: str
-    size: HandSize
+    size: SizeSpec
     notes: str
     builtin: bool
     created_at: str | None
@@ -215,7 +228,7 @@ class _AnimationEntry:
     source: str
     tolerance_deg: float | None
     notes: str
-    size: HandSize
+    size: SizeSpec
     builtin: bool
     created_at: str | None
     updated_at: str | None
@@ -246,12 +259,7 @@ def _opt(entry: Mapping[str, Any], name: str, kind: type, default: Any, where: s
     return _field(entry, name, kind, where) if name in entry else default
 
 
-def _size(entry: Mapping[str, Any], where: str) -> HandSize:
-    raw = _opt(entry, "hand_size", dict, None, where)
-    if raw is None:
-        from vhand_live.db.records import default_hand_size
-
-        return default_hand_size()
+def _one_size(raw: Mapping[str, Any], where: str) -> HandSize:
     try:
         return HandSize(
             _field(raw, "length_mm", float, where),
@@ -259,6 +267,31 @@ def _size(entry: Mapping[str, Any], where: str) -> HandSize:
         )
     except VHandError as exc:
         raise DatabaseError(f"{where}: {exc}") from None
+
+
+def _size(entry: Mapping[str, Any], where: str) -> SizeSpec:
+    """An entry's ``hand_sizes`` (each hand's own), else its ``hand_size``, else the default."""
+    per_hand = _opt(entry, "hand_sizes", dict, None, where)
+    if per_hand is not None:
+        if sorted(per_hand) != sorted(HANDS):
+            raise DatabaseError(
+                f"{where}.hand_sizes maps 'right' and 'left' to a size, got keys {sorted(per_hand)}"
+            )
+        return {
+            hand: _one_size(
+                check_map(
+                    per_hand[hand], f"{where}.hand_sizes.{hand}", "an object", error=_DB_ERROR
+                ),
+                f"{where}.hand_sizes.{hand}",
+            )
+            for hand in HANDS
+        }
+    raw = _opt(entry, "hand_size", dict, None, where)
+    if raw is None:
+        from vhand_live.db.records import default_hand_size
+
+        return default_hand_size()
+    return _one_size(raw, where)
 
 
 def _pose(raw: Any, where: str) -> HandPose:
@@ -393,10 +426,16 @@ def _same_pose(a: HandPoses, pose_json: str) -> bool:
     return set(a) == set(b) and all(a[h].allclose(b[h], atol=1e-12) for h in b)
 
 
+def _same_sizes(existing: Mapping[Hand, HandSize], size: SizeSpec) -> bool:
+    if isinstance(size, HandSize):
+        return all(s == size for s in existing.values())
+    return dict(existing) == dict(size)
+
+
 def _same_gesture(existing: Gesture, entry: _GestureEntry) -> bool:
     return (
         _same_pose(existing.poses, entry.pose_json)
-        and existing.hand_size == entry.size
+        and _same_sizes(existing.hand_sizes, entry.size)
         and existing.notes == entry.notes
     )
 
@@ -422,7 +461,7 @@ def _same_animation(existing: Animation, entry: _AnimationEntry) -> bool:
         and existing.source == entry.source
         and existing.tolerance_deg == entry.tolerance_deg
         and existing.notes == entry.notes
-        and existing.hand_size == entry.size
+        and _same_sizes(existing.hand_sizes, entry.size)
     )
 
 

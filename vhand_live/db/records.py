@@ -12,11 +12,15 @@ own root, so a reader of one hand (``gesture.pose``) gets the right hand and a t
 takes ``gesture.poses`` = ``{"right": HandPose, "left": HandPose}``. All keyframes of an
 animation hold the same hands; :meth:`Animation.hand_poses_at` and the player's
 :meth:`~vhand_live.db.playback.AnimationPlayer.poses_at` give every hand at once.
+
+Each hand keeps its own size: ``hand_size`` is the right hand's (or the only hand's) and
+``pair_hand_size`` the left hand's of a two-hand gesture or animation (``None``: the same as
+``hand_size``); ``hand_sizes`` gives ``{hand: HandSize}`` of every hand held.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -37,11 +41,58 @@ from vhand_live.model.skeleton import HandSize, hand_size
 
 AnimationKind = Literal["animation", "take"]
 DEFAULT_FPS = 20.0  # the paper's default animation speed, section 4.4
+# The size a record is stored at: one size for every hand it holds, or each hand's own.
+SizeSpec = HandSize | Mapping[Hand, HandSize]
 
 
 def default_hand_size() -> HandSize:
     """The hand size stored with a gesture when the caller gives none (ANSUR II male p50)."""
     return hand_size(None)
+
+
+def sizes_for(hands: Sequence[Hand], size: SizeSpec | None, what: str) -> dict[Hand, HandSize]:
+    """``{hand: HandSize}`` of ``hands`` from one size (every hand's; None: the default) or a
+    map that names exactly those hands; ``what`` names the record in the error."""
+    if size is None or isinstance(size, HandSize):
+        one = size or default_hand_size()
+        return {hand: one for hand in hands}
+    if (
+        not isinstance(size, Mapping)
+        or set(size) != set(hands)
+        or not all(isinstance(v, HandSize) for v in size.values())
+    ):
+        got = sorted(size) if isinstance(size, Mapping) else type(size).__name__
+        raise DatabaseError(
+            f"{what} holds the {' and '.join(hands)} hand: its size is one HandSize or a "
+            f"HandSize per hand of those, got {got}"
+        )
+    return {hand: size[hand] for hand in hands}
+
+
+def row_sizes(
+    hands: Sequence[Hand], size: SizeSpec | None, what: str
+) -> tuple[HandSize, HandSize | None]:
+    """``(hand_size, pair_hand_size)`` as a record of ``hands`` stores them: the right (or
+    only) hand's size, and the left hand's when there are two (else None)."""
+    sizes = sizes_for(hands, size, what)
+    return sizes[hands[0]], (sizes["left"] if len(hands) == 2 else None)
+
+
+def sizes_of(
+    hands: Sequence[Hand], size: HandSize, pair_size: HandSize | None
+) -> dict[Hand, HandSize]:
+    """``{hand: HandSize}`` of a record's ``hand_size`` and ``pair_hand_size``."""
+    if len(hands) == 2:
+        return {"right": size, "left": pair_size or size}
+    return {hands[0]: size}
+
+
+def check_pair_size(hands: Sequence[Hand], pair_size: HandSize | None, what: str) -> None:
+    """Refuse a left hand's own size on a record that holds one hand."""
+    if pair_size is not None and len(hands) != 2:
+        raise DatabaseError(
+            f"a one-hand {what} holds one size (hand_size), got a pair_hand_size too"
+        )
 
 
 def check_pair(pose: HandPose, pair_pose: HandPose | None, what: str) -> None:
@@ -93,6 +144,8 @@ class Gesture:
     builtin : seeded by vhand-live; protected from accidental deletion and editing.
     created_at, updated_at : ISO 8601 UTC timestamps.
     pair_pose : the left hand of a two-hand gesture (``pose`` is then the right), else None.
+    pair_hand_size : the left hand's size of a two-hand gesture (``hand_size`` is then the
+        right hand's); None: the same as ``hand_size``.
     """
 
     group: str
@@ -104,9 +157,11 @@ class Gesture:
     created_at: str = ""
     updated_at: str = ""
     pair_pose: HandPose | None = None
+    pair_hand_size: HandSize | None = None
 
     def __post_init__(self) -> None:
         check_pair(self.pose, self.pair_pose, "gesture")
+        check_pair_size(self.hands, self.pair_hand_size, "gesture")
 
     @property
     def key(self) -> str:
@@ -122,6 +177,11 @@ class Gesture:
     def hands(self) -> tuple[Hand, ...]:
         """The hands this gesture holds: ``("right",)``, ``("left",)`` or ``("right", "left")``."""
         return tuple(self.poses)
+
+    @property
+    def hand_sizes(self) -> dict[Hand, HandSize]:
+        """``{hand: HandSize}``: the size each hand's pose was made for."""
+        return sizes_of(self.hands, self.hand_size, self.pair_hand_size)
 
 
 @dataclass(frozen=True)
@@ -170,6 +230,8 @@ class Animation:
     kind : ``"animation"`` (made by hand) or ``"take"`` (captured from a device, reduced).
     source : for takes, the device or stream it came from.
     tolerance_deg : for takes, the keyframe-reduction tolerance used.
+    hand_size, pair_hand_size : the right (or only) hand's size and the left hand's of a
+        two-hand animation (None: the same as ``hand_size``); see :attr:`hand_sizes`.
     """
 
     group: str
@@ -183,9 +245,11 @@ class Animation:
     builtin: bool = False
     created_at: str = ""
     updated_at: str = ""
+    pair_hand_size: HandSize | None = None
 
     def __post_init__(self) -> None:
         check_keyframes(self.keyframes)
+        check_pair_size(self.hands, self.pair_hand_size, "animation")
 
     @property
     def key(self) -> str:
@@ -211,6 +275,12 @@ class Animation:
     def hands(self) -> tuple[Hand, ...]:
         """The hands every keyframe holds: one, or ``("right", "left")``."""
         return tuple(self.keyframes[0].poses)
+
+    @property
+    def hand_sizes(self) -> dict[Hand, HandSize]:
+        """``{hand: HandSize}``: the size each hand's poses were made for (playback and the
+        exporters build each hand's skeleton at its own)."""
+        return sizes_of(self.hands, self.hand_size, self.pair_hand_size)
 
     def keyframe_hand_poses(self, hand: str) -> HandPose:
         """The K keyframe poses of ``hand`` as one batch."""

@@ -20,6 +20,11 @@ Tables
                 holds it, right or left as its ``hand`` says, so every older row reads as
                 that hand); for both hands ``pose_json`` holds the right hand and
                 ``pair_pose_json`` the left (a keyframe that refers to a gesture has neither).
+                Migration 4 gives each hand of a two-hand gesture or animation its own size:
+                ``pair_hand_length_mm`` / ``pair_hand_breadth_mm`` hold the left hand's (NULL
+                for one hand; ``hand_length_mm`` / ``hand_breadth_mm`` stay the right hand's,
+                or the only hand's). It fills them for the two-hand rows it finds with the
+                row's one size, so nothing changes for them until a hand is given its own.
 ``meta``        key/value facts about the database (e.g. which built-in set was seeded).
 """
 
@@ -107,6 +112,26 @@ MIGRATIONS: Final[tuple[Migration, ...]] = (
         (
             "ALTER TABLE gestures ADD COLUMN pair_pose_json TEXT",
             "ALTER TABLE keyframes ADD COLUMN pair_pose_json TEXT",
+        ),
+    ),
+    Migration(
+        4,
+        "two hands: the left hand of a two-hand gesture or animation keeps its own size",
+        (
+            "ALTER TABLE gestures ADD COLUMN pair_hand_length_mm REAL",
+            "ALTER TABLE gestures ADD COLUMN pair_hand_breadth_mm REAL",
+            "ALTER TABLE animations ADD COLUMN pair_hand_length_mm REAL",
+            "ALTER TABLE animations ADD COLUMN pair_hand_breadth_mm REAL",
+            # a two-hand row stored before this held one size for both hands: the left keeps it
+            "UPDATE gestures SET pair_hand_length_mm = hand_length_mm,"
+            " pair_hand_breadth_mm = hand_breadth_mm WHERE pair_pose_json IS NOT NULL",
+            # an animation's hands are its keyframes' (inline, or the gesture they refer to)
+            """UPDATE animations SET pair_hand_length_mm = hand_length_mm,
+               pair_hand_breadth_mm = hand_breadth_mm
+               WHERE EXISTS (SELECT 1 FROM keyframes k
+                             LEFT JOIN gestures g ON g.id = k.gesture_id
+                             WHERE k.animation_id = animations.id
+                             AND (k.pair_pose_json IS NOT NULL OR g.pair_pose_json IS NOT NULL))""",
         ),
     ),
 )

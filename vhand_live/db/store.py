@@ -31,19 +31,27 @@ from vhand_live.db.engines import open_backend
 from vhand_live.db.location import DB_ENV, default_db_path, default_target
 from vhand_live.db.names import check_name, join_key, split_key
 from vhand_live.db.posejson import (
+    HANDS,
     HandPoses,
     PoseText,
+    check_hand_poses,
     dumps_pretty,
     hand_poses_to_json,
     pose_from_json,
     pose_to_json,
     utc_now,
 )
-from vhand_live.db.records import Animation, Gesture, GroupInfo, default_hand_size
+from vhand_live.db.records import (
+    Animation,
+    Gesture,
+    GroupInfo,
+    SizeSpec,
+    default_hand_size,
+    sizes_for,
+)
 from vhand_live.db.tables import KeyframeSpec, KeyframeWhat, Tables, migrate
 from vhand_live.errors import DatabaseError, NotFoundError
 from vhand_live.model.pose import HandPose
-from vhand_live.model.skeleton import HandSize
 
 __all__ = [
     "DB_ENV",
@@ -206,19 +214,21 @@ class GestureDB:
         pose: HandPose | HandPoses,
         *,
         notes: str = "",
-        hand_size: HandSize | None = None,
+        hand_size: SizeSpec | None = None,
         overwrite: bool = False,
     ) -> Gesture:
         """Store a new gesture (creating its group if needed) and return it.
 
         ``pose`` is one hand's pose (right or left) or ``{"right": pose, "left": pose}`` for a
-        two-hand gesture. An existing ``GROUP/NAME`` is an error unless ``overwrite``
-        (built-ins stay protected).
+        two-hand gesture; ``hand_size`` one size for its hands (default: the default size) or
+        ``{"right": size, "left": size}``, each hand's own. An existing ``GROUP/NAME`` is an
+        error unless ``overwrite`` (built-ins stay protected).
         """
         check_name("group", group)
         check_name("gesture", name)
         pose_json = hand_poses_to_json(pose)
-        size = hand_size or default_hand_size()
+        hands = tuple(check_hand_poses(pose))
+        size = sizes_for(hands, hand_size, f"gesture {group}/{name}")
         with self._db.write() as s:
             Tables(s).save_gesture(group, name, pose_json, size, notes, overwrite=overwrite)
         return self.get_gesture(join_key(group, name))
@@ -229,11 +239,12 @@ class GestureDB:
         *,
         pose: HandPose | HandPoses | None = None,
         notes: str | None = None,
-        hand_size: HandSize | None = None,
+        hand_size: SizeSpec | None = None,
         force: bool = False,
     ) -> Gesture:
         """Change a gesture's pose (one hand or a ``{"right", "left"}`` map), notes or hand
-        size (animations that use it follow)."""
+        size (one for its hands or one per hand; None keeps each hand's), animations that use
+        it follow."""
         with self._db.write() as s:
             Tables(s).update_gesture(key, pose=pose, notes=notes, hand_size=hand_size, force=force)
         return self.get_gesture(key)
@@ -283,12 +294,13 @@ class GestureDB:
         keyframes: Sequence[KeyframeSpec],
         *,
         notes: str = "",
-        hand_size: HandSize | None = None,
+        hand_size: SizeSpec | None = None,
         overwrite: bool = False,
     ) -> Animation:
         """Store an animation from keyframes given as :class:`Keyframe` or
         ``(start_s, "GROUP/NAME" | pose | {"right": pose, "left": pose})``; a gesture key is
-        stored as a reference. Every keyframe holds the same hand or hands."""
+        stored as a reference. Every keyframe holds the same hand or hands; ``hand_size`` is
+        one size for them or ``{"right": size, "left": size}``."""
         check_name("group", group)
         check_name("animation", name)
         with self._db.write() as s:
@@ -296,7 +308,11 @@ class GestureDB:
             if overwrite:
                 t.drop_animation_if_exists(group, name)
             t.insert_animation(
-                group, name, keyframes, notes=notes, hand_size=hand_size or default_hand_size()
+                group,
+                name,
+                keyframes,
+                notes=notes,
+                hand_size=default_hand_size() if hand_size is None else hand_size,
             )
         return self.get_animation(join_key(group, name))
 
@@ -311,14 +327,15 @@ class GestureDB:
         tolerance_m: float = 0.001,
         source: str = "",
         notes: str = "",
-        hand_size: HandSize | None = None,
+        hand_size: SizeSpec | None = None,
         overwrite: bool = False,
     ) -> Animation:
         """Store a captured stream as an animation of its reduced keyframes.
 
         ``poses`` is one hand's batch, or ``{"right": batch, "left": batch}`` on the same times
         for a two-hand take (two hands' own streams are put on one timeline by
-        :func:`~vhand_live.db.reduction.merge_hand_streams`); its keyframes then hold both.
+        :func:`~vhand_live.db.reduction.merge_hand_streams`); its keyframes then hold both, and
+        ``hand_size`` may give each hand's own (``{"right": size, "left": size}``).
 
         Times are shifted so the take starts at 0; a frame stamped at or before an earlier
         one (clock jitter) is dropped; frames that interpolation reproduces within
@@ -329,6 +346,10 @@ class GestureDB:
 
         check_name("group", group)
         check_name("take", name)
+        hands = (
+            (poses.hand,) if isinstance(poses, HandPose) else tuple(h for h in HANDS if h in poses)
+        )
+        size = sizes_for(hands, hand_size, f"take {group}/{name}")  # before the reduction
         frames = take_keyframes(
             times_s, poses, tolerance_deg, tolerance_m, label=f"take {group}/{name}"
         )
@@ -341,7 +362,7 @@ class GestureDB:
                 name,
                 frames,
                 notes=notes,
-                hand_size=hand_size or default_hand_size(),
+                hand_size=size,
                 kind="take",
                 source=source,
                 tolerance_deg=tolerance_deg,

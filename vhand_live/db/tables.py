@@ -31,12 +31,15 @@ from vhand_live.db.records import (
     Gesture,
     GroupInfo,
     Keyframe,
+    SizeSpec,
     check_keyframes,
+    row_sizes,
+    sizes_of,
     split_hands,
 )
 from vhand_live.db.schema import MIGRATIONS, SCHEMA_VERSION
 from vhand_live.errors import DatabaseError, NotFoundError
-from vhand_live.model.pose import HandPose
+from vhand_live.model.pose import Hand, HandPose
 from vhand_live.model.skeleton import HandSize
 
 # A keyframe's pose: a gesture key, one pose, a {"right": pose, "left": pose} map, or a
@@ -82,13 +85,43 @@ def _size_from_row(row: Row) -> HandSize:
     return HandSize(float(row["hand_length_mm"]), float(row["hand_breadth_mm"]))
 
 
+def _pair_size_from_row(row: Row, hands: Sequence[Hand]) -> HandSize | None:
+    """The left hand's own size of a two-hand row (None for one hand, or where it was never
+    given: then the row's one size is both hands')."""
+    if len(hands) != 2 or row["pair_hand_length_mm"] is None:
+        return None
+    return HandSize(float(row["pair_hand_length_mm"]), float(row["pair_hand_breadth_mm"]))
+
+
+def _text_hands(pose: str, pair: str | None) -> tuple[Hand, ...]:
+    """The hands of a row's two pose columns."""
+    if pair is not None:
+        return ("right", "left")
+    hand: Hand = json.loads(pose).get("hand", "right")
+    return (hand,)
+
+
+def _size_params(
+    hands: Sequence[Hand], size: SizeSpec, what: str
+) -> tuple[float, float, float | None, float | None]:
+    """The four size columns (``hand_*`` then ``pair_hand_*``) of a row holding ``hands``."""
+    own, pair = row_sizes(hands, size, what)
+    return (
+        own.length_mm,
+        own.breadth_mm,
+        None if pair is None else pair.length_mm,
+        None if pair is None else pair.breadth_mm,
+    )
+
+
 def _pose_text(row: Row, pose: str = "pose_json", pair: str = "pair_pose_json") -> str:
     """The pose text (one hand or both) of a row's two pose columns."""
     return join_pose_text(row[pose], row[pair])
 
 
 def _gesture_from_row(row: Row) -> Gesture:
-    pose, pair = split_hands(hand_poses_from_json(_pose_text(row)))
+    poses = hand_poses_from_json(_pose_text(row))
+    pose, pair = split_hands(poses)
     return Gesture(
         group=row["group_name"],
         name=row["name"],
@@ -99,6 +132,7 @@ def _gesture_from_row(row: Row) -> Gesture:
         created_at=row["created_at"],
         updated_at=row["updated_at"],
         pair_pose=pair,
+        pair_hand_size=_pair_size_from_row(row, tuple(poses)),
     )
 
 
@@ -335,7 +369,7 @@ class Tables:
         return None if row is None else _gesture_from_row(row)
 
     def save_gesture(
-        self, group: str, name: str, pose_json: str, size: HandSize, notes: str, *, overwrite: bool
+        self, group: str, name: str, pose_json: str, size: SizeSpec, notes: str, *, overwrite: bool
     ) -> None:
         gid = self.group_id(group, create=True)
         existing = self.session.one(
@@ -350,13 +384,15 @@ class Tables:
         self._set_gesture(existing["id"], pose_json, size, notes, utc_now())
 
     def _set_gesture(
-        self, gesture_id: int, pose_json: str, size: HandSize, notes: str, updated_at: str
+        self, gesture_id: int, pose_json: str, size: SizeSpec, notes: str, updated_at: str
     ) -> None:
         pose, pair = split_pose_text(pose_json)
+        sizes = _size_params(_text_hands(pose, pair), size, "the gesture")
         self.session.run(
             """UPDATE gestures SET pose_json = ?, pair_pose_json = ?, hand_length_mm = ?,
-               hand_breadth_mm = ?, notes = ?, updated_at = ? WHERE id = ?""",
-            (pose, pair, size.length_mm, size.breadth_mm, notes, updated_at, gesture_id),
+               hand_breadth_mm = ?, pair_hand_length_mm = ?, pair_hand_breadth_mm = ?,
+               notes = ?, updated_at = ? WHERE id = ?""",
+            (pose, pair, *sizes, notes, updated_at, gesture_id),
         )
 
     def update_gesture(
@@ -365,14 +401,21 @@ class Tables:
         *,
         pose: HandPose | HandPoses | None,
         notes: str | None,
-        hand_size: HandSize | None,
+        hand_size: SizeSpec | None,
         force: bool,
     ) -> None:
         row = self.changeable_row("gesture", key, "edited", force=force)
-        size = _size_from_row(row) if hand_size is None else hand_size
+        text = _pose_text(row) if pose is None else hand_poses_to_json(pose)
+        size = hand_size
+        if size is None:
+            # each hand keeps its stored size (a hand new to the gesture: the row's size)
+            held = _text_hands(row["pose_json"], row["pair_pose_json"])
+            stored = sizes_of(held, _size_from_row(row), _pair_size_from_row(row, held))
+            hands = _text_hands(*split_pose_text(text))
+            size = {h: stored.get(h, _size_from_row(row)) for h in hands}
         self._set_gesture(
             row["id"],
-            _pose_text(row) if pose is None else hand_poses_to_json(pose),
+            text,
             size,
             row["notes"] if notes is None else notes,
             utc_now(),
@@ -404,7 +447,7 @@ class Tables:
         group_id: int,
         name: str,
         pose_json: str,
-        size: HandSize,
+        size: SizeSpec,
         notes: str,
         *,
         builtin: bool,
@@ -413,18 +456,19 @@ class Tables:
     ) -> int:
         now = utc_now()
         pose, pair = split_pose_text(pose_json)
+        sizes = _size_params(_text_hands(pose, pair), size, f"gesture {name}")
         try:
             return self.session.insert(
                 """INSERT INTO gestures (group_id, name, pose_json, pair_pose_json,
-                   hand_length_mm, hand_breadth_mm, notes, builtin, created_at, updated_at)
-                   VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)""",
+                   hand_length_mm, hand_breadth_mm, pair_hand_length_mm, pair_hand_breadth_mm,
+                   notes, builtin, created_at, updated_at)
+                   VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)""",
                 (
                     group_id,
                     name,
                     pose,
                     pair,
-                    size.length_mm,
-                    size.breadth_mm,
+                    *sizes,
                     notes,
                     int(builtin),
                     created_at or now,
@@ -435,7 +479,7 @@ class Tables:
             raise _integrity(exc, f"gesture {name}") from None
 
     def replace_gesture(
-        self, key: str, pose_json: str, size: HandSize, notes: str, updated_at: str | None
+        self, key: str, pose_json: str, size: SizeSpec, notes: str, updated_at: str | None
     ) -> None:
         row = self.changeable_row("gesture", key, "replaced")
         self._set_gesture(row["id"], pose_json, size, notes, updated_at or utc_now())
@@ -465,6 +509,7 @@ class Tables:
             )
             for f in frames
         )
+        hands = tuple(keyframes[0].poses) if keyframes else ()
         return Animation(
             group=row["group_name"],
             name=row["name"],
@@ -477,6 +522,7 @@ class Tables:
             builtin=bool(row["builtin"]),
             created_at=row["created_at"],
             updated_at=row["updated_at"],
+            pair_hand_size=_pair_size_from_row(row, hands),
         )
 
     def list_animations(self, group: str | None) -> list[Animation]:
@@ -540,7 +586,7 @@ class Tables:
         keyframes: Sequence[KeyframeSpec],
         *,
         notes: str,
-        hand_size: HandSize,
+        hand_size: SizeSpec,
         kind: AnimationKind = "animation",
         source: str = "",
         tolerance_deg: float | None = None,
@@ -550,19 +596,21 @@ class Tables:
     ) -> int:
         resolved = [self._resolve(k) for k in keyframes]
         check_keyframes([k for _, k, _ in resolved])
+        hands = tuple(resolved[0][1].poses)
+        sizes = _size_params(hands, hand_size, f"animation {group}/{name}")
         gid = self.group_id(group, create=True)
         now = utc_now()
         try:
             aid = self.session.insert(
                 """INSERT INTO animations (group_id, name, notes, hand_length_mm, hand_breadth_mm,
-                   builtin, created_at, updated_at, kind, source, tolerance_deg)
-                   VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)""",
+                   pair_hand_length_mm, pair_hand_breadth_mm, builtin, created_at, updated_at,
+                   kind, source, tolerance_deg)
+                   VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)""",
                 (
                     gid,
                     name,
                     notes,
-                    hand_size.length_mm,
-                    hand_size.breadth_mm,
+                    *sizes,
                     int(builtin),
                     created_at or now,
                     updated_at or now,
@@ -702,7 +750,7 @@ class Tables:
             )
 
     def upsert_builtin_gesture(
-        self, group: str, name: str, pose_json: str, size: HandSize, notes: str
+        self, group: str, name: str, pose_json: str, size: SizeSpec, notes: str
     ) -> None:
         gid = self.group_id(group)
         row = self.session.one(
@@ -714,7 +762,7 @@ class Tables:
             self._set_gesture(row["id"], pose_json, size, notes, utc_now())
 
     def replace_builtin_animation(
-        self, group: str, name: str, keyframes: Sequence[KeyframeSpec], notes: str, size: HandSize
+        self, group: str, name: str, keyframes: Sequence[KeyframeSpec], notes: str, size: SizeSpec
     ) -> None:
         row = self.session.one(
             "SELECT a.builtin FROM animations a JOIN groups gr ON gr.id = a.group_id "

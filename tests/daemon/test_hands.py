@@ -370,8 +370,8 @@ def test_a_snapshot_stores_the_hand_size_the_daemon_runs_each_hand_at(
     tmp_path: Path, ctx: zmq.Context[zmq.Socket[bytes]]
 ) -> None:
     """``[model] size`` / ``[hands.X] size`` go into the stored gesture (it used to store the
-    default size, male-p50, whatever the hand ran at); a two-hand gesture keeps one size, the
-    right hand's, and the reply says so when the left differs."""
+    default size, male-p50, whatever the hand ran at); a two-hand gesture keeps each hand's own
+    size (it used to keep the right hand's for both), and the reply gives both."""
     (tmp_path / "one").mkdir()
     one = _sized(tmp_path / "one", {"model": {"size": "female-p5"}, "source": {"spec": "manual"}})
     with serving(one, ctx) as (_, listener, control):
@@ -386,18 +386,25 @@ def test_a_snapshot_stores_the_hand_size_the_daemon_runs_each_hand_at(
         for hand in ("right", "left"):
             listener.wait(hand, lambda m: True)
         pair = control.request("snapshot", group="mine", name="pair")
-        assert pair["ok"], pair
-        assert pair["note"] == (
-            "stored at the right hand's size male-p95: a gesture keeps one hand size, and the "
-            "left hand runs at female-p50"
-        )
+        assert pair["ok"] and "note" not in pair, pair
+        assert pair["hand_sizes"] == {
+            hand: {"length_mm": size.length_mm, "breadth_mm": size.breadth_mm}
+            for hand, size in (
+                ("right", HAND_SIZE_PRESETS["male-p95"]),
+                ("left", HAND_SIZE_PRESETS["female-p50"]),
+            )
+        }
         for hand in ("right", "left"):
             reply = control.request("snapshot", group="mine", name=hand, hand=hand)
-            assert reply["ok"] and "note" not in reply, reply
+            assert reply["ok"] and "note" not in reply and "hand_sizes" not in reply, reply
     # read back from the SQLite files, by a store of their own
     with GestureDB.open(tmp_path / "one" / "vhand.sqlite") as db:
         assert db.get_gesture("mine/small").hand_size == HAND_SIZE_PRESETS["female-p5"]
     with GestureDB.open(tmp_path / "two" / "vhand.sqlite") as db:
+        assert db.get_gesture("mine/pair").hand_sizes == {
+            "right": HAND_SIZE_PRESETS["male-p95"],
+            "left": HAND_SIZE_PRESETS["female-p50"],
+        }
         assert db.get_gesture("mine/pair").hand_size == HAND_SIZE_PRESETS["male-p95"]
         assert db.get_gesture("mine/right").hand_size == HAND_SIZE_PRESETS["male-p95"]
         assert db.get_gesture("mine/left").hand_size == HAND_SIZE_PRESETS["female-p50"]
@@ -742,7 +749,7 @@ def test_a_take_stores_the_hand_size_the_daemon_runs_each_hand_at(
 ) -> None:
     """``[model] size`` / ``[hands.X] size`` go into the stored take (it used to store the
     default size, male-p50, whatever the hand ran at), also for a take saved at shutdown; a
-    two-hand take keeps one size, the right hand's, and the reply says so when the left differs."""
+    two-hand take keeps each hand's own size (it used to keep the right hand's for both)."""
     (tmp_path / "one").mkdir()
     glove = {"spec": "sim:lucidgloves", "sim_rate_hz": 200.0}
     one = _sized(tmp_path / "one", {"model": {"size": "female-p5"}, "source": glove})
@@ -754,11 +761,9 @@ def test_a_take_stores_the_hand_size_the_daemon_runs_each_hand_at(
     two = _sized(tmp_path / "two", {"hands": hands})
     with serving(two, ctx) as (daemon, _, control):
         pair = _take(daemon, control, "pair")
-        assert pair["ok"] and pair["hands"] == ["right", "left"], pair
-        assert pair["note"] == (
-            "stored at the right hand's size male-p95: an animation keeps one hand size, and "
-            "the left hand runs at female-p50"
-        )
+        assert pair["ok"] and pair["hands"] == ["right", "left"] and "note" not in pair, pair
+        assert pair["hand_sizes"]["left"]["length_mm"] == HAND_SIZE_PRESETS["female-p50"].length_mm
+        assert pair["hand_sizes"]["right"]["length_mm"] == HAND_SIZE_PRESETS["male-p95"].length_mm
         for hand in ("right", "left"):
             reply = _take(daemon, control, hand, hand=hand)
             assert reply["ok"] and reply["hands"] == [hand] and "note" not in reply, reply
@@ -771,7 +776,10 @@ def test_a_take_stores_the_hand_size_the_daemon_runs_each_hand_at(
         assert db.get_animation("takes/small").hand_size == HAND_SIZE_PRESETS["female-p5"]
     with GestureDB.open(tmp_path / "two" / "vhand.sqlite") as db:
         assert db.get_animation("takes/pair").hands == ("right", "left")
-        assert db.get_animation("takes/pair").hand_size == HAND_SIZE_PRESETS["male-p95"]
+        assert db.get_animation("takes/pair").hand_sizes == {
+            "right": HAND_SIZE_PRESETS["male-p95"],
+            "left": HAND_SIZE_PRESETS["female-p50"],
+        }
         assert db.get_animation("takes/right").hand_size == HAND_SIZE_PRESETS["male-p95"]
         assert db.get_animation("takes/left").hand_size == HAND_SIZE_PRESETS["female-p50"]
         assert db.get_animation("takes/at-close").hand_size == HAND_SIZE_PRESETS["female-p50"]

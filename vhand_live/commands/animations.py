@@ -144,7 +144,7 @@ def _list(db: Any, args: argparse.Namespace) -> None:
 
 
 def _show(db: Any, args: argparse.Namespace) -> None:
-    from vhand_live.commands._arguments import animation_key, print_json, table
+    from vhand_live.commands._arguments import animation_key, print_json, size_text, table
     from vhand_live.db.interchange import animation_to_dict, keyframe_summary
 
     a = db.get_animation(animation_key(db, args.key))
@@ -155,6 +155,7 @@ def _show(db: Any, args: argparse.Namespace) -> None:
     hands = " and ".join(a.hands) + (" hands" if len(a.hands) > 1 else " hand")
     print(f"{a.key}  ({a.kind}{extra}{', built-in' if a.builtin else ''}, {hands})")
     print(f"{len(a.keyframes)} keyframes over {a.duration_s:.3f} s; updated {a.updated_at}")
+    print(f"hand size: {size_text(a.hand_sizes)}")
     rows = [(i, f"{k.start_s:.3f}", keyframe_summary(k)) for i, k in enumerate(a.keyframes)]
     print(table(rows, ("#", "START (S)", "GESTURE")))
     if a.notes:
@@ -179,8 +180,31 @@ def _add(db: Any, args: argparse.Namespace) -> None:
                 f"a keyframe is SECONDS=GROUP/NAME (e.g. 0.5=asl-letters/A), got {item!r}"
             ) from None
         frames.append((start_s, gesture_key(db, gesture)))
-    a = db.save_animation(group, name, frames, notes=args.notes, overwrite=args.force)
+    sizes = _gesture_sizes(db, [key for _, key in frames])
+    a = db.save_animation(
+        group, name, frames, notes=args.notes, hand_size=sizes, overwrite=args.force
+    )
     print(f"stored {a.key}: {len(a.keyframes)} keyframes over {a.duration_s:.3f} s")
+
+
+def _gesture_sizes(db: Any, keys: list[str]) -> Any:
+    """The hand sizes an animation of these gestures keeps: each hand's size of the first
+    gesture (the poses were made for it), with a note on stderr where a later one differs."""
+    import sys
+
+    from vhand_live.commands._arguments import size_text
+
+    first = db.get_gesture(keys[0])
+    for key in dict.fromkeys(keys[1:]):
+        other = db.get_gesture(key)
+        if other.hands == first.hands and other.hand_sizes != first.hand_sizes:
+            print(
+                f"note: {key} was made for {size_text(other.hand_sizes)}; the animation keeps "
+                f"{size_text(first.hand_sizes)}, the size of {first.key}",
+                file=sys.stderr,
+            )
+            break
+    return first.hand_sizes
 
 
 def _insert(db: Any, args: argparse.Namespace) -> None:

@@ -54,14 +54,15 @@ def register(sub: Any) -> None:
             "--hand",
             choices=("right", "left"),
             default="right",
-            help="of a two-hand gesture: the hand --pose/--set change (the other is kept)",
+            help="of a two-hand gesture: the hand --pose/--set/--size change (the other is kept)",
         )
         c.add_argument("--notes", default=None, help="free text")
         c.add_argument(
             "--size",
             default=None,
             metavar="PRESET|LxB",
-            help="hand size: a preset (e.g. female-p50) or length x breadth in mm (180x80)",
+            help="hand size: a preset (e.g. female-p50) or length x breadth in mm (180x80); of "
+            "a two-hand gesture, the --hand hand's",
         )
         c.add_argument(
             "--force",
@@ -182,7 +183,7 @@ def _list(db: Any, args: argparse.Namespace) -> None:
 
 
 def _show(db: Any, args: argparse.Namespace) -> None:
-    from vhand_live.commands._arguments import gesture_key, print_json, table
+    from vhand_live.commands._arguments import gesture_key, print_json, size_text, table
     from vhand_live.db.interchange import gesture_to_dict
     from vhand_live.model.dofs import DOF_NAMES
 
@@ -192,7 +193,7 @@ def _show(db: Any, args: argparse.Namespace) -> None:
         return
     hands = " and ".join(g.hands) + (" hands" if len(g.hands) > 1 else " hand")
     print(f"{g.key}  ({hands}{', built-in' if g.builtin else ''})")
-    print(f"hand size: {g.hand_size.length_mm:.0f} x {g.hand_size.breadth_mm:.0f} mm")
+    print(f"hand size: {size_text(g.hand_sizes)}")
     print(f"created {g.created_at}, updated {g.updated_at}")
     for hand, pose in g.poses.items():
         label = f"{hand} " if len(g.hands) > 1 else ""
@@ -242,6 +243,21 @@ def _changed_hands(args: argparse.Namespace, poses: dict[str, Any]) -> Any:
     return {**poses, args.hand: changed}
 
 
+def _changed_sizes(args: argparse.Namespace, size: Any, stored: Any, poses: Any) -> Any:
+    """The sizes to store with ``poses``: ``--size`` (of a two-hand gesture, the ``--hand``
+    hand's; the other keeps its own), else each hand's ``stored`` size (None: the default)."""
+    hands = tuple(poses) if isinstance(poses, dict) else (poses.hand,)
+    if stored is None and (size is None or len(hands) == 1):
+        return size
+    if stored is None:
+        stored = {}
+    fallback = next(iter(stored.values()), size)
+    kept = {hand: stored.get(hand, fallback) for hand in hands}
+    if size is None:
+        return kept
+    return {**kept, args.hand: size} if len(hands) == 2 else size
+
+
 def _add(db: Any, args: argparse.Namespace) -> None:
     from vhand_live.commands._arguments import gesture_key, new_key, parse_hand_size
     from vhand_live.db.names import split_key
@@ -249,14 +265,12 @@ def _add(db: Any, args: argparse.Namespace) -> None:
 
     size = parse_hand_size(args.size, "--size")
     group, name = split_key(new_key(db, args.key))
-    base = (
-        db.get_gesture(gesture_key(db, args.base)).poses
-        if args.base
-        else {"right": HandPose.rest()}
-    )
+    origin = db.get_gesture(gesture_key(db, args.base)) if args.base else None
+    base = origin.poses if origin is not None else {"right": HandPose.rest()}
     pose = _changed_hands(args, base)
+    sizes = _changed_sizes(args, size, None if origin is None else origin.hand_sizes, pose)
     g = db.save_gesture(
-        group, name, pose, notes=args.notes or "", hand_size=size, overwrite=args.force
+        group, name, pose, notes=args.notes or "", hand_size=sizes, overwrite=args.force
     )
     print(f"stored {g.key}")
 
@@ -268,8 +282,13 @@ def _edit(db: Any, args: argparse.Namespace) -> None:
     current = db.get_gesture(gesture_key(db, args.key))
     changed_pose = args.pose or args.set
     pose = _changed_hands(args, current.poses) if changed_pose else None
+    sizes = (
+        None
+        if size is None
+        else _changed_sizes(args, size, current.hand_sizes, current.poses if pose is None else pose)
+    )
     g = db.update_gesture(
-        current.key, pose=pose, notes=args.notes, hand_size=size, force=args.force
+        current.key, pose=pose, notes=args.notes, hand_size=sizes, force=args.force
     )
     print(f"updated {g.key}")
 

@@ -206,7 +206,8 @@ def _hold_last(poses: Any, total: int) -> Any:
 
 
 def _source(args: argparse.Namespace, fps: float) -> tuple[Any, Any, str, dict[str, Any], Any]:
-    """(poses, times_s, default prefix, source map, hand size) for the chosen source."""
+    """(poses, times_s, default prefix, source map, hand size) for the chosen source; a
+    two-hand gesture or animation gives each hand's own size (``{hand: HandSize}``)."""
     from vhand_live.recorder import frame_times
 
     n = args.frames
@@ -233,7 +234,7 @@ def _source(args: argparse.Namespace, fps: float) -> tuple[Any, Any, str, dict[s
             if len(gesture.hands) == 2:  # a two-hand gesture records both hands
                 held = {side: _hold_last(p, total) for side, p in gesture.poses.items()}
                 times = frame_times(total, fps)
-                return _placed(held), times, gesture.name, source, gesture.hand_size
+                return _placed(held), times, gesture.name, source, gesture.hand_sizes
             poses = gesture.pose.concatenate([gesture.pose] * total)
             return poses, frame_times(total, fps), gesture.name, source, gesture.hand_size
         animation = db.get_animation(animation_key(db, args.animation))
@@ -244,7 +245,7 @@ def _source(args: argparse.Namespace, fps: float) -> tuple[Any, Any, str, dict[s
         else:
             times = frame_times(n, fps)
             batches = animation.hand_poses_at(times * args.speed)
-        return _placed(batches), times, animation.name, source, animation.hand_size
+        return _placed(batches), times, animation.name, source, animation.hand_sizes
     if n is None:
         times, poses = animation.sample(fps=fps, speed=args.speed)
     else:
@@ -252,6 +253,12 @@ def _source(args: argparse.Namespace, fps: float) -> tuple[Any, Any, str, dict[s
         times = frame_times(n, fps)
         poses = animation.poses_at(times * args.speed)
     return poses, times, animation.name, source, animation.hand_size
+
+
+def _first_size(hand_size: Any) -> Any:
+    """The renderer's opening size: the one size, or the right hand's of a ``{hand: size}`` map
+    (the recorder switches the other hand to its own)."""
+    return hand_size.get("right") if isinstance(hand_size, dict) else hand_size
 
 
 def _placed(pair: Any) -> Any:
@@ -340,7 +347,7 @@ def run(args: argparse.Namespace) -> int:
     show = args.progress == "always" or (args.progress == "auto" and sys.stderr.isatty())
     progress = _ProgressBar(show)
     t0 = time.perf_counter()
-    with Renderer.offscreen(size=size, hand_size=hand_size) as renderer:
+    with Renderer.offscreen(size=size, hand_size=_first_size(hand_size)) as renderer:
         stats = record_offline(
             poses,
             times,
@@ -412,7 +419,9 @@ def _quick_image(
         raise RecordingError(f"{str(out)!r} exists; pass --force to overwrite it")
     if not out.parent.is_dir():
         raise RecordingError(f"folder {str(out.parent)!r} does not exist")
-    with Renderer.offscreen(size=size, hand_size=hand_size) as renderer:
+    with Renderer.offscreen(size=size, hand_size=_first_size(hand_size)) as renderer:
+        if isinstance(hand_size, dict):
+            renderer.set_hand_sizes(hand_size)  # each hand at its own
         first = {side: p[0] for side, p in poses.items()} if isinstance(poses, dict) else poses[0]
         result = renderer.render(first, rig, cameras=[camera], style=_style(args), outputs=("rgb",))
     FileSink(out.parent).write(out.name, encode_rgb(result[camera].rgb))

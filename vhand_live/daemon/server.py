@@ -47,7 +47,7 @@ from vhand_live.daemon.sources import (
 from vhand_live.daemon.status import DaemonStats, summed_snapshot
 from vhand_live.errors import ConfigError, DatabaseError, PoseError, VHandError
 from vhand_live.model.pose import HANDS, Hand, HandPose
-from vhand_live.model.skeleton import hand_size
+from vhand_live.model.skeleton import HandSize, hand_size
 from vhand_live.rate_limited_log import RateLimitedLog
 from vhand_live.vision.alignment import MovableCamera
 
@@ -881,20 +881,17 @@ class Daemon:
                 "seq": seqs[only],
                 "angles_deg": gesture.pose.to_dict()["angles_deg"],
             }
-        stored_size, size_note = stored_hand_size(sizes, "a gesture")
         gesture = self.db.save_gesture(
-            group, name, poses, hand_size=hand_size(stored_size), overwrite=overwrite
+            group, name, poses, hand_size=stored_sizes(sizes), overwrite=overwrite
         )
-        reply: dict[str, Any] = {
+        return {
             "gesture": gesture.key,
             "hand": None,
             "hands": list(gesture.hands),
             "seq": seqs,
             "angles_deg": {h: p.to_dict()["angles_deg"] for h, p in gesture.poses.items()},
+            **sizes_reply(gesture.hand_sizes),
         }
-        if size_note:
-            reply["note"] = size_note
-        return reply
 
     def cmd_take_start(
         self, group: str, name: str, tolerance_deg: float = 1.0, hand: str | None = None
@@ -968,7 +965,6 @@ class Daemon:
             )
         # the size each hand's poses were made at: its [hands.X] size (not the store's default)
         sizes = {h: self.channels[h].cfg.model.size for h in tracks}
-        stored_size, size_note = stored_hand_size(sizes, "an animation")
         group, name = group or take.group, name or take.name
         try:
             anim = self.db.save_take(
@@ -978,13 +974,13 @@ class Daemon:
                 poses,
                 tolerance_deg=take.tolerance_deg,
                 source=take.source,
-                hand_size=hand_size(stored_size),
+                hand_size=stored_sizes(sizes),
             )
         except VHandError as exc:
             take.error = str(exc)  # the frames stay: take_stop can save them under a new name
             raise
         self.take = None
-        reply: dict[str, Any] = {
+        return {
             "animation": f"{group}/{name}",
             "hands": list(tracks),
             "frames": {h: len(t.stamps) for h, t in tracks.items()}
@@ -992,10 +988,8 @@ class Daemon:
             else len(next(iter(tracks.values())).stamps),
             "keyframes": len(anim.keyframes),
             "duration_s": round(float(times[-1] - times[0]), 3),
+            **sizes_reply(anim.hand_sizes),
         }
-        if size_note:
-            reply["note"] = size_note
-        return reply
 
     def _save_take_on_close(self) -> None:
         """Save the take at shutdown; under a fresh name if its own is refused (e.g. taken
@@ -1003,9 +997,7 @@ class Daemon:
         take = self.take
         assert take is not None
         try:
-            saved = self._finish_take()
-            if "note" in saved:
-                log.warning("take %s: %s", saved["animation"], saved["note"])
+            self._finish_take()
             return
         except VHandError as exc:
             if self.take is None:  # nothing to save (fewer than 2 frames)
@@ -1101,15 +1093,16 @@ class Daemon:
         return reply
 
 
-def stored_hand_size(sizes: Mapping[Hand, str], row: str) -> tuple[str, str | None]:
-    """The one hand size a database row of ``sizes``' hands keeps (the right hand's when both
-    are in it), and the reply's note when the left hand runs at another size (or the difference
-    would go unseen). ``row`` names the row in that note ("a gesture", "an animation")."""
-    stored = sizes.get("right") or next(iter(sizes.values()))
-    left = sizes.get("left")
-    if "right" in sizes and left is not None and left != stored:
-        return stored, (
-            f"stored at the right hand's size {stored}: {row} keeps one hand size, and the "
-            f"left hand runs at {left}"
-        )
-    return stored, None
+def stored_sizes(sizes: Mapping[Hand, str]) -> dict[Hand, HandSize]:
+    """The ``{hand: HandSize}`` a database row of ``sizes``' hands keeps: each hand's own
+    configured size (``[model]`` / ``[hands.X] size``)."""
+    return {hand: hand_size(size) for hand, size in sizes.items()}
+
+
+def sizes_reply(sizes: Mapping[Hand, HandSize]) -> dict[str, Any]:
+    """The reply's ``hand_sizes`` of a two-hand row (``{right, left}``, each ``{length_mm,
+    breadth_mm}`` as in the ``vhand.gestures/1`` document); nothing for one hand."""
+    from vhand_live.db.interchange import sizes_entry
+
+    entry = sizes_entry(sizes)
+    return {"hand_sizes": entry["hand_sizes"]} if "hand_sizes" in entry else {}

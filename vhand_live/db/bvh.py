@@ -27,12 +27,14 @@ joint name prefixed by its hand, ``right_index_pip``, ...), each root at its own
 placement, and each motion line holding the right hand's channels then the left's. One file
 keeps the two hands on one clock and their placement relative to each other; BVH allows several
 roots, and Blender's importer makes one armature holding both skeletons (34 bones). A reader
-that takes only a file's first root (the Python ``bvh`` package does) sees the right hand.
+that takes only a file's first root (the Python ``bvh`` package does) sees the right hand. Each
+root's offsets are its own hand's skeleton, at the size the animation keeps for that hand.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Final
 
@@ -122,13 +124,22 @@ def bvh_hierarchy(
     return "\n".join(["HIERARCHY", *_root_lines(skeleton, hand, unit, "")]) + "\n"
 
 
+# One skeleton for every hand, or each hand's own.
+Skeletons = HandSkeleton | Mapping[str, HandSkeleton]
+
+
+def _skeleton_of(skeleton: Skeletons, hand: str) -> HandSkeleton:
+    return skeleton if isinstance(skeleton, HandSkeleton) else skeleton[hand]
+
+
 def bvh_hierarchy_hands(
-    skeleton: HandSkeleton, hands: tuple[str, ...], *, unit: str = DEFAULT_BVH_UNIT
+    skeleton: Skeletons, hands: tuple[str, ...], *, unit: str = DEFAULT_BVH_UNIT
 ) -> str:
-    """The HIERARCHY section of one root per hand, joint names prefixed ``right_``/``left_``."""
+    """The HIERARCHY section of one root per hand, joint names prefixed ``right_``/``left_``;
+    ``skeleton`` is every hand's or a ``{hand: skeleton}`` map."""
     lines = ["HIERARCHY"]
     for hand in hands:
-        lines += _root_lines(skeleton, hand, unit, f"{hand}_")
+        lines += _root_lines(_skeleton_of(skeleton, hand), hand, unit, f"{hand}_")
     return "\n".join(lines) + "\n"
 
 
@@ -174,15 +185,16 @@ def _root_lines(skeleton: HandSkeleton, hand: str, unit: str, prefix: str) -> li
 def bvh_text(
     times_s: FloatArray,
     poses: HandPose | HandPoses,
-    skeleton: HandSkeleton,
+    skeleton: Skeletons,
     fps: float,
     *,
     unit: str = DEFAULT_BVH_UNIT,
 ) -> str:
     """A whole BVH file for poses sampled at ``fps`` (frame ``k`` plays at ``k / fps``);
-    ``{"right": poses, "left": poses}`` (same length) writes the two-root file."""
+    ``{"right": poses, "left": poses}`` (same length) writes the two-root file. ``skeleton``
+    is every hand's or a ``{hand: skeleton}`` map of each hand's own."""
     if isinstance(poses, HandPose):
-        header = bvh_hierarchy(skeleton, poses.hand, unit=unit)
+        header = bvh_hierarchy(_skeleton_of(skeleton, poses.hand), poses.hand, unit=unit)
         values = bvh_channels(poses, unit=unit)
         n = len(poses)
     else:
@@ -226,7 +238,8 @@ def write_bvh(
     grid_times = np.arange(len(times), dtype=np.float64) / fps
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(
-        bvh_text(grid_times, poses, HandSkeleton.from_size(animation.hand_size), fps, unit=unit)
-    )
+    skeletons: dict[str, HandSkeleton] = {
+        hand: HandSkeleton.from_size(s) for hand, s in animation.hand_sizes.items()
+    }
+    path.write_text(bvh_text(grid_times, poses, skeletons, fps, unit=unit))
     return path

@@ -20,6 +20,7 @@ from __future__ import annotations
 import base64
 import json
 import struct
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
@@ -110,7 +111,9 @@ def gltf_document(
     times_s: FloatArray, poses: HandPose | HandPoses, *, size: Any = None, name: str = "hand"
 ) -> tuple[dict[str, Any], bytes]:
     """The glTF JSON and its binary buffer for poses at ``times_s`` (N,); a ``{"right": poses,
-    "left": poses}`` map (each of N) gives one skin per hand."""
+    "left": poses}`` map (each of N) gives one skin per hand. ``size`` is every hand's (a preset,
+    a :class:`~vhand_live.model.skeleton.HandSize`, None: the default) or a ``{hand: size}`` map:
+    each hand's mesh and skeleton are built at its own."""
     hands = [poses] if isinstance(poses, HandPose) else [p for p in poses.values()]
     buf = _Buffer()
     time_acc = buf.add(times_s.astype(np.float32), "SCALAR", _FLOAT, bounds=True)
@@ -135,7 +138,8 @@ def gltf_document(
     }
     for hand_poses in sorted(hands, key=lambda p: p.hand != "right"):
         prefix = f"{hand_poses.hand}_" if len(hands) > 1 else ""
-        _add_hand(doc, buf, time_acc, hand_poses, size, name, prefix)
+        own = size[hand_poses.hand] if isinstance(size, Mapping) else size
+        _add_hand(doc, buf, time_acc, hand_poses, own, name, prefix)
     doc["accessors"] = buf.accessors
     doc["bufferViews"] = buf.views
     doc["buffers"] = [{"byteLength": len(buf.data)}]
@@ -240,7 +244,7 @@ def write_gltf(
     if suffix not in (".gltf", ".glb"):
         raise ConfigError(f"a glTF file ends in .gltf or .glb, got {str(out)!r}")
     times, poses = animation.sample_hands(fps, speed)
-    doc, data = gltf_document(times, poses, size=animation.hand_size, name=animation.name)
+    doc, data = gltf_document(times, poses, size=animation.hand_sizes, name=animation.name)
     path.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".gltf":
         doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(

@@ -1,0 +1,55 @@
+"""Hand sizes through ``vhand gestures`` and ``vhand animations``, end to end on a real SQLite
+file: ``add --from`` and ``animations add`` keep the gestures' own sizes (they stored the
+default size), ``--size`` with ``--hand`` sizes one hand of a two-hand gesture, and ``show``
+prints each hand's."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from vhand_live.db import GestureDB
+from vhand_live.model.skeleton import HAND_SIZE_PRESETS
+
+
+def _size(preset: str) -> dict[str, float]:
+    s = HAND_SIZE_PRESETS[preset]
+    return {"length_mm": s.length_mm, "breadth_mm": s.breadth_mm}
+
+
+def _shown(vhand: Any, kind: str, key: str) -> dict[str, Any]:
+    code, out, err = vhand(kind, "show", key, "--json")
+    assert code == 0, err
+    return dict(json.loads(out))
+
+
+def test_two_hand_sizes_through_the_commands(vhand: Any) -> None:
+    # one size for a new gesture; add --from keeps the source's size
+    assert vhand("gestures", "add", "lab/small", "--size", "female-p5")[0] == 0
+    assert vhand("gestures", "add", "lab/copy", "--from", "lab/small")[0] == 0
+    assert _shown(vhand, "gestures", "lab/copy")["hand_size"] == _size("female-p5")
+    # a two-hand gesture: --size with --hand sizes that hand, the other keeps its own
+    assert vhand("gestures", "add", "lab/pair", "--from", "asl-two-handed/book")[0] == 0
+    code, _, err = vhand("gestures", "edit", "lab/pair", "--hand", "left", "--size", "female-p50")
+    assert code == 0, err
+    pair = _shown(vhand, "gestures", "lab/pair")
+    assert pair["hand_sizes"] == {"right": _size("male-p50"), "left": _size("female-p50")}
+    assert pair["hand_size"] == _size("male-p50")  # the right hand's, as one-hand readers expect
+    code, out, _ = vhand("gestures", "show", "lab/pair")
+    assert "hand size: right 193 x 88 mm, left 180 x 78 mm" in out
+    # an animation of gestures keeps their sizes (it stored the default size)
+    code, out, err = vhand("animations", "add", "lab/wave", "0=lab/small", "0.5=lab/copy")
+    assert code == 0 and err == "", err
+    assert _shown(vhand, "animations", "lab/wave")["hand_size"] == _size("female-p5")
+    code, _, err = vhand("animations", "add", "lab/two", "0=lab/pair", "1=asl-two-handed/book")
+    assert code == 0, err
+    assert "note: asl-two-handed/book was made for 193 x 88 mm" in err  # one size for both
+    two = _shown(vhand, "animations", "lab/two")
+    assert two["hand_sizes"] == pair["hand_sizes"]
+    code, out, _ = vhand("animations", "show", "lab/two")
+    assert "hand size: right 193 x 88 mm, left 180 x 78 mm" in out
+    with GestureDB.open(seed=False) as db:
+        assert db.get_animation("lab/two").hand_sizes == {
+            "right": HAND_SIZE_PRESETS["male-p50"],
+            "left": HAND_SIZE_PRESETS["female-p50"],
+        }

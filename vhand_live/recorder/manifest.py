@@ -142,34 +142,62 @@ class Recording:
         return np.array([float(f["time_s"]) for f in self.frames])
 
 
-def load_recording(folder: str | Path) -> Recording:
-    """Load a recording folder's manifest (structure checked by :func:`validate_manifest`)."""
+def _recording_folder(folder: str | Path) -> Path:
+    """The recording folder of ``folder`` or of its ``manifest.json``."""
     path = Path(folder)
-    if path.is_file() and path.name == MANIFEST_NAME:
-        path = path.parent
+    return path.parent if path.is_file() and path.name == MANIFEST_NAME else path
+
+
+def _parsed(path: Path, text: bytes | str) -> Any:
+    """The manifest text of recording folder ``path`` as JSON values."""
+    try:
+        return json.loads(text)
+    except ValueError as exc:
+        raise RecordingError(f"cannot read {path / MANIFEST_NAME}: {exc}") from None
+
+
+def _read_manifest(path: Path) -> Any:
+    """The manifest of recording folder ``path``, read and parsed (not yet checked)."""
     manifest_path = path / MANIFEST_NAME
     try:
-        data = json.loads(manifest_path.read_text(encoding="utf-8"))
+        text = manifest_path.read_bytes()
     except FileNotFoundError:
         raise RecordingError(f"{str(path)!r} is not a recording: no {MANIFEST_NAME}") from None
-    except (OSError, ValueError) as exc:
+    except OSError as exc:
         raise RecordingError(f"cannot read {manifest_path}: {exc}") from None
+    return _parsed(path, text)
+
+
+def _recording(path: Path, data: Any) -> Recording:
+    """The recording of folder ``path`` whose manifest reads as ``data`` (checked by
+    :func:`validate_manifest`; one whose writer is gone reads as ``interrupted``)."""
     problems = validate_manifest(data)
     if problems:
         raise RecordingError(
-            f"{manifest_path} is not a valid {RECORDING_SCHEMA} manifest: "
+            f"{path / MANIFEST_NAME} is not a valid {RECORDING_SCHEMA} manifest: "
             + "; ".join(problems[:5])
         )
     if writer_gone(data):
-        data = _as_interrupted(path, data)
+        data = _as_interrupted(path, data)  # a new map: ``data`` stays what the disk holds
     return Recording(path.resolve(), data)
+
+
+def load_recording(folder: str | Path) -> Recording:
+    """Load a recording folder's manifest (structure checked by :func:`validate_manifest`)."""
+    path = _recording_folder(folder)
+    return _recording(path, _read_manifest(path))
 
 
 def finalise_interrupted(folder: str | Path) -> Recording | None:
     """Write the ``interrupted`` manifest of a recording whose writer is gone (see the module
     docstring) and drop its disk reserve; None (nothing written) for any other recording."""
-    rec = load_recording(folder)
-    on_disk = json.loads((rec.folder / MANIFEST_NAME).read_text(encoding="utf-8"))
+    path = _recording_folder(folder)
+    return _finalised(path, _read_manifest(path))
+
+
+def _finalised(path: Path, on_disk: Any) -> Recording | None:
+    """:func:`finalise_interrupted` of folder ``path`` whose manifest, as read, is ``on_disk``."""
+    rec = _recording(path, on_disk)
     if rec.manifest["status"] != "interrupted" or on_disk.get("status") != "recording":
         return None
     sink = FileSink(rec.folder)
@@ -181,7 +209,9 @@ def finalise_interrupted(folder: str | Path) -> Recording | None:
 def finalise_interrupted_under(root: str | Path) -> list[Recording]:
     """:func:`finalise_interrupted` for each recording folder directly under ``root`` whose
     manifest still says ``recording`` (what ``vhand serve`` does for its recordings folder on
-    start); a folder that cannot be read is logged and left alone."""
+    start); a folder that cannot be read is logged and left alone. Each manifest is read once:
+    its head alone when that says it is final, else the whole, checked and finalised from that
+    one read."""
     done: list[Recording] = []
     try:
         manifests = sorted(Path(root).glob(f"*/{MANIFEST_NAME}"))
@@ -191,9 +221,10 @@ def finalise_interrupted_under(root: str | Path) -> list[Recording]:
         try:
             with manifest.open("rb") as f:
                 head = f.read(4096)  # the header comes first: skip final ones unread
-            if b'"status": "recording"' not in head:
-                continue
-            rec = finalise_interrupted(manifest.parent)
+                if b'"status": "recording"' not in head:
+                    continue
+                text = head + f.read()
+            rec = _finalised(manifest.parent, _parsed(manifest.parent, text))
         except (OSError, RecordingError) as exc:
             log.warning("recording %s: not checked: %s", manifest.parent, exc)
             continue

@@ -17,9 +17,10 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
-# `make demo` ends 30 s after its first pose (one 22.8 s pass through A ... GREEN, the two-handed
-# BOOK in 2 s and the first letters of the next pass; the warm-up before it is not counted); `make demo ARGS=` runs until
-# Ctrl-C, `make demo ARGS="--seconds 120 --headless"` passes any flags.
+# `make demo` ends 30 s after its first pose (the two-handed BOOK in 2 s, recorded with both
+# hands, one 22.8 s pass through A ... GREEN, BOOK again and the first letters of the next pass;
+# the warm-up before it is not counted); `make demo ARGS=` runs until Ctrl-C,
+# `make demo ARGS="--seconds 120 --headless"` passes any flags.
 DEMO_ARGS := $(if $(filter undefined,$(origin ARGS)),--seconds 30,$(ARGS))
 
 demo: $(STAMP)

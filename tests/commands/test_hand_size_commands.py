@@ -6,7 +6,10 @@ prints each hand's."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from vhand_live.db import GestureDB
 from vhand_live.model.skeleton import HAND_SIZE_PRESETS
@@ -53,3 +56,30 @@ def test_two_hand_sizes_through_the_commands(vhand: Any) -> None:
             "right": HAND_SIZE_PRESETS["male-p50"],
             "left": HAND_SIZE_PRESETS["female-p50"],
         }
+
+
+def test_render_records_each_hand_of_a_gesture_at_its_stored_size(
+    vhand: Any, tmp_path: Path
+) -> None:
+    """``vhand render --gesture`` of a two-hand gesture whose hands differ: the manifest gives
+    each hand's size and each hand's keypoints are its own skeleton's."""
+    from vhand_live.model import kinematics_for
+    from vhand_live.recorder import validate_recording
+
+    assert vhand("gestures", "add", "lab/pair", "--from", "asl-two-handed/book")[0] == 0
+    assert vhand("gestures", "edit", "lab/pair", "--hand", "left", "--size", "female-p5")[0] == 0
+    out = tmp_path / "rec"
+    code, _, err = vhand(
+        "render", "--gesture", "lab/pair", "--cameras", "0", "--size", "64x48", "--out", str(out)
+    )
+    assert code == 0, err
+    rec = validate_recording(out)
+    assert rec.manifest["hand_size"] == {"right": _size("male-p50"), "left": _size("female-p5")}
+    text = rec.frame_text(rec.frames[0])
+    for hand, own, other in (("right", "male-p50", "female-p5"), ("left", "female-p5", "male-p50")):
+        pose = rec.poses(hand)
+        got = np.asarray(text["keypoints_m"][hand])
+        want = kinematics_for(HAND_SIZE_PRESETS[own]).keypoints(pose)[0]
+        wrong = kinematics_for(HAND_SIZE_PRESETS[other]).keypoints(pose)[0]
+        assert np.allclose(got, want, atol=1e-6)
+        assert not np.allclose(got, wrong, atol=1e-3)

@@ -125,8 +125,8 @@ def test_twin_opens_a_window_when_a_display_exists(
 def test_demo_runs_headless_writes_recording_and_take_and_shows_both_hands_sign(
     tmp_path: Path, ctx: zmq.Context
 ) -> None:
-    """One pass of the glove (22.8 s), then BOOK in both hands from one clock (the left hand's
-    first poses), then the left hand rests and the glove spells again; the twin draws both."""
+    """BOOK in both hands from one clock first (the left hand's first poses), recorded with both
+    hands, then the left hand rests and the glove spells; the twin draws both."""
     from vhand_live.client import ControlClient
     from vhand_live.commands.demo import PAIR_SIGN
 
@@ -142,7 +142,7 @@ def test_demo_runs_headless_writes_recording_and_take_and_shows_both_hands_sign(
             "vhand_live.cli",
             "demo",
             "--seconds",
-            "27",
+            "20",
             *(a for name, ep in ports.items() for a in (f"--{name}", ep)),
         ],
         logs=tmp_path,
@@ -177,8 +177,8 @@ def test_demo_runs_headless_writes_recording_and_take_and_shows_both_hands_sign(
     # the sign is not taken for a silent source (stale) at its end, and nothing failed
     assert "playback" not in err and "Traceback" not in err, err
     sign = f"playback:{PAIR_SIGN}"
-    assert sources["right"] == ["sim:lucidgloves", sign, "sim:lucidgloves"], sources
-    assert sources["left"] == [sign, "manual"], sources  # at rest while the glove spells again
+    assert sources["right"] == [sign, "sim:lucidgloves"], sources
+    assert sources["left"] == [sign, "manual"], sources  # at rest while the glove spells
     # one clock: the right and the left pose of each frame carry one stamp
     both = sign_stamps["right"] & sign_stamps["left"]
     assert len(both) >= 5 and len(both) >= 0.8 * len(sign_stamps["right"]), sign_stamps
@@ -189,6 +189,11 @@ def test_demo_runs_headless_writes_recording_and_take_and_shows_both_hands_sign(
     manifest = json.loads((folder / "manifest.json").read_text())
     assert [c["id"] for c in manifest["cameras"]] == [0, 3, 5]
     assert len(manifest["frames"]) >= 1
+    # the recording is of both hands signing BOOK
+    assert manifest["hands"] == ["right", "left"]
+    for frame in manifest["frames"]:
+        assert set(frame["poses"]) == {"right", "left"}
+        assert frame["source"] == {"right": sign, "left": sign}
     validate_recording(folder)
     with GestureDB.open(tmp_path / "demo.sqlite") as db:
         takes = [a for a in db.list_animations("demo") if a.kind == "take"]

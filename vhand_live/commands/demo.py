@@ -2,16 +2,18 @@
 
 A simulated LucidGloves glove behind a pseudo-terminal plays the built-in ASL alphabet and the
 GOOD-BYE and GREEN signs through the real serial driver, its calibration, the constraint engine
-and the publisher, as the right hand. After each pass both hands sign BOOK, a two-handed sign of
-the database played into the right and the left hand channel from one clock; then the left hand
-rests and the glove spells again. The twin shows in a window when there is a display (offscreen
-otherwise); a short recording from three cameras is written to ``./vhand-demo/recording`` (a
-later run writes ``recording-2``, ``recording-3``, ...: an earlier recording is never replaced);
-the database gets a take of one pass through the signs. Ctrl-C stops it cleanly; ``--seconds N``
-bounds it.
+and the publisher, as the right hand. First, and after each pass, both hands sign BOOK, a
+two-handed sign of the database played into the right and the left hand channel from one clock;
+then the left hand rests and the glove spells. The twin shows in a window when there is a
+display (offscreen otherwise); a short recording from three cameras of both hands signing BOOK
+is written to ``./vhand-demo/recording`` (it starts once the twin draws both hands, and the
+first BOOK lasts until it has its frames; a later run writes ``recording-2``, ``recording-3``,
+...: an earlier recording is never replaced); the database gets a take of the glove's first
+pass through the signs. Ctrl-C stops it cleanly; ``--seconds N`` bounds it. With sources of
+the user's own (``--source``), the recording starts with the first pose, as the one hand.
 
 The kernels are compiled (or loaded from numba's cache) and the twin's renderer is opened before
-the demo's clock starts: ``--seconds`` counts from the first pose, and the glove starts then.
+the demo's clock starts: ``--seconds`` counts from the first pose (of BOOK, or of the glove).
 Every line about the recording reports what its manifest lists.
 """
 
@@ -30,8 +32,8 @@ from vhand_live.errors import RenderError
 DEMO_DIR = "vhand-demo"
 RECORDING_FRAMES = 6
 GLOVE_SOURCE = "sim:lucidgloves"
-# the two-handed sign shown after each pass, played once: its 0.5 s animation slowed to 2 s so
-# that the eye can follow both hands
+# the two-handed sign shown first and after each pass, played once: its 0.5 s animation slowed
+# to 2 s so that the eye can follow both hands
 PAIR_SIGN = "asl-two-handed/book"
 PAIR_SPEED = 0.25
 
@@ -43,9 +45,9 @@ def register(sub: Any) -> None:
         "demo",
         help="a simulated glove spells the ASL set through the whole live pipeline",
         description="A simulated LucidGloves glove (pty) spells the ASL alphabet, GOOD-BYE and "
-        "GREEN through the driver, calibration, constraints and publisher, and after each pass "
-        f"both hands sign BOOK ({PAIR_SIGN}); the twin renders it; a short recording goes to "
-        f"./{DEMO_DIR}/ and a take into the database.",
+        "GREEN through the driver, calibration, constraints and publisher; first and after each "
+        f"pass both hands sign BOOK ({PAIR_SIGN}); the twin renders it; a short recording of "
+        f"both hands goes to ./{DEMO_DIR}/ and a take into the database.",
     )
     add_daemon_arguments(p)
     p.add_argument("--rate", type=float, default=100.0, help="glove samples per second")
@@ -120,14 +122,21 @@ def run(args: argparse.Namespace) -> int:
         if not _twin_ready(daemon):
             print("vhand demo: stopped during the warm-up; nothing recorded", flush=True)
             return 0
-        # both hands sign BOOK after each pass when the left hand's channel is free for it
+        # both hands sign BOOK first and after each pass when the left hand's channel is free
         pair = _pair_hand(daemon, specs, glove_hand)
-        name = fresh_recording_name(Path(cfg.recording.dir))
-        daemon.handle("take_start", {"group": "demo", "name": take, "hand": glove_hand})
-        rec = daemon.handle("record_start", {"name": name, "max_frames": RECORDING_FRAMES})
-        recording = Path(rec["path"])
-        for hand, spec in specs.items():
-            daemon.set_source(spec, hand=hand)
+        planned = daemon.recording_root / fresh_recording_name(daemon.recording_root)
+        database_key = f"demo/{take}"
+        pair_until: float | None = None  # while both hands sign: when the glove comes back
+        if pair:
+            # the demo opens with the two-handed sign, so that its recording shows both hands
+            pair_until = _sign_pair(daemon)
+        else:
+            recording = _start_recording(daemon)
+            daemon.handle("take_start", {"group": "demo", "name": take, "hand": glove_hand})
+            for hand, spec in specs.items():
+                daemon.set_source(spec, hand=hand)
+        # the first pose: the first play also loads (or on a fresh install compiles) the
+        # playback kernels, part of the warm-up rather than of the demo's seconds
         t_start = time.monotonic()
         deadline = None if args.seconds is None else t_start + args.seconds
         ep = daemon.endpoints
@@ -136,19 +145,22 @@ def run(args: argparse.Namespace) -> int:
         twin = "off" if daemon.twin is None else ("a window" if _display(cfg) else "offscreen")
         python, vhand = _runnable(sys.executable), _runnable(_vhand_script())
         glove = daemon.channels[glove_hand].source
+        url = getattr(glove, "url", None)
+        glove_at = f"on {url}" if url else "(behind a pty from the end of the first BOOK)"
         pair_s = daemon.db.get_animation(PAIR_SIGN).duration_s / PAIR_SPEED if pair else 0.0
-        then = f"; then both hands sign BOOK, {pair_s:.1f} s" if pair else ""
+        then = f"; both hands sign BOOK first and after each pass, {pair_s:.1f} s" if pair else ""
         left_topic = f"; 'pose/{pair}' too while both hands sign" if pair else ""
         two_hands = (
-            f"after each pass {PAIR_SIGN} (a two-handed sign of the database) plays into the "
-            f"right and the left hand from one clock, then the {pair} hand rests"
+            f"first and after each pass {PAIR_SIGN} (a two-handed sign of the database) plays "
+            f"into the right and the left hand from one clock, then the {pair} hand rests"
             if pair
             else f"{vhand} serve --source playback:{PAIR_SIGN} (a two-handed sign, both hands "
             "from one clock)"
         )
+        taken = "while both hands sign BOOK" if pair else "from the first pose"
         print(
             f"vhand demo: ready after {t_start - warm_start:.1f} s of warm-up; a simulated "
-            f"LucidGloves glove on {getattr(glove, 'url', '?')} spells the ASL "
+            f"LucidGloves glove {glove_at} spells the ASL "
             f"alphabet, GOOD-BYE and GREEN (one pass takes {period:.1f} s{then})\n"
             f"  corrected poses: {ep['pub']} (topic 'pose/{glove_hand}'{left_topic}; "
             "vhand.pose/1, msgpack)\n"
@@ -160,17 +172,20 @@ def run(args: argparse.Namespace) -> int:
             f"{f' --hand {glove_hand}' if len(specs) > 1 else ''})\n"
             f"  twin:            {twin}\n"
             f"  two hands:       {two_hands}\n"
-            f"  recording:       {recording} ({RECORDING_FRAMES} frames planned, "
+            f"  recording:       {planned} ({RECORDING_FRAMES} frames planned {taken}, "
             f"cameras {', '.join(str(c) for c in cfg.recording.cameras)})\n"
             f"  stop:            Ctrl-C",
             flush=True,
         )
-        database_key = f"demo/{take}"
-        recording_open = True
-        take_open = True
+        if pair:
+            _announce_pair(glove_hand, pair, pair_s)
+        recording_open = recording is not None
+        take_open = not pair
+        take_since = None if pair else t_start  # the take starts with the glove
         next_report = t_start + 2.0
         glove_since = t_start  # when the glove's motion clock last started
-        pair_until: float | None = None  # while both hands sign: when the glove comes back
+        # the first BOOK lasts until the recording has its frames (at most this much longer)
+        hold_s = RECORDING_FRAMES / cfg.recording.fps + 2.0
 
         def left() -> float:
             return float("inf") if deadline is None else deadline - time.monotonic()
@@ -178,10 +193,15 @@ def run(args: argparse.Namespace) -> int:
         while not daemon.stop_requested.is_set() and left() > 0:
             daemon.run(seconds=min(0.25, max(left(), 0.0)))
             now = time.monotonic()
-            if recording_open and _recording_finished(daemon):
+            if recording is None and (
+                _twin_shows_both(daemon) or pair_until is None or now >= pair_until
+            ):
+                recording = _start_recording(daemon)
+                recording_open = True
+            if recording_open and recording is not None and _recording_finished(daemon):
                 recording_open = False
                 _stop_recording(daemon, recording)
-            if take_open and now - t_start >= period:
+            if take_open and take_since is not None and now - take_since >= period:
                 summary = daemon.handle("take_stop", {})
                 take_open = False
                 print(
@@ -190,29 +210,27 @@ def run(args: argparse.Namespace) -> int:
                     flush=True,
                 )
             if pair and pair_until is None and now - glove_since >= period:
-                # looping, so that its end is not taken for a silent source (stale) before the
-                # glove takes over again
-                reply = daemon.handle(
-                    "play", {"name": PAIR_SIGN, "loop": True, "speed": PAIR_SPEED}
-                )
-                # switching sources takes a moment on a busy machine: the sign's time starts now
-                pair_until = time.monotonic() + reply["duration_s"]
-                print(
-                    f"  {PAIR_SIGN:<20} both hands from one clock, on 'pose/{glove_hand}' and "
-                    f"'pose/{pair}' ({reply['duration_s']:.1f} s; then the {pair} hand rests)",
-                    flush=True,
-                )
-            elif pair and pair_until is not None and now >= pair_until:
+                pair_until = _sign_pair(daemon)
+                _announce_pair(glove_hand, pair, pair_s)
+            elif (
+                pair
+                and pair_until is not None
+                and now >= pair_until
+                and (not recording_open or now >= pair_until + hold_s)
+            ):
                 _rest(daemon, pair)
                 daemon.set_source(specs[glove_hand], hand=glove_hand)
                 glove_since, pair_until = time.monotonic(), None
+                if take_since is None:  # the glove's first pass: the demo's take
+                    daemon.handle("take_start", {"group": "demo", "name": take, "hand": glove_hand})
+                    take_open, take_since = True, glove_since
                 # a rate over the last 2 s: the next line's window holds the glove alone
                 next_report = glove_since + 2.0
             if pair_until is None and now >= next_report:
                 next_report = now + 2.0
                 sign = getattr(motion, "label_at", lambda t_s: "?")(now - glove_since)
                 _report(daemon, sign, glove_hand)
-        if recording_open:
+        if recording_open and recording is not None:
             _stop_recording(daemon, recording)
         if take_open:
             try:
@@ -229,6 +247,36 @@ def run(args: argparse.Namespace) -> int:
         print(f"  recording:       {_manifest_summary(recording)}", flush=True)
     print("vhand demo: stopped cleanly", flush=True)
     return 0
+
+
+def _sign_pair(daemon: Any) -> float:
+    """Play the two-handed sign into both hands; returns when its time is up (monotonic)."""
+    # looping, so that its end is not taken for a silent source (stale) before the glove
+    # takes over again
+    reply = daemon.handle("play", {"name": PAIR_SIGN, "loop": True, "speed": PAIR_SPEED})
+    # switching sources takes a moment on a busy machine: the sign's time starts now
+    return time.monotonic() + float(reply["duration_s"])
+
+
+def _announce_pair(glove_hand: str, pair: str, seconds: float) -> None:
+    print(
+        f"  {PAIR_SIGN:<20} both hands from one clock, on 'pose/{glove_hand}' and "
+        f"'pose/{pair}' ({seconds:.1f} s; then the {pair} hand rests)",
+        flush=True,
+    )
+
+
+def _start_recording(daemon: Any) -> Path:
+    """Start the demo's recording (its folder: the first free ``recording`` name)."""
+    name = fresh_recording_name(daemon.recording_root)
+    reply = daemon.handle("record_start", {"name": name, "max_frames": RECORDING_FRAMES})
+    return Path(reply["path"])
+
+
+def _twin_shows_both(daemon: Any) -> bool:
+    """The twin has heard both hands: a recording started now records both."""
+    twin = daemon.twin.describe() if daemon.twin is not None else {}
+    return len(twin.get("hands") or []) == 2
 
 
 def _pair_hand(daemon: Any, specs: dict[str, str], glove_hand: str) -> str | None:

@@ -265,3 +265,17 @@ def test_gltf_export_skins_each_hand_at_its_own_size(tmp_path: Path, db: Gesture
     assert left == pytest.approx(left_same * SMALL.length_mm / BIG.length_mm, rel=0.02)
     report = khronos_validate(write_gltf(sized, tmp_path / "sized.glb", fps=10))
     assert report["info"]["hasSkins"]
+
+
+def test_copy_carries_each_hands_size_to_the_other_engine(tmp_path: Path, new_db) -> None:
+    """``vhand db copy`` of a SQLite file into this backend's database keeps both sizes."""
+    from vhand_live.db.copy import copy_database
+
+    source = str(tmp_path / "source.sqlite")
+    with GestureDB.open(source, seed=False) as src:
+        src.save_gesture("lab", "both", pair(60), hand_size={"right": BIG, "left": SMALL})
+        src.save_animation("lab", "a", [(0.0, "lab/both")], hand_size={"right": SMALL, "left": BIG})
+    copy_database(source, new_db("copy"))
+    with GestureDB.open(new_db("copy"), seed=False) as dst:
+        assert dst.get_gesture("lab/both").hand_sizes == {"right": BIG, "left": SMALL}
+        assert dst.get_animation("lab/a").hand_sizes == {"right": SMALL, "left": BIG}

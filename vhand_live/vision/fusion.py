@@ -583,16 +583,20 @@ def group_hands(
             continue
         best: tuple[float, tuple[int | None, ...]] = (np.inf, ())
         slots: list[int | None] = [*range(2), None]
+        # each detection's cost to join each existing group, shared by the assignments
+        joins = [
+            [join_cost(i, d, det, s) for s in range(len(groups))] for d, det in enumerate(dets)
+        ]
         for choice in _assignments(len(dets), slots):
             opened = sorted(s for s in choice if s is not None and s >= len(groups))
             if opened != list(range(len(groups), len(groups) + len(opened))):
                 continue  # new groups are numbered on from the existing ones
             cost = 0.0
-            for d, (det, s) in enumerate(zip(dets, choice, strict=True)):
+            for d, s in enumerate(choice):
                 if s is None:
                     cost += left_out
                 elif s < len(groups):
-                    cost += join_cost(i, d, det, s)
+                    cost += joins[d][s]
                 else:
                     cost += NEW_GROUP_COST
             if cost < best[0]:

@@ -22,6 +22,7 @@ from vhand_live.vision.fusion import (
     triangulate,
 )
 from vhand_live.vision.hand_identity import HandIdentityTracker
+from vhand_live.vision.intrinsics import CameraIntrinsics
 from vhand_live.vision.multiview import (
     RIG_TRACKER,
     HandHistory,
@@ -148,6 +149,39 @@ def test_a_view_that_sees_one_hand_and_a_hand_one_view_sees() -> None:
     assert [d is not None for d in hands["left"]] == [False, True, True]
     err = np.linalg.norm(fused(hands["left"]) - truth_keypoints(poses["left"]), axis=1)
     assert np.median(err) < 0.005
+
+
+def test_a_hands_observation_carries_its_detections_undistorted_as_they_are() -> None:
+    """``HandHistory.observed_px`` (the pixels the bridge publishes for each hand's views) is
+    each view's detection undistorted by that camera's lens, a missing pixel kept missing;
+    the grouping's own pixels are the same with that pixel at 0."""
+    lens = np.array([-0.08, 0.01, 0.0005, -0.0005, 0.0])
+    lensed = Rig(
+        tuple(replace(c, intrinsics=CameraIntrinsics(c.K, c.size, lens)) for c in SUB.cameras)
+    )
+    found = detections(hands_at(), HONEST, 1.0, 0)
+    missing = found[0][0].keypoints_px.copy()
+    missing[20] = np.nan
+    found[0][0] = replace(found[0][0], keypoints_px=missing)
+    history: dict[str, HandHistory] = {}
+    hands = assign_hands(lensed, found, HandIdentityTracker(RIG_TRACKER), 0.0, history=history)
+    checked = 0
+    for side, dets in hands.items():
+        for v, d in enumerate(dets):
+            observed = history[side].observed_px[v]
+            if d is None:
+                assert observed is None
+                continue
+            undistorted = lensed.cameras[v].intrinsics.undistort_px(d.keypoints_px)
+            assert not np.allclose(undistorted[:20], d.keypoints_px[:20])  # the lens counts
+            np.testing.assert_array_equal(observed, undistorted)
+            np.testing.assert_array_equal(
+                history[side].keypoints_px[v], np.where(np.isfinite(undistorted), undistorted, 0)
+            )
+            checked += 1
+    assert checked >= 4 and any(
+        np.isnan(p).any() for h in history.values() for p in h.observed_px if p is not None
+    )
 
 
 def touching(gap_m: float) -> dict[str, HandPose]:

@@ -149,11 +149,14 @@ DEFAULT_DEPTH_M: Final = 0.5
 @dataclass
 class HandHistory:
     """One side's hand at the last instant, as :func:`assign_hands` left it: its detection's
-    undistorted pixels per view (None where that view did not see it) and its triangulated
-    keypoints (None for a one-view hand)."""
+    undistorted pixels per view (None where that view did not see it; as the grouping took
+    them, a non-finite pixel at 0), its triangulated keypoints (None for a one-view hand) and
+    the undistorted pixels as they are, non-finite ones kept (``observed_px``: what the hand's
+    observation carries)."""
 
     keypoints_px: list[FloatArray | None]
     points_m: FloatArray | None = None
+    observed_px: list[FloatArray | None] = field(default_factory=list)
 
 
 def _project_px(K: FloatArray, camera_from_world: FloatArray, points_m: FloatArray) -> FloatArray:
@@ -223,19 +226,23 @@ def assign_hands(
 
     depths = {} if last_depth_m is None else last_depth_m
     cams = rig.cameras
+    ranked = [sorted(dets, key=lambda d: -d.score)[:2] for dets in found]
+    undistorted = [
+        [cams[i].intrinsics.undistort_px(d.keypoints_px) for d in dets]
+        for i, dets in enumerate(ranked)
+    ]
     per_view = [
         [
             camera_view(
-                cams[i].intrinsics.undistort_px(d.keypoints_px),
+                px,
                 cams[i].camera_model(),
                 np.clip(d.confidence, 0.0, 1.0),
                 np.asarray(cams[i].world_from_camera),
             )
-            for d in sorted(dets, key=lambda d: -d.score)[:2]
+            for d, px in zip(dets, undistorted[i], strict=True)
         ]
-        for i, dets in enumerate(found)
+        for i, dets in enumerate(ranked)
     ]
-    ranked = [sorted(dets, key=lambda d: -d.score)[:2] for dets in found]
     past = {} if history is None else history
     priors = group_priors(per_view, past, tracker, stamp)
     labels = [[(d.hand, d.score) for d in dets] for dets in ranked]
@@ -281,11 +288,13 @@ def assign_hands(
     for group, side, shape in zip(groups, sides, points, strict=True):
         per_side: list[HandDetection | None] = [None] * len(found)
         seen_px: list[FloatArray | None] = [None] * len(found)
+        observed_px: list[FloatArray | None] = [None] * len(found)
         for i, k in group:
             per_side[i] = replace(ranked[i][k], hand=side)
             seen_px[i] = per_view[i][k].keypoints_px
+            observed_px[i] = undistorted[i][k]
         out[side] = per_side
-        past[side] = HandHistory(seen_px, shape)
+        past[side] = HandHistory(seen_px, shape, observed_px)
     return out
 
 
@@ -642,8 +651,10 @@ class MultiViewBridge:
         result.hand = side = hand or seen[0][1].hand
         ref = next(f for f in instant if f is not None)
         result.stamp = t_wall0 + ref.time_s
+        cams = self.config.rig.cameras
+        views_px = [cams[i].intrinsics.undistort_px(d.keypoints_px) for i, d in seen]
         result.seq, result.fitted = self._emit(
-            index, side, seen, result.stamp, self._fitter, result.timings_s
+            index, side, seen, views_px, result.stamp, self._fitter, result.timings_s
         )
         return result
 
@@ -672,8 +683,11 @@ class MultiViewBridge:
                 from vhand_live.vision.fitting import ObservationFitter
 
                 self._fitters[side] = ObservationFitter(size=self.config.hand_size)
+            # the pixels assign_hands undistorted for this hand's views (each one saw it)
+            observed = self._history[side].observed_px
+            views_px = [cast(FloatArray, observed[i]) for i, _ in seen]
             seq, fitted = self._emit(
-                index, side, seen, stamp, self._fitters.get(side), result.timings_s
+                index, side, seen, views_px, stamp, self._fitters.get(side), result.timings_s
             )
             result.hands[side] = HandInstant(dets, seq, fitted)
             if result.hand is None:
@@ -685,26 +699,22 @@ class MultiViewBridge:
         index: int,
         hand: Hand,
         seen: list[tuple[int, HandDetection]],
+        views_px: Sequence[FloatArray],
         stamp: float,
         fitter: Any,
         timings: dict[str, float],
     ) -> tuple[int, Any]:
-        """One hand's observation of the views that saw it: fitted locally by ``fitter`` (when
-        given), published; returns its ``seq`` and the fit (or None). A hand only one view saw
-        goes as a one-camera observation with MediaPipe's world landmarks (the depth prior of
-        a one-view fit, as ``vhand vision`` with one camera sends it), not as one of ``views``,
-        which carry pixels only."""
+        """One hand's observation of the views that saw it (``views_px``: each one's
+        detection undistorted): fitted locally by ``fitter`` (when given), published; returns
+        its ``seq`` and the fit (or None). A hand only one view saw goes as a one-camera
+        observation with MediaPipe's world landmarks (the depth prior of a one-view fit, as
+        ``vhand vision`` with one camera sends it), not as one of ``views``, which carry pixels
+        only."""
         alone = seen[0] if len(seen) == 1 else None
         views = []
-        for i, det in seen:
+        for (i, det), px in zip(seen, views_px, strict=True):
             cam = self.config.rig.cameras[i]
-            views.append(
-                ObservationView(
-                    cam.intrinsics.undistort_px(det.keypoints_px),
-                    cam.camera_model(),
-                    np.clip(det.confidence, 0.0, 1.0),
-                )
-            )
+            views.append(ObservationView(px, cam.camera_model(), np.clip(det.confidence, 0.0, 1.0)))
         seq = self.seq
         fitted = None
         if fitter is not None:

@@ -549,7 +549,9 @@ def _pair_nearest(
     c = bound if b > a else -bound
     t_lo = max(li, lj - c)
     t_hi = min(hi, hj - c)
-    t = min(max((wi * x0i + wj * (x0j - c)) / (wi + wj), t_lo), t_hi)
+    # times the reciprocal: in :func:`_project_mcp`'s loop over the subranges it is hoisted
+    inv = 1.0 / (wi + wj)
+    t = min(max((wi * x0i + wj * (x0j - c)) * inv, t_lo), t_hi)
     line_cost = wi * (t - x0i) ** 2 + wj * (t + c - x0j) ** 2
     inside = abs(b - a) <= bound
     cost = box_cost if inside else (line_cost if t_lo <= t_hi else np.inf)
@@ -658,30 +660,21 @@ def _project_mcp(
             cell_lo[3 * k + s] = clo
             cell_hi[3 * k + s] = chi
             box_lb[3 * k + s] = w[k] * d * d if clo <= chi else np.inf
-    # pair p's bound at 9 * p + 3 * si + sj (finger i of the pair in subrange si, j in sj)
-    # (the cost of _pair_nearest, its loop invariants hoisted: 54 of them per pose)
+    # pair p's bound at 9 * p + 3 * si + sj (finger i of the pair in subrange si, j in sj):
+    # the cost of _pair_nearest, 54 of them per pose (inlined: the compiler hoists what does
+    # not depend on sj out of the inner loop)
     pair_lb = ws[307:361]
     for p in range(6):
         i, j = _PAIRS[p, 0], _PAIRS[p, 1]
-        x0i, x0j, wi, wj = x0[i], x0[j], w[i], w[j]
-        inv = 1.0 / (wi + wj)
         for si in range(3):
-            li, hi_ = cell_lo[3 * i + si], cell_hi[3 * i + si]
-            a = min(max(x0i, li), hi_)
-            cost_i = wi * (a - x0i) ** 2
-            infl_i = infl[i, j, si]
+            ci = 3 * i + si
             for sj in range(3):
-                lj, hj = cell_lo[3 * j + sj], cell_hi[3 * j + sj]
-                b = min(max(x0j, lj), hj)
-                bound = min(infl_i, infl[j, i, sj])
-                c = bound if b > a else -bound
-                t_lo, t_hi = max(li, lj - c), min(hi_, hj - c)
-                t = min(max((wi * x0i + wj * (x0j - c)) * inv, t_lo), t_hi)
-                line_cost = wi * (t - x0i) ** 2 + wj * (t + c - x0j) ** 2
-                cost = cost_i + wj * (b - x0j) ** 2
-                if abs(b - a) > bound:
-                    cost = line_cost if t_lo <= t_hi else np.inf
-                pair_lb[9 * p + 3 * si + sj] = cost if (li <= hi_ and lj <= hj) else np.inf
+                cj = 3 * j + sj
+                bound = min(infl[i, j, si], infl[j, i, sj])
+                pair_lb[9 * p + 3 * si + sj] = _pair_nearest(
+                    x0[i], x0[j], w[i], w[j], cell_lo[ci], cell_hi[ci], cell_lo[cj], cell_hi[cj],
+                    bound,
+                )[2]  # fmt: skip
     # cell s0 + 3 s1 + 9 s2 + 27 s3; the splits {01, 23}, {02, 13}, {03, 12} are pairs
     # (0, 5), (1, 4), (2, 3) of _PAIRS
     cell_lb = ws[226:307]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -258,3 +260,35 @@ def test_a_warm_frame_in_one_kernel_call_is_the_two_stages(
     np.testing.assert_array_equal(merged.keypoints_m, separate.keypoints_m)
     assert merged.residual_m == pytest.approx(separate.residual_m, rel=1e-12)
     assert merged.iterations == separate.iterations and merged.warm
+
+
+@pytest.mark.parametrize("estimate", [False, True])
+@pytest.mark.parametrize("seed", [3, 11])
+def test_a_warm_frame_that_lost_track_is_the_cold_starts_fit(seed: int, estimate: bool) -> None:
+    """A jump (another pose, the hand turned over) that two warm iterations cannot follow:
+    stage 1 from the last frame ends beyond the lost-track cost and the cold start does
+    better, so the frame is fitted as from a cold start, at a held size (the one-kernel warm
+    fit) as while the size is estimated (stage 1 with the scale): one lost-track test."""
+    rng = np.random.default_rng(seed)
+    kin = kinematics_for("male-p50")
+    first = random_feasible_pose(rng, "right")
+    turned = quat_multiply(np.array([0.0, 1.0, 0.0, 0.0]), first.root_quaternion_wxyz[0])
+    jumped = random_feasible_pose(rng, "right").replace(
+        root_position_m=first.root_position_m, root_quaternion_wxyz=turned[None]
+    )
+    fitter = KeypointFitter(size=None if estimate else "male-p50", max_iter_warm=2)
+    fitter.fit(kin.keypoints(first)[0])
+    cold_only = copy.deepcopy(fitter)
+    cold_only._state = None  # the same fitter (size samples too), without the warm start
+    y, w = kin.keypoints(jumped)[0], np.ones(21)
+    state = fitter._state
+    assert state is not None
+    warm_cost = copy.deepcopy(fitter)._stage1(y, w, state, fitter.max_iter_warm, estimate)[0]
+    cold_cost = copy.deepcopy(fitter)._stage1_cold(y, w, False, estimate)[0]
+    assert warm_cost > 4 * fitter._cold_threshold(w) and cold_cost < warm_cost
+    fit, cold = fitter.fit(y), cold_only.fit(y)
+    assert fit.warm and not cold.warm
+    np.testing.assert_array_equal(fit.pose.angles_deg, cold.pose.angles_deg)
+    np.testing.assert_array_equal(fit.pose.root_position_m, cold.pose.root_position_m)
+    np.testing.assert_array_equal(fit.keypoints_m, cold.keypoints_m)
+    assert fit.hand_size == cold.hand_size and fit.iterations == cold.iterations

@@ -236,25 +236,23 @@ class KeypointFitter:
             done = self._warm_fit(y, w, state)
             if isinstance(done, FitResult):
                 return done
-            cost, stage1, scale, it1 = done
-            # lost track (a jump, a new hand): a cold start may do better
-            cold = self._stage1_cold(y, w, state.left, fit_scale)
-            if cold[0] < cost:
-                cost, stage1, scale, it1 = cold
+            cost, stage1, scale, it1 = done  # stage 1 lost track (the kernel's same test)
         elif warm:
             assert state is not None
             cost, stage1, scale, it1 = self._stage1(y, w, state, self.max_iter_warm, fit_scale)
-            if cost > 4 * self._cold_threshold(w):
-                # lost track (a jump, a new hand): a cold start may do better
-                cold = self._stage1_cold(y, w, state.left, fit_scale)
-                if cold[0] < cost:
-                    cost, stage1, scale, it1 = cold
         elif hand == "auto":
             as_right = self._stage1_cold(y, w, False, fit_scale)
             as_left = self._stage1_cold(y, w, True, fit_scale)
             cost, stage1, scale, it1 = as_right if as_right[0] <= as_left[0] else as_left
         else:
             cost, stage1, scale, it1 = self._stage1_cold(y, w, hand == "left", fit_scale)
+        if warm and cost > 4 * self._cold_threshold(w):
+            # lost track (a jump, a new hand): a cold start may do better (a NaN cost is not
+            # lost track, here as in the kernel)
+            assert state is not None
+            cold = self._stage1_cold(y, w, state.left, fit_scale)
+            if cold[0] < cost:
+                cost, stage1, scale, it1 = cold
         if bones is not None:
             # the frame's hand length from the fitted scale (all 21 keypoints, unbiased by
             # noise), its breadth and noise level from the bone lengths

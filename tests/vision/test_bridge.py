@@ -322,13 +322,17 @@ def test_bridge_publishes_both_hands_of_a_pair(tmp_path: Path) -> None:
             assert np.linalg.norm(o.keypoints_px - truth, axis=1).mean() < 30.0
 
 
-def test_the_overlay_draws_both_hands(tmp_path: Path) -> None:
+@pytest.mark.parametrize("reverse_pairs", [False, True])
+def test_the_overlay_draws_both_hands(tmp_path: Path, reverse_pairs: bool) -> None:
     """``hand="both"`` with an overlay: each hand's corrected pose (the daemon answers both
-    hands of a frame) is placed on its own hand and drawn."""
+    hands of a frame, in the order they were sent or the other way round) is placed on its own
+    hand and drawn."""
     from vhand_live.model import kinematics_for
 
     pair, rig, folder, calibration = pair_frames(tmp_path, frames=1)
-    stand_in = DaemonStandIn([pair["right"], pair["left"]], match_hand=True)
+    stand_in = DaemonStandIn(
+        [pair["right"], pair["left"]], match_hand=True, reverse_pairs=reverse_pairs
+    )
     try:
         bridge = VisionBridge(
             BridgeConfig(

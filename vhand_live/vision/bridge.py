@@ -314,32 +314,21 @@ class VisionBridge:
     def _poses_for(
         self, dets: Sequence[HandDetection], stamp: float
     ) -> list[tuple[HandPose, FloatArray] | None]:
-        """:meth:`_pose_for` of each hand; from the daemon, both hands' answers to this frame
-        are collected together (waiting for one hand alone would skip the other's)."""
-        if self.config.local_fit or len(dets) < 2:
-            return [self._pose_for(det, stamp) for det in dets]
-        assert self.subscriber is not None
-        wanted = {det.hand for det in dets}
-        got: dict[str, PoseMessage] = {}
+        """:meth:`_pose_for` of each hand, all within one wait for this frame's answers: the
+        pose stream holds the other hand's answer while one hand's is waited for."""
         deadline = time.monotonic() + self.config.wait_s
-        while wanted - got.keys():
-            msg = self.subscriber.receive(max(0.0, deadline - time.monotonic()))
-            if msg is None:
-                log.info(
-                    "no corrected pose of %s within %.1f s", wanted - got.keys(), self.config.wait_s
-                )
-                break
-            if msg.pose.hand in wanted and msg.stamp >= stamp:
-                got[msg.pose.hand] = msg
-        return [self._answer(got[det.hand]) if det.hand in got else None for det in dets]
+        return [self._pose_for(det, stamp, deadline) for det in dets]
 
     def _answer(self, msg: PoseMessage) -> tuple[HandPose, FloatArray]:
         if msg.keypoints_m is None:
             return msg.pose, root_keypoints(msg.pose, self.config.hand_size)
         return msg.pose, keypoints_in_root_frame(msg.pose, msg.keypoints_m)
 
-    def _pose_for(self, det: HandDetection, stamp: float) -> tuple[HandPose, FloatArray] | None:
-        """The corrected pose and its model keypoints (21, 3) in its root frame, or None."""
+    def _pose_for(
+        self, det: HandDetection, stamp: float, deadline: float
+    ) -> tuple[HandPose, FloatArray] | None:
+        """The corrected pose and its model keypoints (21, 3) in its root frame, or None when
+        the daemon's did not come by ``deadline`` (``time.monotonic()``)."""
         if self.config.local_fit:
             fitter = self._get_fitter(det.hand)
             try:
@@ -349,10 +338,14 @@ class VisionBridge:
                 return None
             return fr.pose, keypoints_in_root_frame(fr.pose, fr.keypoints_m)
         assert self.subscriber is not None
-        msg = self.subscriber.wait_for_stamp(stamp, self.config.wait_s, hand=det.hand)
+        timeout_s = max(0.0, deadline - time.monotonic())
+        msg = self.subscriber.wait_for_stamp(stamp, timeout_s, hand=det.hand)
         if msg is None:
             log.info(
-                "no corrected pose from %s within %.1f s", self.config.poses, self.config.wait_s
+                "no corrected pose of the %s hand from %s within %.1f s",
+                det.hand,
+                self.config.poses,
+                self.config.wait_s,
             )
             return None
         return self._answer(msg)

@@ -17,7 +17,7 @@ from vhand_live.vision.fitting import CameraView, camera_view
 from vhand_live.vision.fusion import (
     WHOLE_HAND_WEIGHT,
     GroupPrior,
-    group_detections,
+    group_hands,
     pair_disagreement,
     triangulate,
 )
@@ -107,7 +107,9 @@ def test_groups_follow_geometry_not_labels() -> None:
         ]
         for i, dets in enumerate(found)
     ]
-    groups = group_detections(per_view)
+    grouped = group_hands(per_view)
+    assert [side for _, side in grouped] == [None, None]  # no prior: no side yet
+    groups = [group for group, _ in grouped]
     assert len(groups) == 2 and all(len(g) == 3 for g in groups)
     for group in groups:  # one hand per group: every member is the same true hand
         members = dict(group)
@@ -270,7 +272,9 @@ def test_the_last_instants_hands_keep_overlapping_detections_in_their_groups(see
         for side in ("right", "left")
     ]
     labels = [[(d.hand, d.score) for d in dets] for dets in found]
-    groups = group_detections(per_view, priors, labels)
+    grouped = group_hands(per_view, priors, labels)
+    assert [side for _, side in grouped] == ["right", "left"]  # each prior's group keeps its side
+    groups = [group for group, _ in grouped]
     assert sides_of(groups) == ["right", "left"]
     assert all(len(g) == 3 for g in groups)
 

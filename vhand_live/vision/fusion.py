@@ -470,7 +470,7 @@ LABEL_WEIGHT: Final = 0.25
 
 @dataclass(frozen=True)
 class GroupPrior:
-    """What the previous instant says about one hand, for :func:`group_detections`.
+    """What the previous instant says about one hand, for :func:`group_hands`.
 
     Attributes
     ----------
@@ -516,15 +516,6 @@ def prior_disagreement(view: CameraView, expected_px: FloatArray | None) -> floa
         return 0.0
     dist = np.linalg.norm(view.keypoints_px[seen] - expected_px[seen], axis=1)
     return min(float(dist.mean()) / view.outlier_threshold_px, _PRIOR_COST_CAP)
-
-
-def group_detections(
-    per_view: Sequence[Sequence[CameraView]],
-    priors: Sequence[GroupPrior] = (),
-    labels: Sequence[Sequence[tuple[Hand, float]]] | None = None,
-) -> list[list[tuple[int, int]]]:
-    """The groups of :func:`group_hands`, without the prior each came from."""
-    return [group for group, _ in group_hands(per_view, priors, labels)]
 
 
 def group_hands(

@@ -211,7 +211,7 @@ def assign_hands(
     """Up to two hands of one instant from every view's detections (up to two per view).
 
     The views' detections are grouped by geometric agreement
-    (:func:`~vhand_live.vision.fusion.group_detections`), each group's handedness is voted
+    (:func:`~vhand_live.vision.fusion.group_hands`), each group's handedness is voted
     across its views (:func:`vote_hand`), and :class:`HandIdentityTracker` gives each group its
     side from the triangulated wrist (metres, :data:`RIG_TRACKER`) and shape across instants,
     with the vote as the claim. Returns, per side, the detection of each view (None where that

@@ -470,7 +470,7 @@ LABEL_WEIGHT: Final = 0.25
 
 @dataclass(frozen=True)
 class GroupPrior:
-    """What the previous instant says about one hand, for :func:`group_detections`.
+    """What the previous instant says about one hand, for :func:`group_hands`.
 
     Attributes
     ----------
@@ -516,15 +516,6 @@ def prior_disagreement(view: CameraView, expected_px: FloatArray | None) -> floa
         return 0.0
     dist = np.linalg.norm(view.keypoints_px[seen] - expected_px[seen], axis=1)
     return min(float(dist.mean()) / view.outlier_threshold_px, _PRIOR_COST_CAP)
-
-
-def group_detections(
-    per_view: Sequence[Sequence[CameraView]],
-    priors: Sequence[GroupPrior] = (),
-    labels: Sequence[Sequence[tuple[Hand, float]]] | None = None,
-) -> list[list[tuple[int, int]]]:
-    """The groups of :func:`group_hands`, without the prior each came from."""
-    return [group for group, _ in group_hands(per_view, priors, labels)]
 
 
 def group_hands(
@@ -583,16 +574,20 @@ def group_hands(
             continue
         best: tuple[float, tuple[int | None, ...]] = (np.inf, ())
         slots: list[int | None] = [*range(2), None]
+        # each detection's cost to join each existing group, shared by the assignments
+        joins = [
+            [join_cost(i, d, det, s) for s in range(len(groups))] for d, det in enumerate(dets)
+        ]
         for choice in _assignments(len(dets), slots):
             opened = sorted(s for s in choice if s is not None and s >= len(groups))
             if opened != list(range(len(groups), len(groups) + len(opened))):
                 continue  # new groups are numbered on from the existing ones
             cost = 0.0
-            for d, (det, s) in enumerate(zip(dets, choice, strict=True)):
+            for d, s in enumerate(choice):
                 if s is None:
                     cost += left_out
                 elif s < len(groups):
-                    cost += join_cost(i, d, det, s)
+                    cost += joins[d][s]
                 else:
                     cost += NEW_GROUP_COST
             if cost < best[0]:

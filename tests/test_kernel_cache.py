@@ -11,8 +11,10 @@ from pathlib import Path
 
 from vhand_live import kernel_cache
 from vhand_live.kernel_cache import (
+    CONSTANT_MODULES,
     FINGERPRINT_FILE,
     KERNEL_MODULES,
+    NO_KERNEL_CONSTANTS,
     PACKAGE_DIR,
     cache_dir_for,
     invalidate_stale_caches,
@@ -26,6 +28,43 @@ def test_every_module_that_imports_numba_is_a_kernel_module() -> None:
         if re.search(r"^import numba|^from numba", path.read_text(), re.MULTILINE)
     }
     assert importing == set(KERNEL_MODULES)
+
+
+def _package_module(dotted: str) -> str:
+    """``vhand_live.model.dofs`` -> ``model/dofs.py`` (a package -> its ``__init__.py``)."""
+    relative = Path(*dotted.split(".")[1:])
+    package = PACKAGE_DIR / relative
+    return (
+        relative / "__init__.py" if package.is_dir() else relative.with_suffix(".py")
+    ).as_posix()
+
+
+def test_every_module_a_kernel_module_imports_is_classified() -> None:
+    """numba freezes the globals a kernel reads into its machine code: a module a kernel module
+    imports from is a kernel module, a fingerprinted constant module, or declared to hold no
+    constant a kernel reads; a new import must be put in one of the three."""
+    classified = set(KERNEL_MODULES) | set(CONSTANT_MODULES) | set(NO_KERNEL_CONSTANTS)
+    for name in KERNEL_MODULES:
+        source = (PACKAGE_DIR / name).read_text()
+        imported = set(re.findall(r"^\s*from (vhand_live[.\w]*) import", source, re.MULTILINE))
+        imported |= {
+            f"vhand_live.{m}"
+            for m in re.findall(r"^\s*from vhand_live import (\w+)", source, re.MULTILINE)
+        }
+        unclassified = {_package_module(m) for m in imported} - classified
+        assert not unclassified, f"{name} imports {sorted(unclassified)}"
+
+
+def test_a_changed_constant_module_clears_the_kernels(tmp_path: Path) -> None:
+    sources, cached = _fake_tree(tmp_path)
+    constants = tmp_path / "model" / "dofs.py"
+    constants.write_text("MCP_FLEX = 0\n")
+    invalidate_stale_caches(sources, None, [constants])
+    for path in cached:
+        path.write_bytes(b"machine code")
+    assert invalidate_stale_caches(sources, None, [constants]) == []
+    constants.write_text("MCP_FLEX = 1  # an index a kernel has frozen in\n")
+    assert sorted(invalidate_stale_caches(sources, None, [constants])) == sorted(cached)
 
 
 def _fake_tree(root: Path) -> tuple[list[Path], list[Path]]:
@@ -78,7 +117,9 @@ def test_the_guard_finds_the_caches_numba_writes(tmp_path: Path) -> None:
     written = sorted(where.glob("pixel_packing.rgb_into_rgba-*"))
     assert {path.suffix for path in written} == {".nbi", ".nbc"}
     stamp = cache_dir_for(PACKAGE_DIR / KERNEL_MODULES[0], str(cache)) / FINGERPRINT_FILE
-    current = kernel_cache.sources_fingerprint([PACKAGE_DIR / m for m in KERNEL_MODULES])
+    current = kernel_cache.sources_fingerprint(
+        [PACKAGE_DIR / m for m in (*KERNEL_MODULES, *CONSTANT_MODULES)]
+    )
     assert stamp.read_text().strip() == current
     stamp.write_text("a fingerprint of other sources\n")  # as after an upgrade
     subprocess.run([sys.executable, "-c", "import vhand_live.recorder.pixel_packing"],

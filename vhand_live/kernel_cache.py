@@ -4,11 +4,13 @@ numba keys a cached kernel by the contents of the kernel's own source file only.
 inline kernels of other modules (the daemon's per-sample kernel runs the smoothing, the
 projection and the kinematics; the fitter runs the kinematics' chain), so after an edit, a
 ``git pull`` or an upgrade that changes only an inlined module, the caller's cache would still
-load and run the old machine code, with no error. :func:`guard_kernel_cache` runs once per
-process, before any kernel is called (each kernel module calls it when it is imported): it
-fingerprints all kernel modules together and, when the fingerprint differs from the one stored
-beside the caches (or none is stored), deletes this package's cached kernels, so numba
-compiles them again on first use (``vhand warmup`` does it ahead), and stores the new one.
+load and run the old machine code, with no error; and numba freezes the value of every global a
+kernel reads into its machine code, so a changed constant in another module is as stale.
+:func:`guard_kernel_cache` runs once per process, before any kernel is called (each kernel
+module calls it when it is imported): it fingerprints all kernel modules and the modules whose
+constants they read together and, when the fingerprint differs from the one stored beside the
+caches (or none is stored), deletes this package's cached kernels, so numba compiles them
+again on first use (``vhand warmup`` does it ahead), and stores the new one.
 
 Where numba puts the caches (numba.core.caching's locators): ``$NUMBA_CACHE_DIR/<dir>_<sha1 of
 the source directory's absolute path>`` when that variable is set, else ``__pycache__`` next to
@@ -43,6 +45,24 @@ KERNEL_MODULES = (
     "vision/fusion.py",
     "vision/landmarks.py",
 )
+# modules whose constants the kernels read: numba freezes a global's value into the machine
+# code, so a changed index or sign there is as stale as a changed kernel (the test checks that
+# every package module a kernel module imports is a kernel module, one of these, or one of
+# NO_KERNEL_CONSTANTS)
+CONSTANT_MODULES = (
+    "constraints/engine.py",
+    "model/dofs.py",
+    "model/skeleton.py",
+)
+# imported by kernel modules for classes, errors and helpers that no kernel reads
+NO_KERNEL_CONSTANTS = (
+    "errors.py",
+    "fitting/keypoints.py",
+    "kernel_cache.py",
+    "model/pose.py",
+    "vision/placement.py",
+    "wire/__init__.py",
+)
 FINGERPRINT_FILE = "vhand-kernels.sha256"
 _CACHE_SUFFIXES = (".nbi", ".nbc")
 
@@ -65,10 +85,13 @@ def sources_fingerprint(sources: Sequence[Path]) -> str:
     return digest.hexdigest()
 
 
-def invalidate_stale_caches(sources: Sequence[Path], numba_cache_dir: str | None) -> list[Path]:
-    """Delete the cached kernels of ``sources`` unless the stored fingerprint matches theirs;
-    store the current one. Returns the files deleted (none when the caches are current)."""
-    fingerprint = sources_fingerprint(sources)
+def invalidate_stale_caches(
+    sources: Sequence[Path], numba_cache_dir: str | None, constants: Sequence[Path] = ()
+) -> list[Path]:
+    """Delete the cached kernels of ``sources`` unless the stored fingerprint matches theirs and
+    ``constants``' (modules the kernels read constants from); store the current one. Returns the
+    files deleted (none when the caches are current)."""
+    fingerprint = sources_fingerprint([*sources, *constants])
     stamp = cache_dir_for(sources[0], numba_cache_dir) / FINGERPRINT_FILE
     try:
         if stamp.read_text().strip() == fingerprint:
@@ -103,7 +126,8 @@ def invalidate_stale_caches(sources: Sequence[Path], numba_cache_dir: str | None
 def guard_kernel_cache() -> None:
     """Once per process: clear this package's cached kernels if any kernel source changed."""
     sources = [PACKAGE_DIR / name for name in KERNEL_MODULES]
+    constants = [PACKAGE_DIR / name for name in CONSTANT_MODULES]
     try:
-        invalidate_stale_caches(sources, os.environ.get("NUMBA_CACHE_DIR") or None)
+        invalidate_stale_caches(sources, os.environ.get("NUMBA_CACHE_DIR") or None, constants)
     except OSError as exc:  # a cache we cannot read or clear: numba's own checks still apply
         log.debug("kernel cache check skipped: %s", exc)

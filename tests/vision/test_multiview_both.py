@@ -19,6 +19,7 @@ from vhand_live.vision.fusion import (
     GroupPrior,
     group_hands,
     pair_disagreement,
+    prior_disagreement,
     triangulate,
 )
 from vhand_live.vision.hand_identity import HandIdentityTracker
@@ -28,6 +29,7 @@ from vhand_live.vision.multiview import (
     HandHistory,
     MultiViewConfig,
     assign_hands,
+    group_priors,
 )
 from vhand_live.vision.rig import Rig
 
@@ -155,8 +157,7 @@ def test_a_view_that_sees_one_hand_and_a_hand_one_view_sees() -> None:
 
 def test_a_hands_observation_carries_its_detections_undistorted_as_they_are() -> None:
     """``HandHistory.observed_px`` (the pixels the bridge publishes for each hand's views) is
-    each view's detection undistorted by that camera's lens, a missing pixel kept missing;
-    the grouping's own pixels are the same with that pixel at 0."""
+    each view's detection undistorted by that camera's lens, a missing pixel kept missing."""
     lens = np.array([-0.08, 0.01, 0.0005, -0.0005, 0.0])
     lensed = Rig(
         tuple(replace(c, intrinsics=CameraIntrinsics(c.K, c.size, lens)) for c in SUB.cameras)
@@ -177,13 +178,30 @@ def test_a_hands_observation_carries_its_detections_undistorted_as_they_are() ->
             undistorted = lensed.cameras[v].intrinsics.undistort_px(d.keypoints_px)
             assert not np.allclose(undistorted[:20], d.keypoints_px[:20])  # the lens counts
             np.testing.assert_array_equal(observed, undistorted)
-            np.testing.assert_array_equal(
-                history[side].keypoints_px[v], np.where(np.isfinite(undistorted), undistorted, 0)
-            )
             checked += 1
     assert checked >= 4 and any(
         np.isnan(p).any() for h in history.values() for p in h.observed_px if p is not None
     )
+
+
+def test_a_keypoint_the_last_detection_missed_is_expected_nowhere() -> None:
+    """The next instant's prior expects nothing where the hand's last detection had no pixel
+    (not the image's corner): the same hand found whole again lies where it was expected."""
+    tracker, history = HandIdentityTracker(RIG_TRACKER), {}
+    found = detections(hands_at(), HONEST, 0.5, 0)
+    missing = found[0][0].keypoints_px.copy()
+    missing[20] = np.nan
+    side = found[0][0].hand
+    found[0][0] = replace(found[0][0], keypoints_px=missing)
+    assign_hands(SUB, found, tracker, 0.0, history=history)
+    again = detections(hands_at(), HONEST, 0.5, 1)
+    views = views_of(again)
+    priors = {p.side: p for p in group_priors(views, history, tracker, 1 / 30.0)}
+    expected = priors[side].keypoints_px[0]
+    assert expected is not None and np.isnan(expected[20]).all()
+    assert np.isfinite(np.delete(expected, 20, axis=0)).all()
+    whole = next(v for v, d in zip(views[0], again[0], strict=True) if d.hand == side)
+    assert prior_disagreement(whole, expected) < 0.5
 
 
 def touching(gap_m: float) -> dict[str, HandPose]:

@@ -149,14 +149,13 @@ DEFAULT_DEPTH_M: Final = 0.5
 @dataclass
 class HandHistory:
     """One side's hand at the last instant, as :func:`assign_hands` left it: its detection's
-    undistorted pixels per view (None where that view did not see it; as the grouping took
-    them, a non-finite pixel at 0), its triangulated keypoints (None for a one-view hand) and
-    the undistorted pixels as they are, non-finite ones kept (``observed_px``: what the hand's
-    observation carries)."""
+    undistorted pixels per view (None where that view did not see it; a keypoint the detection
+    did not give stays non-finite, so that the next instant expects nothing there), which are
+    also what the hand's observation carries, and its triangulated keypoints (None for a
+    one-view hand)."""
 
-    keypoints_px: list[FloatArray | None]
+    observed_px: list[FloatArray | None]
     points_m: FloatArray | None = None
-    observed_px: list[FloatArray | None] = field(default_factory=list)
 
 
 def _project_px(K: FloatArray, camera_from_world: FloatArray, points_m: FloatArray) -> FloatArray:
@@ -185,7 +184,7 @@ def group_priors(
         last, predicted = np.asarray(motion[0], float), np.asarray(motion[1], float)
         expected: list[FloatArray | None] = []
         for i, views in enumerate(per_view):
-            px = past.keypoints_px[i] if i < len(past.keypoints_px) else None
+            px = past.observed_px[i] if i < len(past.observed_px) else None
             if not views or (px is None and past.points_m is None):
                 expected.append(None)
                 continue
@@ -287,14 +286,12 @@ def assign_hands(
     past.clear()
     for group, side, shape in zip(groups, sides, points, strict=True):
         per_side: list[HandDetection | None] = [None] * len(found)
-        seen_px: list[FloatArray | None] = [None] * len(found)
         observed_px: list[FloatArray | None] = [None] * len(found)
         for i, k in group:
             per_side[i] = replace(ranked[i][k], hand=side)
-            seen_px[i] = per_view[i][k].keypoints_px
             observed_px[i] = undistorted[i][k]
         out[side] = per_side
-        past[side] = HandHistory(seen_px, shape, observed_px)
+        past[side] = HandHistory(observed_px, shape)
     return out
 
 

@@ -15,6 +15,11 @@ copies stay together): the landmark model is fitted on half A, the fits are meas
   many wrong views are dropped, how many good views go with them, and the angle RMS from the
   clean four- and three-view fits.
 
+With a pose prior weight in the options (``one_view_pose_prior_mm``,
+``multi_view_pose_prior_mm``), the prior is fitted as ``fit_pose_prior.py`` fits the shipped
+one but leaving out half B's gestures too (with their handshapes), so it knows none of the
+measured poses; ``"pose_prior": {"components": 4, "floor_deg": 4, "feasible": 0}`` sets how.
+
 Run: ``PYTHONPATH=. python scripts/held_out_fusion.py one|wrong ['{"prior_weight": 0.4}']``
 (the first run renders and detects: a few minutes on two cores).
 """
@@ -105,11 +110,17 @@ def one_view(data: dict[str, Any], half_b: list[str], options: dict[str, Any]) -
         views, [[c] for c in range(9)], data["found"], size="male-p50", fitter_options=options
     )
     angles = [r.angle_rms_all_deg for r in rows if not np.isnan(r.angle_rms_all_deg)]
+    shaped = [
+        r.angle_rms_all_deg
+        for r in rows
+        if not np.isnan(r.angle_rms_all_deg) and not r.gesture.startswith("random/")
+    ]
     placed = [r.placement_error_mm for r in rows if not np.isnan(r.placement_error_mm)]
     return {
         "fits": len(angles),
         "angle_rms_median_deg": round(float(np.median(angles)), 2),
         "angle_rms_mean_deg": round(float(np.mean(angles)), 2),
+        "gesture_poses_angle_rms_median_deg": round(float(np.median(shaped)), 2),
         "placement_median_mm": round(float(np.median(placed)), 1),
     }
 
@@ -191,6 +202,12 @@ def main() -> None:
     data = detections(args.cache)
     half_a, half_b = halves(data["poses"])
     options = json.loads(args.options) | {"landmarks": landmark_model(data, half_a)}
+    how = options.pop("pose_prior", {})
+    if options.get("one_view_pose_prior_mm") or options.get("multi_view_pose_prior_mm"):
+        from fit_pose_prior import make_prior
+
+        measured = sorted({n.split("#")[0] for n in half_b if not n.startswith("random/")})
+        options["pose_prior"] = make_prior(measured, **how)
     run = one_view if args.figure == "one" else wrong_view
     print(
         json.dumps({"figure": args.figure, "options": args.options, **run(data, half_b, options)})

@@ -141,6 +141,9 @@ class SourceConfig:
     # the hand size a keypoint fit uses: "" estimates it from the keypoints (the first frames),
     # a preset name (as [model] size) fixes it, e.g. when the tracked person's size is known
     fit_size: str = ""
+    # the learned pose prior's weight in a one-view pixel fit (vhand_live.fitting.pose_prior):
+    # one standard deviation costs as much as a keypoint missed by this many mm; 0 = off
+    one_view_pose_prior_mm: float = 0.0
 
     def __post_init__(self) -> None:
         from vhand_live.model.skeleton import HAND_SIZE_PRESETS

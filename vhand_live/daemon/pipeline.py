@@ -182,6 +182,7 @@ class Pipeline:
                 self.engine,
                 self.cfg.source.fit_size or None,
                 landmarks=landmark_model(self.cfg.source.landmarks),
+                one_view_pose_prior_mm=self.cfg.source.one_view_pose_prior_mm,
             )
         return self._fitter
 

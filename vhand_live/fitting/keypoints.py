@@ -40,6 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 from vhand_live.constraints.engine import CHANGE_EPS_DEG, ConstraintEngine
 from vhand_live.errors import FitError
 from vhand_live.fitting import levenberg_marquardt as fk
+from vhand_live.fitting.pose_prior import NO_PRIOR_TERMS, PriorTerms
 from vhand_live.model.dofs import (
     DOF_NAMES,
     KEYPOINT_CHAINS,
@@ -190,6 +191,7 @@ class KeypointFitter:
     def reset(self) -> None:
         """Forget the warm start (and the size estimate, when it is estimated)."""
         self._state: _State | None = None
+        self._pose_terms = NO_PRIOR_TERMS
         self._size_samples: list[tuple[float, float, float]] = []
         size = self._fixed_size or HAND_SIZE_PRESETS[DEFAULT_HAND_SIZE]
         if self._model.size != size:
@@ -211,16 +213,21 @@ class KeypointFitter:
         keypoints_m: ArrayLike,
         confidence: ArrayLike | None = None,
         hand: FitHand = "right",
+        *,
+        pose_prior: PriorTerms = NO_PRIOR_TERMS,
     ) -> FitResult:
         """Fit one frame of 21 keypoints (metres, MediaPipe order, any orientation).
 
         ``confidence`` (21,) in [0, 1] weights the keypoints; a missing keypoint may be NaN if
         its confidence is 0. ``hand="auto"`` fits both chiralities on a cold start and keeps
-        the better one (a mirrored image swaps handedness). Raises :class:`FitError` for
+        the better one (a mirrored image swaps handedness). ``pose_prior``: a learned prior's
+        weighted terms (:meth:`~vhand_live.fitting.pose_prior.PosePrior.terms`) that both
+        stages add to their cost. Raises :class:`FitError` for
         malformed input, NaNs with nonzero confidence, too few palm keypoints, or bone lengths
         that are not a human hand in metres.
         """
         y, w = self._check_input(keypoints_m, confidence)
+        self._pose_terms = pose_prior  # (this frame's: every stage's target takes it)
         if hand not in ("right", "left", "auto"):
             raise FitError(f"hand must be 'right', 'left' or 'auto', got {hand!r}")
         y = np.where(np.isfinite(y), y, 0.0)
@@ -286,8 +293,8 @@ class KeypointFitter:
             stage1.angles,
             stage1.quat,
             stage1.pos,
-            fk.FitTarget(y, w, state.left, _NO_PRIOR, ratio),
-            fk.FitTarget(y, w, state.left, self._coupling_prior(w), ratio),
+            fk.FitTarget(y, w, state.left, _NO_PRIOR, ratio, *self._pose_terms),
+            fk.FitTarget(y, w, state.left, self._coupling_prior(w), ratio, *self._pose_terms),
             self._model.arrays,
             self._projection,
             fk.Controls(False, self.max_iter_warm, 1e-5, False, self._stage1_box),
@@ -331,7 +338,7 @@ class KeypointFitter:
         s1 = _State(start.angles.copy(), start.quat.copy(), start.pos.copy(), start.left)
         scale = np.ones(1)
         cost = np.zeros(1)
-        target = fk.FitTarget(y, w, s1.left, np.zeros(4), self._projection.ratio)
+        target = fk.FitTarget(y, w, s1.left, _NO_PRIOR, self._projection.ratio, *self._pose_terms)
         controls = fk.Controls(False, max_iter, 1e-5, fit_scale, self._stage1_box)
         it = fk.levenberg_marquardt(
             s1.angles,
@@ -349,7 +356,9 @@ class KeypointFitter:
     def _stage2(self, y: FloatArray, w: FloatArray, stage1: _State) -> tuple[_State, int]:
         """Constrained LM from the projection of stage 1 (one extra iteration projects)."""
         s2 = _State(stage1.angles.copy(), stage1.quat.copy(), stage1.pos.copy(), stage1.left)
-        target = fk.FitTarget(y, w, s2.left, self._coupling_prior(w), self._projection.ratio)
+        target = fk.FitTarget(
+            y, w, s2.left, self._coupling_prior(w), self._projection.ratio, *self._pose_terms
+        )
         controls = fk.Controls(True, self.max_iter_constrained, 1e-5, False, self._stage1_box)
         it = fk.levenberg_marquardt(
             s2.angles,

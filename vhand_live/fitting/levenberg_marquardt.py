@@ -53,13 +53,17 @@ _WRIST_AT_ZERO = np.eye(3)
 
 
 class FitTarget(NamedTuple):
-    """What one frame's fit matches: keypoints, their weights and the coupling prior."""
+    """What one frame's fit matches: keypoints, their weights, the coupling prior and the
+    learned pose prior (``fitting.pose_prior.PriorTerms``; no component: none)."""
 
     keypoints_m: FloatArray  # (21, 3) observed keypoints, world
     weights: FloatArray  # (21,) confidence weights, 0 = missing
     mirror: bool  # a left hand
     coupling_prior: FloatArray  # (4,) weight of DIP ~ ratio * PIP per finger (index .. pinky)
     dip_pip_ratio: float
+    pose_means: FloatArray  # (K, 21) degrees
+    pose_precisions: FloatArray  # (K, 21, 21) weighted precisions, cost per deg^2
+    pose_offsets: FloatArray  # (K,) weighted component offsets, cost
 
 
 class Projection(NamedTuple):
@@ -223,6 +227,26 @@ def _rotate_quat(q: FloatArray, d: FloatArray, out: FloatArray) -> None:
 
 
 @numba.njit(cache=True)
+def pose_prior_cost(ang: FloatArray, target: FitTarget) -> tuple[float, int]:
+    """The pose prior's cost at ``ang`` and its best component (-1 without a prior):
+    ``min_k (a - mu_k)^T P_k (a - mu_k) + c_k``."""
+    best_cost = 0.0
+    best = -1
+    mu, P, c = target.pose_means, target.pose_precisions, target.pose_offsets
+    for k in range(mu.shape[0]):
+        total = c[k]
+        for i in range(NUM_FIT_ANGLES):
+            di = ang[i] - mu[k, i]
+            row = 0.0
+            for j in range(NUM_FIT_ANGLES):
+                row += P[k, i, j] * (ang[j] - mu[k, j])
+            total += di * row
+        if best < 0 or total < best_cost:
+            best_cost, best = total, k
+    return best_cost, best
+
+
+@numba.njit(cache=True)
 def _world_cost(
     ang: FloatArray,
     quat: FloatArray,
@@ -248,6 +272,8 @@ def _world_cost(
         if pw > 0:
             e = ang[_DIP[f]] - target.dip_pip_ratio * ang[_PIP[f]]
             cost += pw * e * e
+    if target.pose_means.shape[0] > 0:
+        cost += pose_prior_cost(ang, target)[0]
     return cost
 
 
@@ -380,6 +406,15 @@ def levenberg_marquardt(
                 H[kd, kd] += pw
                 H[kp, kp] += pw * ratio * ratio
                 H[kp, kd] += -pw * ratio
+        if target.pose_means.shape[0] > 0:
+            # the best component's quadratic (exact: the penalty is quadratic near it)
+            best = pose_prior_cost(ang, target)[1]
+            prec, centre = target.pose_precisions[best], target.pose_means[best]
+            for a in range(NUM_FIT_ANGLES):
+                for b in range(NUM_FIT_ANGLES):
+                    g[a] += prec[a, b] * (ang[b] - centre[b])
+                    if b >= a:
+                        H[a, b] += prec[a, b]
         for a in range(npar):
             for b in range(a):
                 H[a, b] = H[b, a]

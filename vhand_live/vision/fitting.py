@@ -57,6 +57,7 @@ from numpy.typing import ArrayLike, NDArray
 from vhand_live.constraints.engine import ConstraintEngine
 from vhand_live.errors import FitError
 from vhand_live.fitting.keypoints import FitResult, KeypointFitter
+from vhand_live.fitting.pose_prior import NO_PRIOR_TERMS, PosePrior, shipped_pose_prior
 from vhand_live.kernel_cache import guard_kernel_cache
 from vhand_live.model.kinematics import kinematics_for
 from vhand_live.model.pose import Hand, HandPose
@@ -350,6 +351,11 @@ class ObservationFitter:
     landmarks : where the detector's pixel keypoints sit on the model
         (:mod:`vhand_live.vision.landmarks`); default the shipped MediaPipe Hands model,
         ``LandmarkModel.zero()`` for keypoints at the model's joint centres.
+    one_view_pose_prior_mm, multi_view_pose_prior_mm : the learned pose prior's weight in the
+        one-view and the multi-view fits (:mod:`vhand_live.fitting.pose_prior`: one standard
+        deviation costs as much as a keypoint missed by this many mm; 0, the default, is off:
+        README, Vision, for what it measured).
+    pose_prior : that prior (default the shipped one).
     """
 
     def __init__(
@@ -364,6 +370,9 @@ class ObservationFitter:
         one_view_occluded_weight: float = ONE_VIEW_OCCLUDED_WEIGHT,
         one_view_tip_weight: float = ONE_VIEW_TIP_WEIGHT,
         landmarks: LandmarkModel | None = None,
+        one_view_pose_prior_mm: float = 0.0,
+        multi_view_pose_prior_mm: float = 0.0,
+        pose_prior: PosePrior | None = None,
     ) -> None:
         # Two fitters with their own warm starts: MediaPipe's world landmarks live in a frame
         # of their own, the lifted and triangulated keypoints in the cameras' world.
@@ -387,6 +396,11 @@ class ObservationFitter:
             np.isin(np.arange(21), (4, 8, 12, 16, 20)), float(one_view_tip_weight), 1.0
         )
         self.landmark_model = mediapipe_landmarks() if landmarks is None else landmarks
+        prior = pose_prior
+        if prior is None and (one_view_pose_prior_mm or multi_view_pose_prior_mm):
+            prior = shipped_pose_prior()
+        self._one_prior = prior.terms(one_view_pose_prior_mm) if prior else NO_PRIOR_TERMS
+        self._multi_prior = prior.terms(multi_view_pose_prior_mm) if prior else NO_PRIOR_TERMS
         # the last multi-view fit and its cameras' centres: the next frame of the same cameras
         # may start from it (fit_views)
         self._last_views_fit: FitResult | None = None
@@ -496,7 +510,7 @@ class ObservationFitter:
             start_s = np.einsum("kj,kj->k", placed - centre, rays)
         targets = centre + rays * np.maximum(start_s, 1e-3)[:, None]
         seen = view.confidence * self._one_view_weights
-        fr = self.world.fit(targets, confidence=seen, hand=hand)
+        fr = self.world.fit(targets, confidence=seen, hand=hand, pose_prior=self._one_prior)
         for _ in range(self.one_view_rounds - 1):
             offsets = self.offsets_m(fr)
             s = np.einsum("kj,kj->k", fr.keypoints_m + offsets - centre, rays)
@@ -506,7 +520,7 @@ class ObservationFitter:
             # what the fitted hand hides from the camera, MediaPipe guessed: it weighs less
             hidden = occluded(fr.keypoints_m, centre, fr.hand_size.breadth_mm / 1000.0)
             conf = seen * np.where(hidden, self.one_view_occluded_weight, 1.0)
-            fr = self.world.fit(targets, confidence=conf, hand=hand)
+            fr = self.world.fit(targets, confidence=conf, hand=hand, pose_prior=self._one_prior)
         # (no size from one view: the bones along its rays are MediaPipe's guess)
         err = reprojection_rms_px([view], fr.keypoints_m + self.offsets_m(fr))
         return FittedObservation(fr.pose, fr, fr.hand_size, placed=True, reprojection_error_px=err)
@@ -571,7 +585,9 @@ class ObservationFitter:
                     reprojection_error_px=one.reprojection_error_px,
                     views_used=tri.views_used,
                 )
-            fr = self.world.fit(tri.keypoints_m, confidence=tri.confidence, hand=hand)
+            fr = self.world.fit(
+                tri.keypoints_m, confidence=tri.confidence, hand=hand, pose_prior=self._multi_prior
+            )
             used = list(tri.views_used)
             weights = np.where(tri.inliers, 1.0, 0.0)
             robust = range(1, 1 + self.robust_rounds)
@@ -587,14 +603,18 @@ class ObservationFitter:
                     # the views changed: start again from their own triangulation, not from
                     # a fit that the dropped view had pulled away
                     points, conf = weighted_triangulation([views[i] for i in used], weights)
-                    fr = self.world.fit(points - offsets, confidence=conf, hand=hand)
+                    fr = self.world.fit(
+                        points - offsets, confidence=conf, hand=hand, pose_prior=self._multi_prior
+                    )
                     offsets = self.offsets_m(fr)
             targets, w = ray_targets([views[i] for i in used], fr.keypoints_m + offsets, weights)
             ahead = offsets
             if previous is not None:
                 ahead = offsets + OFFSET_EXTRAPOLATION * (offsets - previous)
             previous = offsets
-            fr = self.world.fit(targets - ahead, confidence=w, hand=hand)
+            fr = self.world.fit(
+                targets - ahead, confidence=w, hand=hand, pose_prior=self._multi_prior
+            )
         self._learn_size(targets - ahead, w, hand)
         kept = [views[i] for i in used]
         err = reprojection_rms_px(kept, fr.keypoints_m + self.offsets_m(fr), weights > 0)

@@ -1,0 +1,51 @@
+"""The learned pose prior in the one-view fit (``ObservationFitter(one_view_pose_prior_mm=...)``):
+synthetic views of plausible hands whose depth one camera cannot see."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vhand_live.db.builtins import builtin_gestures
+from vhand_live.model import HandPose, kinematics_for
+from vhand_live.render.camera import CameraRig
+from vhand_live.vision.fitting import CameraView, ObservationFitter
+from vhand_live.vision.landmarks import LandmarkModel
+from vhand_live.vision.rig import Rig
+
+RIG = Rig.from_entries(CameraRig.default().rig_cameras())
+# handshapes the shipped prior was made from (none of the closed loop's test gestures)
+SHAPES = ("asl-letters/D", "asl-letters/E", "asl-letters/F", "asl-letters/K", "asl-numbers/3")
+
+
+def one_view(pose: HandPose, seed: int) -> tuple[CameraView, np.ndarray]:
+    """Camera 0's pixels of ``pose`` (2 px noise) and world landmarks as MediaPipe's err: the
+    farther from the wrist, the more they are bent toward the lens."""
+    kp = kinematics_for().keypoints(pose)[0]
+    cam = RIG.cameras[0]
+    camera_from_world = np.linalg.inv(cam.world_from_camera)
+    pc = kp @ camera_from_world[:3, :3].T + camera_from_world[:3, 3]
+    rng = np.random.default_rng(seed)
+    px = (pc @ cam.K.T)[:, :2] / pc[:, 2:3] + rng.normal(0, 2.0, (21, 2))
+    toward_lens = cam.world_from_camera[:3, 2]
+    landmarks = kp - toward_lens * (0.4 * np.linalg.norm(kp - kp[0], axis=1))[:, None]
+    return CameraView(px, cam.K, cam.world_from_camera, np.ones(21)), landmarks
+
+
+def test_the_prior_brings_one_view_fits_of_plausible_hands_nearer_the_truth() -> None:
+    poses = {f"{g}/{n}": p for g, n, p, _ in builtin_gestures()}
+    errors: dict[float, list[float]] = {0.0: [], 2.5: []}
+    for seed, name in enumerate(SHAPES):
+        angles = poses[name].angles_deg.copy()
+        angles[:, 21:] = 0.0
+        truth = HandPose(angles, np.array([[0.0, 0.02, 0.0]]), np.array([[1.0, 0, 0, 0]]))
+        view, landmarks = one_view(truth, seed)
+        for weight_mm, found in errors.items():
+            fitter = ObservationFitter(
+                size="male-p50", landmarks=LandmarkModel.zero(), one_view_pose_prior_mm=weight_mm
+            )
+            fitted = fitter.fit_one_view(view, "right", landmarks_m=landmarks)
+            d = fitted.pose.angles_deg[0, :21] - truth.angles_deg[0, :21]
+            found.append(float(np.sqrt(np.mean(d**2))))
+    # (measured: 8.4 -> 6.6 deg mean, every shape nearer)
+    assert np.mean(errors[2.5]) < 0.9 * np.mean(errors[0.0])
+    assert all(a <= b for a, b in zip(errors[2.5], errors[0.0], strict=True))

@@ -15,10 +15,10 @@ copies stay together): the landmark model is fitted on half A, the fits are meas
   many wrong views are dropped, how many good views go with them, and the angle RMS from the
   clean four- and three-view fits.
 
-With a pose prior weight in the options (``one_view_pose_prior_mm``,
-``multi_view_pose_prior_mm``), the prior is fitted as ``fit_pose_prior.py`` fits the shipped
-one but leaving out half B's gestures too (with their handshapes), so it knows none of the
-measured poses; ``"pose_prior": {"components": 4, "floor_deg": 4, "feasible": 0}`` sets how.
+The fits' pose prior (``one_view_pose_prior_mm``, ``multi_view_pose_prior_mm``; 0 is off) is
+fitted as ``fit_pose_prior.py`` fits the shipped one but leaving out half B's gestures too
+(with their handshapes), so it knows none of the measured poses;
+``"pose_prior": {"components": 1, "floor_deg": 4, "feasible": 0}`` sets how.
 
 Run: ``PYTHONPATH=. python scripts/held_out_fusion.py one|wrong ['{"prior_weight": 0.4}']``
 (the first run renders and detects: a few minutes on two cores).
@@ -202,12 +202,11 @@ def main() -> None:
     data = detections(args.cache)
     half_a, half_b = halves(data["poses"])
     options = json.loads(args.options) | {"landmarks": landmark_model(data, half_a)}
-    how = options.pop("pose_prior", {})
-    if options.get("one_view_pose_prior_mm") or options.get("multi_view_pose_prior_mm"):
-        from fit_pose_prior import make_prior
+    # the fits' pose prior (on by default in one view) must not know half B's poses either
+    from fit_pose_prior import make_prior
 
-        measured = sorted({n.split("#")[0] for n in half_b if not n.startswith("random/")})
-        options["pose_prior"] = make_prior(measured, **how)
+    measured = sorted({n.split("#")[0] for n in half_b if not n.startswith("random/")})
+    options["pose_prior"] = make_prior(measured, **options.pop("pose_prior", {}))
     run = one_view if args.figure == "one" else wrong_view
     print(
         json.dumps({"figure": args.figure, "options": args.options, **run(data, half_b, options)})

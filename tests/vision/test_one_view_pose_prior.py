@@ -49,3 +49,10 @@ def test_the_prior_brings_one_view_fits_of_plausible_hands_nearer_the_truth() ->
     # (measured: 8.4 -> 6.6 deg mean, every shape nearer)
     assert np.mean(errors[2.5]) < 0.9 * np.mean(errors[0.0])
     assert all(a <= b for a, b in zip(errors[2.5], errors[0.0], strict=True))
+
+
+def test_the_daemon_and_the_fitter_default_to_the_same_weight() -> None:
+    from vhand_live.daemon.config import SourceConfig
+    from vhand_live.vision.fitting import ONE_VIEW_POSE_PRIOR_MM
+
+    assert SourceConfig().one_view_pose_prior_mm == ONE_VIEW_POSE_PRIOR_MM > 0

@@ -143,7 +143,8 @@ class SourceConfig:
     fit_size: str = ""
     # the learned pose prior's weight in a one-view pixel fit (vhand_live.fitting.pose_prior):
     # one standard deviation costs as much as a keypoint missed by this many mm; 0 = off
-    one_view_pose_prior_mm: float = 0.0
+    # (the default is vision.fitting.ONE_VIEW_POSE_PRIOR_MM's; a test checks they agree)
+    one_view_pose_prior_mm: float = 2.5
 
     def __post_init__(self) -> None:
         from vhand_live.model.skeleton import HAND_SIZE_PRESETS

@@ -113,6 +113,14 @@ ONE_VIEW_OCCLUDED_WEIGHT: Final = 0.3
 # 0.25-0.5 (with prior 0.2-0.4 and hidden keypoints at full weight, one-view angle RMS median
 # 19.75 -> 18.9 deg), the closed loop did not (camera 0: 12.4 -> 12.5-12.8 deg; README).
 ONE_VIEW_TIP_WEIGHT: Final = 1.0
+# The learned pose prior's weight (fitting.pose_prior: one standard deviation of the prior costs
+# as much as a keypoint missed by this many mm). One view: chosen on held-out training renders
+# (scripts/held_out_fusion.py one, a prior made without the measured poses: 19.55 -> 16.87 deg
+# median; 1 mm 17.48, 5 mm 17.27, 10 mm 18.13), then the closed loop measured once: camera 0
+# 12.4 -> 10.6 deg (README). Several views: off; there it narrows the spread between three- and
+# four-view fits but takes them away from the truth (held_out_fusion.py wrong: 9.5 -> 12.9 deg).
+ONE_VIEW_POSE_PRIOR_MM: Final = 2.5
+MULTI_VIEW_POSE_PRIOR_MM: Final = 0.0
 # Fingertips weigh half in the multi-view fit: at the end of the chain MediaPipe's tips are
 # guessed as often as seen, and with less weight on them the constrained fit's DIP ~ 2/3 PIP
 # coupling prior (fitting/keypoints.py) speaks for the distal joints. Measured on the closed
@@ -353,8 +361,8 @@ class ObservationFitter:
         ``LandmarkModel.zero()`` for keypoints at the model's joint centres.
     one_view_pose_prior_mm, multi_view_pose_prior_mm : the learned pose prior's weight in the
         one-view and the multi-view fits (:mod:`vhand_live.fitting.pose_prior`: one standard
-        deviation costs as much as a keypoint missed by this many mm; 0, the default, is off:
-        README, Vision, for what it measured).
+        deviation costs as much as a keypoint missed by this many mm; 0 is off; defaults
+        :data:`ONE_VIEW_POSE_PRIOR_MM`, :data:`MULTI_VIEW_POSE_PRIOR_MM`).
     pose_prior : that prior (default the shipped one).
     """
 
@@ -370,8 +378,8 @@ class ObservationFitter:
         one_view_occluded_weight: float = ONE_VIEW_OCCLUDED_WEIGHT,
         one_view_tip_weight: float = ONE_VIEW_TIP_WEIGHT,
         landmarks: LandmarkModel | None = None,
-        one_view_pose_prior_mm: float = 0.0,
-        multi_view_pose_prior_mm: float = 0.0,
+        one_view_pose_prior_mm: float = ONE_VIEW_POSE_PRIOR_MM,
+        multi_view_pose_prior_mm: float = MULTI_VIEW_POSE_PRIOR_MM,
         pose_prior: PosePrior | None = None,
     ) -> None:
         # Two fitters with their own warm starts: MediaPipe's world landmarks live in a frame

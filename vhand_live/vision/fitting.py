@@ -14,8 +14,10 @@ for any keypoint fit; the daemon smooths the result afterwards):
   error, by *ray lifting*: each round places every keypoint on its camera ray at a distance taken
   from the current fit (and, when the observation has ``keypoints_m``, blended with MediaPipe's
   world landmarks as a depth prior, :data:`PRIOR_WEIGHT`), then refits; keypoints that the
-  fitted hand hides from the camera weigh :data:`ONE_VIEW_OCCLUDED_WEIGHT`. The distance along
-  the ray is exactly what one view cannot see; the lateral position comes from the pixels only.
+  fitted hand hides from the camera weigh :data:`ONE_VIEW_OCCLUDED_WEIGHT`, and the learned pose
+  prior (:mod:`vhand_live.fitting.pose_prior`, :data:`ONE_VIEW_POSE_PRIOR_MM`) pulls the angles
+  towards the poses hands make. The distance along the ray is exactly what one view cannot see;
+  the lateral position comes from the pixels only.
 - ``views`` (several cameras of a rig): confidence-weighted DLT triangulation with outlier views
   dropped (:mod:`vhand_live.vision.fusion`), a 3-D fit to the triangulated points, then ray
   lifting against all views at once: each keypoint's target is the weighted mean of the feet of

@@ -155,9 +155,14 @@ def test_the_shipped_prior_is_what_its_script_makes_without_the_test_gestures(
         capture_output=True,
         cwd=ROOT,
     )
-    assert json.loads(out.read_text()) == json.loads(
-        (ROOT / "vhand_live/fitting/data/hand_pose_prior.json").read_text()
+    made, shipped_file = (
+        json.loads(path.read_text())
+        for path in (out, ROOT / "vhand_live/fitting/data/hand_pose_prior.json")
     )
+    assert made["source"] == shipped_file["source"]
+    for key in ("means_deg", "covariances_deg2", "mixture_weights"):
+        # (to the file's rounding; another BLAS may differ in the last digit)
+        np.testing.assert_allclose(made[key], shipped_file[key], atol=1e-5)
     shipped = shipped_pose_prior()
     left_out = shipped.source["left_out_gestures"]
     assert {"basic/open", "basic/fist", "asl-letters/V", "asl-letters/Y"} <= set(left_out)

@@ -210,3 +210,35 @@ def test_the_prior_pulls_an_ambiguous_fit_towards_plausible_poses() -> None:
     without, with_prior = errors[0.0], errors[5.0]
     assert np.mean(with_prior[:, 0]) < 0.5 * np.mean(without[:, 0])
     assert np.all(with_prior[:, 1] < without[:, 1])
+
+
+@settings(max_examples=15, deadline=None)
+@given(seeds, st.sampled_from(["right", "left"]))
+def test_a_warm_frame_with_the_prior_in_one_kernel_call_is_the_two_stages(
+    seed: int, hand: str
+) -> None:
+    """Both ways of running a frame's two LM stages (the warm frame's single kernel call, and
+    stage 1 then stage 2) add the prior alike, and it changes what they fit."""
+    rng = np.random.default_rng(seed)
+    kin = kinematics_for("male-p50")
+    engine = ConstraintEngine()
+    angles = engine.project_angles(
+        np.r_[shipped_pose_prior().means_deg[0] + rng.normal(0, 15, N), np.zeros(3)][None]
+    )
+    first = HandPose(angles, rng.normal(0, 0.1, (1, 3)), rng.normal(size=(1, 4)), hand)  # type: ignore[arg-type]
+    terms = shipped_pose_prior().terms(5.0)
+    fitter = KeypointFitter(size="male-p50")
+    fitter.fit(kin.keypoints(first)[0], hand=hand, pose_prior=terms)  # type: ignore[arg-type]
+    state = fitter._state
+    assert state is not None
+    y = kin.keypoints(first)[0] + rng.normal(0.0, 0.005, (21, 3))
+    w = np.ascontiguousarray(rng.uniform(0.3, 1.0, 21))
+    cost, stage1, _, it1 = fitter._stage1(y, w, state, fitter.max_iter_warm, False)
+    stage2, it2 = fitter._stage2(y, w, stage1)
+    separate = fitter._result(y, w, stage1, stage2, it1 + it2, stage2.left, True)
+    merged = fitter.fit(y, confidence=w, hand=hand, pose_prior=terms)  # type: ignore[arg-type]
+    assert merged.warm and cost <= 4 * fitter._cold_threshold(w)  # (else a cold start decides)
+    np.testing.assert_array_equal(merged.pose.angles_deg, separate.pose.angles_deg)
+    np.testing.assert_array_equal(merged.corrections_deg, separate.corrections_deg)
+    without = KeypointFitter(size="male-p50").fit(y, confidence=w, hand=hand)  # type: ignore[arg-type]
+    assert not np.allclose(without.pose.angles_deg, merged.pose.angles_deg, atol=1e-3)

@@ -1,10 +1,11 @@
 """A learned prior over the 21 digit angles: a Gaussian mixture, as a Mahalanobis penalty.
 
 Monocular body and hand fitting leans on a pose prior where the image says little: SMPLify
-(Bogo et al. 2016, section 3.2) adds a mixture of Gaussians fitted to motion-capture poses and
-approximates its negative log-likelihood by its best component, and MANO (Romero et al. 2017)
-models the hand's pose space by a PCA of scanned poses. Here the mixture is over the digit
-angles in degrees (DOF columns 0..20; the wrist is folded into the root by the fit):
+(Bogo et al. 2016, "Keep it SMPL") adds a mixture of Gaussians fitted to motion-capture poses
+and approximates its negative log-likelihood by its best component, and MANO (Romero et al.
+2017, "Embodied Hands") models the hand's pose space by a PCA of scanned poses. Here the
+mixture is over the digit angles in degrees (DOF columns 0..20; the wrist is folded into the
+root by the fit):
 
 ``penalty(a) = min_k [ (a - mu_k)^T P_k (a - mu_k) + c_k ] - min_k c_k``
 
@@ -58,7 +59,7 @@ NO_PRIOR_TERMS: Final = PriorTerms(
 )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PosePrior:
     """A Gaussian mixture over the 21 digit angles (degrees).
 
@@ -73,7 +74,7 @@ class PosePrior:
     means_deg: FloatArray
     covariances: FloatArray
     mixture_weights: FloatArray
-    source: dict[str, Any] = field(default_factory=dict, compare=False)
+    source: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         means = np.asarray(self.means_deg, dtype=np.float64)

@@ -4,8 +4,10 @@ synthetic views of plausible hands whose depth one camera cannot see."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from vhand_live.db.builtins import builtin_gestures
+from vhand_live.errors import ConfigError
 from vhand_live.model import HandPose, kinematics_for
 from vhand_live.render.camera import CameraRig
 from vhand_live.vision.fitting import CameraView, ObservationFitter
@@ -56,3 +58,9 @@ def test_the_daemon_and_the_fitter_default_to_the_same_weight() -> None:
     from vhand_live.vision.fitting import ONE_VIEW_POSE_PRIOR_MM
 
     assert SourceConfig().one_view_pose_prior_mm == ONE_VIEW_POSE_PRIOR_MM > 0
+
+
+def test_a_bad_weight_is_refused_when_the_fitter_is_made() -> None:
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(ConfigError, match="pose prior weight"):
+            ObservationFitter(one_view_pose_prior_mm=bad)

@@ -409,8 +409,10 @@ class ObservationFitter:
         prior = pose_prior
         if prior is None and (one_view_pose_prior_mm or multi_view_pose_prior_mm):
             prior = shipped_pose_prior()
-        self._one_prior = prior.terms(one_view_pose_prior_mm) if prior else NO_PRIOR_TERMS
-        self._multi_prior = prior.terms(multi_view_pose_prior_mm) if prior else NO_PRIOR_TERMS
+        self._one_prior = NO_PRIOR_TERMS if prior is None else prior.terms(one_view_pose_prior_mm)
+        self._multi_prior = (
+            NO_PRIOR_TERMS if prior is None else prior.terms(multi_view_pose_prior_mm)
+        )
         # the last multi-view fit and its cameras' centres: the next frame of the same cameras
         # may start from it (fit_views)
         self._last_views_fit: FitResult | None = None

@@ -58,6 +58,7 @@ CONSTANT_MODULES = (
 NO_KERNEL_CONSTANTS = (
     "errors.py",
     "fitting/keypoints.py",
+    "fitting/pose_prior.py",
     "kernel_cache.py",
     "model/pose.py",
     "vision/placement.py",

@@ -268,3 +268,69 @@ def test_source_kind_names_what_open_frames_would_open_without_opening_it(
     assert source_kind(str(tmp_path)) == "folder"
     assert source_kind(str(tmp_path / "shot.PNG")) == "image"
     assert source_kind(str(tmp_path / "clip.mp4")) == "video"  # no such file: not opened
+
+
+@pytest.mark.parametrize("hand", ["any", "both"])
+def test_a_one_view_hand_is_published_undistorted_once(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, hand: str
+) -> None:
+    """Through a distorting lens, a hand only one view saw goes out with its detection's pixels
+    undistorted once: the bridge's own undistortion is what the observation carries, not
+    undistorted again on the way out (one-hand path and ``--hand both``)."""
+    from dataclasses import replace
+
+    from vhand_live.model import HandPose, kinematics_for
+    from vhand_live.render.camera import CameraRig
+    from vhand_live.vision.detector import HandDetection
+    from vhand_live.vision.intrinsics import CameraIntrinsics
+    from vhand_live.vision.multiview import ViewFrame
+
+    lens = np.array([-0.08, 0.01, 0.0005, -0.0005, 0.0])
+    full = Rig.from_entries(CameraRig.default().rig_cameras())
+    rig = Rig(
+        tuple(
+            replace(
+                full.cameras[c], intrinsics=CameraIntrinsics(full.cameras[c].K, (640, 480), lens)
+            )
+            for c in CAMERAS
+        )
+    )
+    folders = []
+    for v in range(len(CAMERAS)):  # one blank frame per view: the workers start, find nothing
+        folder = tmp_path / f"view{v}"
+        folder.mkdir()
+        cv2.imwrite(str(folder / "000.png"), np.zeros((48, 64, 3), np.uint8))
+        folders.append(str(folder))
+    cam = rig.cameras[0]
+    cfw = np.linalg.inv(np.asarray(cam.world_from_camera))
+    truth = np.asarray(kinematics_for().keypoints(HandPose.rest())[0])
+    pc = truth @ cfw[:3, :3].T + cfw[:3, 3]
+    raw_px = (pc @ cam.K.T)[:, :2] / pc[:, 2:3]  # as the lensed camera's detector reports them
+    det = HandDetection("right", 0.9, raw_px, truth - truth[0], np.full(21, 0.9))
+    once = cam.intrinsics.undistort_px(raw_px)
+    assert not np.allclose(once, raw_px)  # the lens counts
+    calls: list[int] = []
+    undistort = CameraIntrinsics.undistort_px
+
+    def counted(self: CameraIntrinsics, points_px: np.ndarray) -> np.ndarray:
+        calls.append(1)
+        return undistort(self, points_px)
+
+    with observation_subscriber(expected=1) as (endpoint, received):
+        bridge = MultiViewBridge(
+            MultiViewConfig(rig=rig, inputs=folders, observe=endpoint, hand=hand, workers=1)
+        )
+        try:
+            assert bridge._publisher.wait_for_subscriber(5.0)
+            monkeypatch.setattr(CameraIntrinsics, "undistort_px", counted)
+            instant = [ViewFrame(0, 0.0, "000.png", [det]), None, None]
+            result = bridge._process(0, instant, time.time(), 0.0)
+            monkeypatch.undo()
+            wait_for(received, 1)
+        finally:
+            bridge.close()
+    assert result.hand == "right" and len(received) == 1
+    obs = received[0]
+    assert obs.views is None and obs.keypoints_px is not None  # a one-camera observation
+    np.testing.assert_array_equal(obs.keypoints_px, once)
+    assert len(calls) == 1  # the one detection, undistorted once

@@ -742,6 +742,7 @@ class MultiViewBridge:
                     seq=seq,
                     stamp=stamp,
                     world_from_camera=np.asarray(cam.world_from_camera),
+                    undistorted_px=views[0].keypoints_px,  # undistorted once, by the caller
                 )
             else:
                 frames = encode_observation(seq=seq, stamp=stamp, hand=hand, views=views)

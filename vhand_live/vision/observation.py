@@ -19,6 +19,7 @@ def observation_frames(
     seq: int,
     stamp: float,
     world_from_camera: FloatArray | None = None,
+    undistorted_px: FloatArray | None = None,
 ) -> list[bytes]:
     """The ``[b"observation", payload]`` frames for one detected hand.
 
@@ -31,13 +32,20 @@ def observation_frames(
     stamp : the frame's capture time, seconds since the Unix epoch.
     world_from_camera : (4, 4) the camera's pose in the twin's world (OpenCV axes), when known;
         without it the daemon keeps its movable camera where it is and aligns only ``K``.
+    undistorted_px : (21, 2) the detection's keypoints already undistorted by ``intrinsics``
+        (a caller that undistorted them for its own use, as the rig's bridge does): sent as
+        they are, not undistorted a second time.
     """
     return encode_observation(
         seq=seq,
         stamp=stamp,
         hand=detection.hand,
         keypoints_m=detection.keypoints_m,
-        keypoints_px=intrinsics.undistort_px(detection.keypoints_px),
+        keypoints_px=(
+            intrinsics.undistort_px(detection.keypoints_px)
+            if undistorted_px is None
+            else undistorted_px
+        ),
         camera=intrinsics.camera_model(world_from_camera),
         confidence=np.clip(detection.confidence, 0.0, 1.0),
     )

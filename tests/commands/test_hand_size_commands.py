@@ -83,3 +83,46 @@ def test_render_records_each_hand_of_a_gesture_at_its_stored_size(
         wrong = kinematics_for(HAND_SIZE_PRESETS[other]).keypoints(pose)[0]
         assert np.allclose(got, want, atol=1e-6)
         assert not np.allclose(got, wrong, atol=1e-3)
+
+
+def test_the_contact_sheet_draws_each_hand_at_its_stored_size(vhand: Any, tmp_path: Path) -> None:
+    """``vhand gestures sheet``: a gesture stored for a small hand shows a smaller hand than the
+    same pose at the default size, and each hand of a two-hand gesture is drawn at its own
+    size (both small < the left alone small < both at the default)."""
+    from PIL import Image
+
+    small = "120x55"
+    assert vhand("gestures", "add", "lab/a-default")[0] == 0
+    assert vhand("gestures", "add", "lab/b-small", "--size", small)[0] == 0
+    assert vhand("gestures", "add", "lab/c-pair", "--from", "asl-two-handed/book")[0] == 0
+    assert vhand("gestures", "add", "lab/d-left-small", "--from", "asl-two-handed/book")[0] == 0
+    assert vhand("gestures", "edit", "lab/d-left-small", "--hand", "left", "--size", small)[0] == 0
+    assert vhand("gestures", "add", "lab/e-both-small", "--from", "asl-two-handed/book")[0] == 0
+    for hand in ("right", "left"):
+        code, _, err = vhand(
+            "gestures", "edit", "lab/e-both-small", "--hand", hand, "--size", small
+        )
+        assert code == 0, err
+    out = tmp_path / "sheet.png"
+    code, text, err = vhand("gestures", "sheet", "lab", "--out", str(out), "--tile", "96")
+    assert code == 0, err
+    assert "wrote 5 tiles" in text
+    img = np.asarray(Image.open(out).convert("RGB"))
+    tiles = [img[18:, c * 96 : (c + 1) * 96] for c in range(5)]  # one row, labels above
+    background = tiles[0][0, 0]
+
+    def hand_mask(tile: np.ndarray) -> np.ndarray:
+        return np.any(np.abs(tile.astype(int) - background.astype(int)) > 24, axis=-1)
+
+    def extent(tile: np.ndarray) -> tuple[int, int]:
+        """The fingertips' row (the forearm reaches the tile's foot) and the hand's width."""
+        ys, xs = np.nonzero(hand_mask(tile))
+        return int(ys.min()), int(np.ptp(xs)) + 1
+
+    default, small_tile = tiles[0], tiles[1]
+    # the rest pose, seen from the same distance: 120 x 55 mm against 193 x 88 mm
+    assert extent(small_tile)[0] > extent(default)[0] + 5
+    assert extent(small_tile)[1] < 0.8 * extent(default)[1]
+    assert hand_mask(small_tile).sum() < 0.6 * hand_mask(default).sum()
+    pair, left_small, both_small = (int(hand_mask(t).sum()) for t in tiles[2:])
+    assert both_small < left_small < pair

@@ -365,7 +365,7 @@ def _sheet(db: Any, args: argparse.Namespace) -> None:
     items = []
     for group in groups:
         for g in db.list_gestures(group):
-            items.append(SheetItem(g.key, g.pose, g.pair_pose))
+            items.append(SheetItem(g.key, g.pose, g.pair_pose, g.hand_sizes))
         for a in db.list_animations(group):
             frames = a.keyframes
             shown = (
@@ -374,7 +374,7 @@ def _sheet(db: Any, args: argparse.Namespace) -> None:
                 ("end", frames[-1]),
             )
             for label, k in shown:
-                items.append(SheetItem(f"{a.key} ({label})", k.pose, k.pair_pose))
+                items.append(SheetItem(f"{a.key} ({label})", k.pose, k.pair_pose, a.hand_sizes))
     if not items:
         from vhand_live.errors import NotFoundError
 

@@ -4,12 +4,14 @@ Each tile is seen from camera 0's direction (the addressee's view: looking along
 the camera re-aimed at the hand's own centre, so a hand pointing down (P, Q) is framed as well
 as one pointing up. A two-hand item is drawn with both hands in one tile, at their stored
 placement (the camera aims at the middle of both hands): each hand is rendered with the same
-camera and the nearer surface wins per pixel.
+camera and the nearer surface wins per pixel. Each hand is drawn at its stored size (an item's
+``hand_sizes``; a two-hand item's hands each at its own), the camera at the same distance from
+the hand whatever its size, so a small hand looks small.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -18,7 +20,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vhand_live.model.kinematics import kinematics_for
-from vhand_live.model.pose import HandPose
+from vhand_live.model.pose import Hand, HandPose
+from vhand_live.model.skeleton import HandSize, hand_size
 
 if TYPE_CHECKING:
     from vhand_live.render.camera import Camera
@@ -31,11 +34,18 @@ VIEW_FOV_Y_DEG = 38.0
 
 @dataclass(frozen=True)
 class SheetItem:
-    """One tile: a label and the pose drawn in it."""
+    """One tile: a label, the pose drawn in it and each hand's size (a record's
+    ``hand_sizes``; a hand not named, or None, is drawn at the default size)."""
 
     label: str
     pose: HandPose
     pair_pose: HandPose | None = None  # the left hand of a two-hand item
+    hand_sizes: Mapping[Hand, HandSize] | None = None
+
+    def size_of(self, pose: HandPose) -> HandSize:
+        """The size ``pose``'s hand is drawn at."""
+        sizes = self.hand_sizes or {}
+        return hand_size(sizes.get(pose.hand))
 
     @property
     def hands(self) -> tuple[HandPose, ...]:
@@ -48,8 +58,7 @@ def tile_camera(item: SheetItem, tile_px: int) -> Camera:
     for two hands backed off until both fit with a margin (the forearm stubs may leave it)."""
     from vhand_live.render.camera import Camera
 
-    kin = kinematics_for(None)
-    points = np.concatenate([kin.keypoints(p)[0] for p in item.hands])
+    points = np.concatenate([kinematics_for(item.size_of(p)).keypoints(p)[0] for p in item.hands])
     centre = points.mean(axis=0)
     distance = VIEW_DISTANCE_M
     if item.pair_pose is not None:
@@ -76,6 +85,8 @@ def render_tiles(items: Sequence[SheetItem], tile_px: int = 200) -> list[NDArray
             tile: NDArray[np.uint8] | None = None
             nearest: NDArray[np.float32] | None = None
             for pose in item.hands:
+                # the hand's own size: adapted from the mesh already built, not built anew
+                renderer.set_hand_size(item.size_of(pose), pose.hand)
                 out = renderer.render(pose, [cam], cameras=[0], outputs=("rgb", "depth"))[0]
                 rgb = np.asarray(out.rgb, dtype=np.uint8)
                 depth = np.asarray(out.depth_m, dtype=np.float32)

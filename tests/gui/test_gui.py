@@ -458,6 +458,9 @@ def fake_daemon() -> Iterator[tuple[str, str, zmq.Socket, list[tuple[str, dict]]
             requests.append((cmd, fields))
             if cmd == "record_start":
                 rep.send(encode_reply(True, path="/tmp/daemon-rec"))
+            elif cmd == "status":  # each hand channel's size, as a two-hand daemon reports it
+                sizes = {"right": {"size": "male-p95"}, "left": {"size": "female-p5"}}
+                rep.send(encode_reply(True, hands=sizes))
             elif cmd == "play" and fields.get("name") == "no/such":
                 rep.send(encode_reply(False, "no gesture or animation no/such"))
             else:
@@ -1195,9 +1198,10 @@ def test_attached_to_two_hands_shows_both_and_commands_name_the_edited_hand(
     actions.daemon_play("base/fist")
     state.follow_stream = False
     actions.set_joint("index_pip_flex", 10.0)
-    assert [c for c, _ in requests] == ["snapshot", "play", "set_pose"]
-    assert all(fields["hand"] == "left" for _, fields in requests)
-    assert HandPose.from_dict(requests[2][1]).hand == "left"
+    # the pair's first sight asked for the channels' sizes (status); the rest name the hand
+    assert [c for c, _ in requests] == ["status", "snapshot", "play", "set_pose"]
+    assert all(fields["hand"] == "left" for _, fields in requests[1:])
+    assert HandPose.from_dict(requests[3][1]).hand == "left"
 
 
 def test_attached_to_a_left_hand_daemon_edits_the_left_hand(attached: tuple) -> None:
@@ -1318,3 +1322,138 @@ def test_the_chosen_hand_is_edited_once_it_streams_after_the_other(attached: tup
         actions.poll_daemon()
     assert state.side == "left" and state.other_pose is None
     _stream_both_until_heard(actions, link, pub, 1)  # and the right hand is edited again
+
+
+# ---------------------------------------------------------------------- each hand's size
+def _mm(preset: str) -> dict[str, float]:
+    from vhand_live.model.skeleton import HAND_SIZE_PRESETS
+
+    size = HAND_SIZE_PRESETS[preset]
+    return {"length_mm": size.length_mm, "breadth_mm": size.breadth_mm}
+
+
+def test_a_pair_keeps_each_hands_own_size_saved_loaded_animated_and_recorded(
+    tmp_path: Path,
+) -> None:
+    """With both hands shown the Hand menu sizes the edited hand; a two-hand gesture and
+    animation store each hand's size, load back with each hand at it (the Gestures panel and
+    the Hand menu name both), and a recording of the pair names each hand's size."""
+    from vhand_live.model.skeleton import HAND_SIZE_PRESETS as SIZES
+    from vhand_live.recorder import validate_recording
+
+    big, small, default = SIZES["male-p95"], SIZES["female-p5"], SIZES["male-p50"]
+
+    def mm(size: Any) -> str:
+        return f"{size.length_mm:.0f} x {size.breadth_mm:.0f} mm"
+
+    pair_text = f"right {mm(big)}, left {mm(small)}"
+    database = GestureDB.open(tmp_path / "sizes.db", seed=False)
+    try:
+        actions = _actions(db=database)
+        actions.show_both_hands(True)
+        actions.set_hand_size_preset("male-p95")  # the right hand, edited; the left keeps its
+        assert actions.hand_sizes() == {"right": big, "left": default}
+        actions.edit_hand("left")
+        assert actions.hand_size() == default and actions.state.hand.size_preset == "male-p50"
+        actions.set_hand_size_preset("female-p5")
+        assert actions.hand_sizes() == {"right": big, "left": small}
+        assert actions.size_label() == pair_text
+        actions.save_gesture("pairs", "sized")
+        stored = database.get_gesture("pairs/sized")
+        assert stored.hand_sizes == {"right": big, "left": small}
+        assert actions.state.gestures.selected_size == pair_text
+        actions.copy_current_pose(0.0)
+        actions.set_joint("thumb_ip_flex", 40.0)
+        actions.copy_current_pose(1.0)
+        actions.save_animation("pairs", "sized-wave")
+        assert database.get_animation("pairs/sized-wave").hand_sizes == {
+            "right": big,
+            "left": small,
+        }
+        # recording the pair on screen: each hand at its size, both named in the manifest
+        _record_settings(actions, tmp_path / "pair", frames=1)
+        actions.state.recording.source = "pose"
+        recording = validate_recording(actions.record().parent)
+        assert recording.manifest["hand_size"] == {
+            "right": _mm("male-p95"),
+            "left": _mm("female-p5"),
+        }
+        # one hand shown: one size, the menu's (as before)
+        actions.show_both_hands(False)
+        actions.save_gesture("pairs", "one")
+        assert database.get_gesture("pairs/one").hand_sizes == {"left": small}
+
+        # a fresh window (default size, editing the right hand) loads the pair as stored
+        fresh = _actions(db=database)
+        fresh.load_gesture("pairs", "sized")
+        assert fresh.hand_sizes() == {"right": big, "left": small}
+        assert fresh.hand_size() == big and fresh.state.hand.size_preset == "male-p95"
+        assert pair_text in fresh.state.status.message
+        fresh.edit_hand("left")  # the sizes swap with the hands: the menu shows the left's
+        assert fresh.hand_size() == small and fresh.hand_sizes()["right"] == big
+        fresh.save_gesture("pairs", "again")
+        assert database.get_gesture("pairs/again").hand_sizes == {"right": big, "left": small}
+        # a stored two-hand animation opened in the editor and saved again keeps its sizes
+        other = _actions(db=database)
+        other.load_animation("pairs", "sized-wave")
+        assert other.edited_animation().hand_sizes == {"right": big, "left": small}
+        other.save_animation("pairs", "copied-wave")
+        assert database.get_animation("pairs/copied-wave").hand_sizes == {
+            "right": big,
+            "left": small,
+        }
+        # a one-hand gesture goes onto the edited hand at the menu's size
+        fresh.load_gesture("pairs", "one")
+        assert fresh.state.gestures.selected_size == mm(small)
+        assert fresh.hand_sizes()["left"] == small
+    finally:
+        database.close()
+
+
+def test_attached_to_two_hands_the_pair_takes_the_twins_sizes(
+    attached: tuple, tmp_path: Path
+) -> None:
+    """A two-hand daemon's hands are shown and saved at its channels' sizes (status
+    ``hands.X.size``), not at the window's Hand menu size."""
+    from vhand_live.model.skeleton import HAND_SIZE_PRESETS as SIZES
+
+    actions, link, pub, requests = attached
+    assert actions.hand_sizes() == {"right": SIZES["male-p50"], "left": SIZES["male-p50"]}
+    _stream_both_until_heard(actions, link, pub, 0)
+    assert [c for c, _ in requests] == ["status"]
+    twin = {"right": SIZES["male-p95"], "left": SIZES["female-p5"]}
+    assert actions.hand_sizes() == twin
+    database = GestureDB.open(tmp_path / "attached.db", seed=False)
+    try:
+        actions.db = database
+        actions.save_gesture("live", "pair")
+        assert database.get_gesture("live/pair").hand_sizes == twin
+    finally:
+        database.close()
+
+
+def test_the_display_areas_draw_each_hand_at_its_size(app: GuiApp) -> None:
+    """The window's renderer draws the pair at the two hands' own sizes (adapted skins)."""
+    from vhand_live.model.skeleton import HAND_SIZE_PRESETS as SIZES
+
+    gui = app
+    actions: GuiActions = gui.actions
+    layout = gui.layout()
+    saved = list(actions.rig.cameras)
+    actions.show_both_hands(True)
+    try:
+        _frames(gui)
+        same = gui.screenshot(layout.displays[0])
+        actions.edit_hand("left")
+        actions.set_hand_size_preset("female-p5")
+        _frames(gui)
+        assert gui.renderer.hand_sizes == {"right": SIZES["male-p50"], "left": SIZES["female-p5"]}
+        assert gui.renderer.mesh("left").size == SIZES["female-p5"]
+        sized = gui.screenshot(layout.displays[0])
+        assert _non_blank(sized) and np.mean(np.any(sized != same, axis=2)) > 0.005
+    finally:
+        actions.edit_hand("right")
+        actions.show_both_hands(False)
+        actions.set_hand_size_preset("male-p50")
+        actions.rig.cameras[:] = saved
+        _frames(gui)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
@@ -137,11 +137,61 @@ class GuiActions:
         return self.db
 
     def hand_size(self) -> HandSize:
-        """The hand size chosen in the Hand menu."""
+        """The hand size chosen in the Hand menu: the edited hand's."""
         h = self.state.hand
         if h.size_preset is not None:
             return hand_size(h.size_preset)
         return HandSize(h.custom_length_mm, h.custom_breadth_mm)
+
+    def hand_sizes(self) -> dict[Hand, HandSize]:
+        """Each hand's size as drawn and stored: the edited hand's is the Hand menu's, the
+        other's its own (:attr:`HandSettings.other_size`) or else the same."""
+        edited = self.hand_size()
+        other = self.state.hand.other_size or edited
+        side = self.state.side
+        return {
+            "right": edited if side == "right" else other,
+            "left": edited if side == "left" else other,
+        }
+
+    def _sizes_of(self, hands: Sequence[Hand]) -> dict[Hand, HandSize]:
+        """The ``{hand: size}`` a gesture or animation of ``hands`` is stored with."""
+        sizes = self.hand_sizes()
+        return {hand: sizes[hand] for hand in hands}
+
+    def size_label(self) -> str:
+        """The shown hands' sizes as the Hand menu shows them: ``193 x 88 mm``, or each
+        hand's when a pair's differ (``right 193 x 88 mm, left 180 x 78 mm``)."""
+        from vhand_live.commands._arguments import size_text
+
+        return str(size_text(self._sizes_of(sorted(self.state.shown_hands, key=_right_first))))
+
+    def _set_menu_size(self, size: HandSize) -> None:
+        """Put ``size`` into the Hand menu: its preset when it is one, else a custom size."""
+        from vhand_live.model.skeleton import HAND_SIZE_PRESETS
+
+        h = self.state.hand
+        h.size_preset = next((n for n, p in HAND_SIZE_PRESETS.items() if p == size), None)
+        h.custom_length_mm, h.custom_breadth_mm = size.length_mm, size.breadth_mm
+
+    def _show_sizes(self, sizes: Mapping[Hand, HandSize]) -> None:
+        """Show each hand at its size in ``sizes`` (a stored pair's, a daemon's channels'):
+        the edited one's goes into the Hand menu, the other's is kept as its own."""
+        side = self.state.side
+        other: Hand = "left" if side == "right" else "right"
+        self._set_menu_size(sizes[side])
+        self.state.hand.other_size = sizes[other] if sizes[other] != sizes[side] else None
+
+    def _resize_edited(self, size: HandSize) -> None:
+        """The Hand menu's new size: the edited hand's. With both hands shown the other keeps
+        the size it had; one hand shown, the menu sizes the hand on screen."""
+        h = self.state.hand
+        if self.state.other_pose is not None and h.other_size is None:
+            h.other_size = self.hand_size()
+        h.size_preset = None
+        h.custom_length_mm, h.custom_breadth_mm = size.length_mm, size.breadth_mm
+        if h.other_size == size:
+            h.other_size = None
 
     # ------------------------------------------------------------------ panels
     def select_panel(self, name: str) -> None:
@@ -218,16 +268,12 @@ class GuiActions:
     def set_hand_size_preset(self, preset: str) -> None:
         """One of the ANSUR II presets (``female-p5`` ... ``male-p95``)."""
         size = hand_size(preset)
-        h = self.state.hand
-        h.size_preset = preset
-        h.custom_length_mm, h.custom_breadth_mm = size.length_mm, size.breadth_mm
+        self._resize_edited(size)
+        self.state.hand.size_preset = preset
 
     def set_custom_hand_size(self, length_mm: float, breadth_mm: float) -> None:
         """A custom hand length and breadth (validated like :class:`HandSize`)."""
-        size = HandSize(float(length_mm), float(breadth_mm))
-        h = self.state.hand
-        h.size_preset = None
-        h.custom_length_mm, h.custom_breadth_mm = size.length_mm, size.breadth_mm
+        self._resize_edited(HandSize(float(length_mm), float(breadth_mm)))
 
     def set_hand(self, side: str) -> None:
         """Show a right or a left hand (the same angles, mirrored); with both hands shown, the
@@ -255,6 +301,11 @@ class GuiActions:
             self.set_hand(hand)
             return
         state.pose, state.other_pose = state.other_pose, state.pose
+        h = state.hand
+        if h.other_size is not None:  # the sizes swap with the hands: the menu sizes this one
+            edited = self.hand_size()
+            self._set_menu_size(h.other_size)
+            h.other_size = edited
         state.status.corrections = {}
         self._say(f"editing the {hand} hand")
 
@@ -264,6 +315,7 @@ class GuiActions:
         state = self.state
         if not on:
             state.other_pose = None
+            state.hand.other_size = None  # the hand left with its own size
             return
         if state.other_pose is None:
             other: Hand = "left" if state.side == "right" else "right"
@@ -406,10 +458,17 @@ class GuiActions:
         self.state.gestures.animation_tree = anims
 
     def select_gesture(self, group: str, name: str) -> None:
-        """Click in the gesture list: select it (for load, rename, delete, copy)."""
-        self.state.gestures.selected = (group, name)
-        self.state.gestures.rename_to = name
-        self.state.gestures.save_group, self.state.gestures.save_name = group, name
+        """Click in the gesture list: select it (for load, rename, delete, copy); the panel
+        shows its hand size (each hand's when a pair's differ)."""
+        from vhand_live.commands._arguments import size_text
+
+        browser = self.state.gestures
+        browser.selected = (group, name)
+        browser.rename_to = name
+        browser.save_group, browser.save_name = group, name
+        browser.selected_size = ""
+        if self.db is not None and self.db.has_gesture(join_key(group, name)):
+            browser.selected_size = size_text(self.db.get_gesture(join_key(group, name)).hand_sizes)
 
     def load_gesture(self, group: str, name: str) -> None:
         """Show a stored gesture; the control panels then fine-tune it."""
@@ -421,18 +480,25 @@ class GuiActions:
             other: Hand = "left" if state.side == "right" else "right"
             first_pair = state.other_pose is None
             state.pose, state.other_pose = poses[state.side], poses[other]
+            self._show_sizes(gesture.hand_sizes)  # each hand as stored, as its pose is
             if first_pair:
                 self._frame_pair()
-        else:
+        else:  # one hand goes onto the edited hand, whose side and size it takes
             state.pose = gesture.pose.replace(hand=state.pose.hand)
         state.status.corrections = {}
-        self._say(f"loaded {group}/{name}")
+        self._say(f"loaded {group}/{name} (stored hand size {state.gestures.selected_size})")
 
     def save_gesture(self, group: str, name: str) -> None:
         """Store the current pose as ``group/name`` (the group is created if new); with both
         hands shown, a two-hand gesture."""
         db = self._need_db()
-        db.save_gesture(group, name, self.shown_poses(), hand_size=self.hand_size(), overwrite=True)
+        db.save_gesture(
+            group,
+            name,
+            self.shown_poses(),
+            hand_size=self._sizes_of(self.state.shown_hands),  # each hand's own
+            overwrite=True,
+        )
         self.refresh_tree()
         self.select_gesture(group, name)
         self._say(f"saved {group}/{name}")
@@ -566,10 +632,18 @@ class GuiActions:
 
     def edited_animation(self) -> Animation:
         """The animation being edited as a database value (raises if it has no keyframes)."""
-        from vhand_live.db.records import Animation
+        from vhand_live.db.records import Animation, row_sizes
 
         anim = self.state.animation
-        return Animation(anim.group, anim.name, tuple(anim.keyframes), hand_size=self.hand_size())
+        hands = tuple(anim.keyframes[0].poses) if anim.keyframes else (self.state.side,)
+        size, pair_size = row_sizes(hands, self._sizes_of(hands), "animation")
+        return Animation(
+            anim.group,
+            anim.name,
+            tuple(anim.keyframes),
+            hand_size=size,
+            pair_hand_size=pair_size,
+        )
 
     def play(self, speed: float | None = None) -> None:
         """The "Display" button: play the edited animation at "Speed X"."""
@@ -632,7 +706,7 @@ class GuiActions:
         frames = tuple(
             (k.start_s, k.pose.angles_deg.tobytes(), k.pose.hand) for k in anim.keyframes
         )
-        key = (edited, frames if edited else None, self.hand_size())
+        key = (edited, frames if edited else None, tuple(self.hand_sizes().items()))
         if self._showcase is None or self._showcase[0] != key:
             self._showcase = (key, *self._showcase_player(edited))
         _, player, label = self._showcase
@@ -659,7 +733,11 @@ class GuiActions:
             anim.name = name
         edited = self.edited_animation()
         self._need_db().save_animation(
-            edited.group, edited.name, edited.keyframes, hand_size=edited.hand_size, overwrite=True
+            edited.group,
+            edited.name,
+            edited.keyframes,
+            hand_size=edited.hand_sizes,
+            overwrite=True,
         )
         self.refresh_tree()
         self._say(f"saved animation {anim.group}/{anim.name} ({len(anim.keyframes)} keyframes)")
@@ -672,6 +750,8 @@ class GuiActions:
         anim.keyframes = list(stored.keyframes)
         anim.selected = None
         self.stop()
+        if len(stored.hands) == 2:  # saved again, it keeps each hand's stored size
+            self._show_sizes(stored.hand_sizes)
 
     # ------------------------------------------------------------------ attached mode
     def _need_link(self) -> DaemonLink:
@@ -729,6 +809,23 @@ class GuiActions:
             state.status.corrections = dict(newest[edited].corrections_deg)
         if first_pair and state.other_pose is not None:
             self._frame_pair()
+            self._adopt_daemon_sizes()
+
+    def _adopt_daemon_sizes(self) -> None:
+        """A daemon's two hands just appeared: show each at the size its channel runs
+        (``status``: ``hands.X.size``, the twin's ``[hands.X] size``), so that the hands drawn
+        and saved here are the twin's. A reply without them keeps the Hand menu's size."""
+        try:
+            reply = self._need_link().request("status")
+            sizes: dict[Hand, HandSize] = {
+                check_hand(hand): hand_size(entry["size"]) for hand, entry in reply["hands"].items()
+            }
+        except (VHandError, KeyError, TypeError, AttributeError) as exc:
+            log.info("the daemon's hand sizes are unknown (%s): %r", type(exc).__name__, exc)
+            self._say("the daemon's status names no hand sizes: both hands at the Hand menu's")
+            return
+        if set(sizes) == {"right", "left"}:
+            self._show_sizes(sizes)
 
     def _hand_field(self) -> dict[str, Any]:
         """``hand`` for a hand-specific command: the edited hand when the daemon runs two (one
@@ -841,10 +938,21 @@ class GuiActions:
             ),
             depth=rec.depth,
             masks=rec.masks,
-            hand_size=self.hand_size(),
+            hand_size=self._recorded_size(poses),
             source=source,
             overwrite=rec.overwrite,
         )
+
+    def _recorded_size(
+        self, poses: HandPose | dict[Hand, HandPose]
+    ) -> HandSize | dict[Hand, HandSize]:
+        """The recording's ``hand_size``: the hand's, or each hand's of a pair whose sizes
+        differ (the manifest then names both)."""
+        hands: Sequence[Hand] = (poses.hand,) if isinstance(poses, HandPose) else tuple(poses)
+        sizes = self._sizes_of(hands)
+        if len(set(sizes.values())) == 1:
+            return next(iter(sizes.values()))
+        return sizes
 
     def start_recording(self) -> BackgroundRecording:
         """Start the Recording panel's recording on a worker thread; returns at once.
@@ -858,7 +966,7 @@ class GuiActions:
         plan = self.recording_plan()
         meshes = []
         if self.skins is not None and self.skins.has_template():
-            meshes = [self.skins.mesh(hand, plan.hand_size) for hand in plan.hands]
+            meshes = [self.skins.mesh(hand, plan.size_of(hand)) for hand in plan.hands]
         self.recording_job = BackgroundRecording(plan, meshes)
         rec = self.state.recording
         rec.running, rec.progress = True, 0.0
@@ -916,6 +1024,10 @@ class GuiActions:
                 f"wrote {job.frames_written} frame(s) x {cameras} camera(s) to {job.plan.out_dir}"
             )
         self._say(rec.message)
+
+
+def _right_first(hand: Hand) -> bool:
+    return hand != "right"
 
 
 __all__ = ["FOCUS_RANGE_DEG", "GuiActions"]

@@ -253,7 +253,7 @@ class GuiApp:
             viewing.colouring,
             viewing.background_rgb,
             viewing.skeleton_overlay,
-            self.actions.hand_size(),
+            tuple(self.actions.hand_sizes().items()),
         )
 
     def _draw_displays(self, layout: Layout) -> None:
@@ -320,9 +320,8 @@ class GuiApp:
 
         state = self.state
         viewing = state.viewing
-        size = self.actions.hand_size()
-        for side in state.shown_hands:
-            self.skins.prepare(side, size)
+        sizes = self.actions.hand_sizes()  # each hand at its own
+        self.skins.prepare_hands({side: sizes[side] for side in state.shown_hands})
         drawn = self.actions.drawn_hands()
         hand_poses = [drawn] if isinstance(drawn, HandPose) else list(drawn.values())
         target.use()
@@ -332,8 +331,9 @@ class GuiApp:
         sx, sy = fb_w / max(win_w, 1), fb_h / max(win_h, 1)
         overlays = []
         if viewing.skeleton_overlay:
-            kinematics = kinematics_for(size)
-            overlays = [kinematics.frames(pose).position_m[0] for pose in hand_poses]
+            overlays = [
+                kinematics_for(sizes[pose.hand]).frames(pose).position_m[0] for pose in hand_poses
+            ]
         colours = node_colours(viewing.colouring == "fingers")
         for display, rect in zip(viewing.displays, layout.displays, strict=True):
             fb_rect = (int(rect.x * sx), int(rect.y * sy), int(rect.w * sx), int(rect.h * sy))
@@ -380,7 +380,7 @@ class GuiApp:
             return
         pose, self.animation_label = shown
         style = RenderStyle(lighting=self.state.viewing.lighting, background_rgb=(0.1, 0.1, 0.1))
-        self.skins.prepare(pose.hand, self.actions.hand_size())
+        self.skins.prepare(pose.hand, self.actions.hand_sizes()[pose.hand])
         self.renderer.draw(
             pose, self.actions.rig[ANIMATION_CAMERA], fb_rect, style, framebuffer=self.ctx.screen
         )

@@ -254,6 +254,8 @@ def draw_gestures_panel(actions: GuiActions) -> None:
     imgui.begin_group()
     selected = "/".join(browser.selected) if browser.selected else "(none)"
     imgui.text(f"Selected: {selected}")
+    if browser.selected_size:
+        imgui.text_disabled(f"Hand size: {browser.selected_size}")
     if imgui.button("Load") and browser.selected:
         actions.attempt(actions.load_gesture, *browser.selected)
     imgui.same_line()
@@ -477,6 +479,10 @@ def draw_menu_bar(actions: GuiActions) -> None:
         if clicked:
             actions.attempt(actions.set_constraints, on)
         if imgui.begin_menu("Hand size"):
+            # with two hands the menu sizes the edited one; the other keeps its own
+            imgui.text_disabled(f"Shown: {actions.size_label()}")
+            if actions.state.other_pose is not None:
+                imgui.text_disabled(f"Sizing the {actions.state.side} hand")
             for preset in HAND_SIZE_PRESETS:
                 if imgui.menu_item(preset, "", hand.size_preset == preset)[0]:
                     actions.attempt(actions.set_hand_size_preset, preset)

@@ -52,7 +52,7 @@ class RecordingPlan:
     style: RenderStyle
     depth: bool
     masks: bool
-    hand_size: HandSize
+    hand_size: HandSize | dict[Hand, HandSize]  # the hand's, or each hand's of a pair
     source: dict[str, Any]
     overwrite: bool
 
@@ -65,6 +65,11 @@ class RecordingPlan:
     def total(self) -> int:
         poses = self.poses
         return len(poses) if isinstance(poses, HandPose) else len(next(iter(poses.values())))
+
+    def size_of(self, hand: Hand) -> HandSize:
+        """The size ``hand`` is recorded at."""
+        size = self.hand_size
+        return size if isinstance(size, HandSize) else size[hand]
 
     @property
     def hands(self) -> tuple[Hand, ...]:
@@ -147,7 +152,8 @@ class BackgroundRecording:
         from vhand_live.render import Renderer
 
         try:
-            renderer = Renderer.offscreen(self.plan.image_size, hand_size=self.plan.hand_size)
+            first = self.plan.size_of(self.plan.hands[0])
+            renderer = Renderer.offscreen(self.plan.image_size, hand_size=first)
         except VHandError as exc:
             self.error = exc
             return

@@ -8,11 +8,13 @@ renderer new vertex buffers (:meth:`~vhand_live.render.Renderer.use_meshes`). Th
 is the mirror image of the first (as :func:`~vhand_live.render.mesh.build_hand_mesh` makes it).
 
 Every size is adapted from the first skin built (the template), not from the previous size,
-so a slider moved back and forth lands on the same vertices each time.
+so a slider moved back and forth lands on the same vertices each time. Each hand has its own
+size (:meth:`HandSkins.prepare_hands`): a pair of two sizes is two adapted skins.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 from vhand_live.model.pose import Hand
@@ -38,27 +40,39 @@ class HandSkins:
         self.renderer = renderer
         self.adapt = adapt
         self._templates: dict[Hand, HandMesh] = {}
-        self._shown: HandSize | None = None  # the size of the meshes given to the renderer
+        self._shown: dict[Hand, HandSize] = {}  # the sizes of the meshes given to the renderer
         self.adapted = 0  # how many times the renderer was given adapted skins
 
     def prepare(self, hand: Hand, size: HandSize) -> None:
         """Make the renderer's next draws of ``hand`` use a skin of ``size``."""
+        self.prepare_hands({hand: size})
+
+    def prepare_hands(self, sizes: Mapping[Hand, HandSize]) -> None:
+        """Make the renderer's next draws of each hand in ``sizes`` use a skin of its size (a
+        hand not named keeps the size it was last given)."""
         renderer = self.renderer
+        if not sizes:
+            return
         if not self.adapt:
-            renderer.set_hand_size(size)
+            if len(sizes) == 1:
+                renderer.set_hand_size(next(iter(sizes.values())))
+            else:
+                renderer.set_hand_sizes(dict(sizes))
             return
         if not self._templates:
+            hand, size = next(iter(sizes.items()))
             renderer.set_hand_size(size)
             self._templates[hand] = renderer.mesh(hand)  # the one full build
-            self._shown = size
-            return
-        new_hand = hand not in self._templates
-        if new_hand:
-            self._templates[hand] = next(iter(self._templates.values())).mirrored()
-        # a recording or script may have switched the renderer's size behind our back
-        if new_hand or size != self._shown or renderer.hand_size != size:
-            renderer.use_meshes(self.mesh(h, size) for h in self._templates)
-            self._shown = size
+            self._shown = {hand: size}
+        for hand in sizes:
+            if hand not in self._templates:
+                self._templates[hand] = next(iter(self._templates.values())).mirrored()
+        first = next(iter(sizes.values()))
+        wanted = {h: sizes.get(h, self._shown.get(h, first)) for h in self._templates}
+        # a recording or script may have switched the renderer's sizes behind our back
+        if wanted != self._shown or any(renderer.size_of(h) != s for h, s in wanted.items()):
+            renderer.use_meshes(self.mesh(h, s) for h, s in wanted.items())
+            self._shown = wanted
             self.adapted += 1
 
     def mesh(self, hand: Hand, size: HandSize) -> HandMesh:

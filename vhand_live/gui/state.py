@@ -11,6 +11,7 @@ from typing import Final, Literal
 
 from vhand_live.db.records import Keyframe
 from vhand_live.model.pose import Hand, HandPose
+from vhand_live.model.skeleton import HandSize
 
 DrawStyle = Literal["solid", "lines", "points"]
 Lighting = Literal["phong", "diffuse"]
@@ -60,12 +61,16 @@ class ViewingState:
 
 @dataclass
 class HandSettings:
-    """The Hand menu: constraints, size, side."""
+    """The Hand menu: constraints, size, side. The size is the edited hand's; the other hand
+    of a pair may have its own (``other_size``)."""
 
     constraints_on: bool = True
     size_preset: str | None = "male-p50"  # None when a custom size is in use
     custom_length_mm: float = 193.0
     custom_breadth_mm: float = 88.0
+    # the hand not edited, when its size is not the menu's (a two-hand gesture or animation
+    # loaded, a two-hand daemon's channels, the menu used on the other hand); None: the same
+    other_size: HandSize | None = None
 
 
 @dataclass
@@ -77,6 +82,7 @@ class GestureBrowser:
     save_name: str = "gesture-1"
     rename_to: str = ""
     confirm_delete: tuple[str, str] | None = None  # awaiting "really delete?"
+    selected_size: str = ""  # the selected gesture's hand size(s), as the panel shows them
     tree: dict[str, list[str]] = field(default_factory=dict)  # group -> gesture names
     animation_tree: dict[str, list[str]] = field(default_factory=dict)
 

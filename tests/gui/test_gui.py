@@ -1365,6 +1365,7 @@ def test_a_pair_keeps_each_hands_own_size_saved_loaded_animated_and_recorded(
         actions.copy_current_pose(0.0)
         actions.set_joint("thumb_ip_flex", 40.0)
         actions.copy_current_pose(1.0)
+        assert actions.animation_size_label() == pair_text
         actions.save_animation("pairs", "sized-wave")
         assert database.get_animation("pairs/sized-wave").hand_sizes == {
             "right": big,

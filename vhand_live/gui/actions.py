@@ -645,6 +645,15 @@ class GuiActions:
             pair_hand_size=pair_size,
         )
 
+    def animation_size_label(self) -> str:
+        """The edited animation's hand size(s) as the Animation panel shows them (what
+        :meth:`save_animation` stores)."""
+        from vhand_live.commands._arguments import size_text
+
+        anim = self.state.animation
+        hands = tuple(anim.keyframes[0].poses) if anim.keyframes else (self.state.side,)
+        return str(size_text(self._sizes_of(hands)))
+
     def play(self, speed: float | None = None) -> None:
         """The "Display" button: play the edited animation at "Speed X"."""
         anim = self.state.animation

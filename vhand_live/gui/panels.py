@@ -354,6 +354,7 @@ def draw_animation_panel(actions: GuiActions) -> None:
     duration = anim.keyframes[-1].start_s if anim.keyframes else 0.0
     played = f"playing, t = {anim.play_time_s:.2f} s" if anim.playing else "stopped"
     imgui.text(f"{len(anim.keyframes)} keyframes, {duration:.2f} s; {played}")
+    imgui.text_disabled(f"Hand size: {actions.animation_size_label()}")
     imgui.end_group()
 
 

@@ -275,6 +275,61 @@ def test_a_new_pose_is_drawn_after_the_same_one_twice(renderer, rig):
     assert not np.array_equal(shifted, first)
 
 
+def _snapshot(out):
+    return {c: (o.rgb.copy(), o.depth_m.copy(), o.mask.copy()) for c, o in out.items()}
+
+
+def _address(out):
+    return out[0].rgb.__array_interface__["data"][0]
+
+
+def test_outputs_held_are_kept_and_recycled_images_are_reset(renderer, rig):
+    """A render never writes into images whose outputs are still held; once dropped, their
+    memory is filled again, and what an earlier render left in it (hands elsewhere, background
+    images, another background colour) is gone."""
+    outputs = ("rgb", "depth", "mask")
+    open_hand, fist = HandPose.from_angles(OPEN), HandPose.from_angles(FIST)
+    grey, blue = RenderStyle(), RenderStyle(background_rgb=(0.1, 0.2, 0.7))
+    rng = np.random.default_rng(5)
+    images = {c: rng.integers(0, 256, (240, 320, 3), dtype=np.uint8) for c in (1, 4)}
+    kept = renderer.render(open_hand, rig, style=grey, outputs=outputs)
+    want = _snapshot(kept)
+    # other hands, images and colours while the first outputs are held
+    for style, extra in ((blue, {"backgrounds": images}), (grey, {}), (blue, {})):
+        renderer.render(fist, rig, style=style, outputs=outputs, **extra)
+    for cid, arrays in want.items():
+        for a, b in zip(arrays, (kept[cid].rgb, kept[cid].depth_m, kept[cid].mask), strict=True):
+            np.testing.assert_array_equal(a, b)
+    # dropped, their images are used again: the same pixels as a render into fresh memory
+    address = _address(kept)
+    del kept
+    renderer.render(fist, rig, style=blue, outputs=outputs, backgrounds=images)
+    again = renderer.render(open_hand, rig, style=grey, outputs=outputs)
+    reused = _address(again) == address
+    for cid, arrays in want.items():
+        for a, b in zip(arrays, (again[cid].rgb, again[cid].depth_m, again[cid].mask), strict=True):
+            np.testing.assert_array_equal(a, b)
+    assert reused or any(
+        _address(renderer.render(open_hand, rig, style=grey, outputs=outputs)) == address
+        for _ in range(3)
+    ), "the dropped images were never used again"
+
+
+def test_switching_between_presets_keeps_each_style(renderer, rig):
+    """The fast and quality styles are two shader programs, each holding its own settings."""
+    pose = HandPose.from_angles(OPEN)
+    fast = RenderStyle.preset("fast")
+    first = renderer.render(pose, rig, cameras=[0, 5], style=fast)
+    want = {c: o.rgb.copy() for c, o in first.items()}
+    darker = renderer.render(pose, rig, cameras=[0], style=RenderStyle(skin_rgb=(0.4, 0.3, 0.2)))
+    assert not np.array_equal(darker[0].rgb, want[0])
+    quality = renderer.render(pose, rig, cameras=[0], style=RenderStyle.preset("quality"))
+    assert not np.array_equal(quality[0].rgb, want[0])
+    back = renderer.render(pose, rig, cameras=[0, 5], style=fast)
+    for cid in (0, 5):
+        np.testing.assert_array_equal(back[cid].rgb, want[cid])
+
+
 def test_default_layout_has_five_areas():
     layout = default_layout((1280, 720))
     assert len(layout) == 5 and layout[0].camera_id == 0

@@ -7,11 +7,16 @@ tile's rectangle the hands (and sleeves) can cover, and the GPU clears, draws, r
 reads only that rectangle (a scissor box). The rest of each image is filled in memory:
 background colour or image, label 0, depth 0 (on llvmpipe, clearing, drawing and reading
 background pixels cost as much as shading the hand; a multisampled clear four times more).
-Each output is read back with one ``glReadPixels`` per rectangle: RGBA, whose alpha holds
-the part label (so RGB and mask come in one read), and metric depth when asked for; the tiles
-are drawn upside down so the rows come back top-down.
-(A pixel-buffer-object path was measured too: on llvmpipe it only adds a copy, 0.9 ms against
-0.4 ms for nine RGBA views; the time a read waits is the rasterisation itself.)
+Each output is read back with one ``glReadPixels`` per rectangle, straight into its place in
+the atlas-sized output image (``GL_PACK_ROW_LENGTH``): RGBA, whose alpha holds the part label
+(so RGB and mask come in one read), and metric depth when asked for; the tiles are drawn
+upside down so the rows come back top-down. The output images are recycled once nothing holds
+an output of theirs (:class:`_OutputBlocks`): a fresh ~11 MB image for nine 640x480 views cost
+more (the kernel mapping and zeroing it page by page) than the pixels read into it; only the
+rectangles an earlier render changed are reset, and the backgrounds are laid while the
+rasteriser still draws. (A pixel-buffer-object path was measured too: on llvmpipe it only
+adds a copy, 0.9 ms against 0.4 ms for nine RGBA views; the time a read waits is the
+rasterisation itself.)
 
 Two things keep a CPU rasteriser busy: each camera's draw is flushed at once, so llvmpipe's
 raster threads work on camera ``k`` while this thread transforms and bins camera ``k + 1``; and
@@ -45,6 +50,7 @@ and draw its own widgets over them with :attr:`Renderer.ctx`.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
@@ -127,9 +133,12 @@ _FLIP_Y: Final = np.diag([1.0, -1.0, 1.0, 1.0])
 LEFT_LABEL_OFFSET: Final = NUM_PARTS - 1
 
 
+_GL_PACK_ROW_LENGTH: Final = 0x0D02
+
+
 class _GLSync:
     """``glFlush`` and ``glFinish`` through ctypes, so that waiting for the rasteriser lets go of
-    the GIL.
+    the GIL (and ``glPixelStorei``, which moderngl does not expose for ``GL_PACK_ROW_LENGTH``).
 
     moderngl keeps the GIL through every call, ``read_into`` included; a ctypes foreign call
     releases it. The functions come from the GL dispatch library (libglvnd), which forwards to
@@ -144,6 +153,7 @@ class _GLSync:
         self._ctx = ctx
         self._flush: Any = None
         self._finish: Any = None
+        self._pixel_store: Any = None
         name = ctypes.util.find_library("GL") or ctypes.util.find_library("OpenGL")
         if name is None:
             return
@@ -156,6 +166,22 @@ class _GLSync:
             self._flush = self._finish = None
             return
         self._flush.restype = self._finish.restype = None
+        try:
+            self._pixel_store = ctypes.PyDLL(name).glPixelStorei
+        except AttributeError:
+            return
+        self._pixel_store.argtypes = (ctypes.c_uint, ctypes.c_int)
+        self._pixel_store.restype = None
+
+    @property
+    def can_set_row_length(self) -> bool:
+        """Whether :meth:`pack_row_length` works (moderngl does not expose the setting)."""
+        return self._pixel_store is not None
+
+    def pack_row_length(self, pixels: int) -> None:
+        """``GL_PACK_ROW_LENGTH``: the row stride, in pixels, ``glReadPixels`` writes with (0:
+        the width read), so a rectangle is read straight into its place in a larger image."""
+        self._pixel_store(_GL_PACK_ROW_LENGTH, pixels)
 
     def flush(self) -> None:
         """Start executing what was issued (llvmpipe rasterises it on its own threads)."""
@@ -457,8 +483,13 @@ class _GLMesh:
     num_vertices: int
     skin: moderngl.VertexArray  # vertices -> skinned (transform feedback)
     skinned: moderngl.Buffer  # per vertex: world position (m), world normal, occlusion
-    tris: moderngl.VertexArray
-    points: moderngl.VertexArray
+    vertices: moderngl.Buffer
+    indices: moderngl.Buffer
+    # the vertex arrays (triangles, points) that draw the skinned copy, per hand-program
+    # variant (a vertex array belongs to one program): made on the variant's first draw
+    arrays: dict[bool, tuple[moderngl.VertexArray, moderngl.VertexArray]] = field(
+        default_factory=dict
+    )
     skinned_for: tuple[Any, ...] | None = None  # the pose and occlusion switch it holds
     world_m: FloatArray | None = None  # its skinned positions read back (the tiles' hand rects)
 
@@ -470,7 +501,12 @@ class _GLMesh:
         return self.world_m
 
     def release(self) -> None:
-        for obj in (self.skin, self.tris, self.points, self.skinned):
+        for tris, points in self.arrays.values():
+            tris.release()
+            points.release()
+        self.arrays.clear()
+        # the vertex and index buffers are the renderer's (released with its meshes)
+        for obj in (self.skin, self.skinned):
             obj.release()
 
 
@@ -535,6 +571,73 @@ class _MultisampleAtlas(_Targets):
     depth_only: moderngl.Framebuffer
 
 
+@dataclass(eq=False)
+class _OutputBlock:
+    """An atlas-sized output image of a render (the RGBA one, or the metric depth), kept to be
+    filled again once no output of it is alive."""
+
+    array: NDArray[Any]
+    fill: int  # the 32-bit word of every pixel outside ``dirty`` (background RGBA, depth 0.0)
+    dirty: list[_Rect]  # atlas rectangles that may hold anything else (hands, images)
+
+    def words(self) -> NDArray[np.uint32]:
+        """The image as one 32-bit word per pixel (numpy fills a 4-byte pixel ~70x slower)."""
+        return self.array.view(np.uint32).reshape(self.array.shape[:2])
+
+
+class _OutputBlocks:
+    """The render outputs' images, recycled.
+
+    A fresh atlas-sized image costs more than the pixels read into it: the kernel maps and
+    zeroes its ~11 MB (nine 640x480 RGBA views) page by page, and the background is written
+    over all of it, about 6 ms of the frame's serial part. An image comes back here only when
+    nothing references it any more (every output of its render, and every view of those,
+    dropped), so outputs still held are never touched; only the rectangles that differ from
+    the background are reset.
+    """
+
+    def __init__(self, keep: int = 6) -> None:
+        self._keep = keep
+        self._blocks: list[_OutputBlock] = []
+
+    @staticmethod
+    def _free(block: _OutputBlock) -> bool:
+        # the list's reference and getrefcount's argument: nothing outside holds the array
+        return sys.getrefcount(block.array) == 2
+
+    def take(self, shape: tuple[int, ...], dtype: type[np.generic], fill: int) -> _OutputBlock:
+        """An image of ``shape`` whose every pixel is the 32-bit word ``fill``; its ``dirty``
+        list is empty (the caller lists what it writes other than ``fill``)."""
+        for block in self._blocks:
+            if block.array.shape == shape and block.array.dtype == dtype and self._free(block):
+                words = block.words()
+                if block.fill != fill:
+                    words.fill(fill)
+                else:
+                    for x, y, w, h in block.dirty:
+                        words[y : y + h, x : x + w] = fill
+                block.fill, block.dirty = fill, []
+                return block
+        if fill == 0:
+            array = np.zeros(shape, dtype)  # zero pages are mapped lazily
+        else:
+            array = np.empty(shape, dtype)
+            array.view(np.uint32).fill(fill)
+        new = _OutputBlock(array, fill, [])
+        if len(self._blocks) < self._keep:
+            self._blocks.append(new)
+        else:
+            # in place of one nothing holds (of another size or kind), else not kept
+            for i, block in enumerate(self._blocks):
+                if self._free(block):
+                    self._blocks[i] = new
+                    break
+        return new
+
+    def clear(self) -> None:
+        self._blocks.clear()
+
+
 class Renderer:
     """Renders a posed hand from cameras; see the module docstring.
 
@@ -553,9 +656,10 @@ class Renderer:
         self.ctx = ctx
         self.window = window
         self._voxel_m = voxel_m
-        self._program = ctx.program(
-            vertex_shader=_shader_source("hand.vert"), fragment_shader=_shader_source("hand.frag")
-        )
+        # the hand program per variant (skin detail compiled in or out), made on first use
+        self._programs: dict[bool, moderngl.Program] = {}
+        self._variant = False
+        self._program = self._hand_program(self._variant)
         self._skin_program = ctx.program(
             vertex_shader=_shader_source("skin.vert"), varyings=_SKINNED_OUTPUTS
         )
@@ -571,6 +675,7 @@ class Renderer:
         )
         self._resolve_vao = ctx.vertex_array(self._resolve_program, [])
         self._ms_atlas: _MultisampleAtlas | None = None
+        self._blocks = _OutputBlocks()  # the outputs' images, recycled
         self._sleeves: dict[tuple[Hand, float, float], _GLMesh] = {}
         # test hook: draw every pixel of each tile, not only those the hands can cover
         self._draw_whole_tiles = False
@@ -580,8 +685,8 @@ class Renderer:
         self._atlas: _Atlas | None = None
         self._egl = False  # set by offscreen(): the context came from EGL
         self._sync = _GLSync(ctx)
-        # The style the program's uniforms hold now.
-        self._styled: RenderStyle | None = None
+        # The style each hand-program variant's uniforms hold now.
+        self._styled: dict[bool, RenderStyle] = {}
         # The last render()'s tiles: camera id -> (camera, tile origin x, y, the atlas rectangle
         # drawn or None), for depth_at().
         self._tiles_drawn: dict[int, tuple[Camera, int, int, _Rect | None]] = {}
@@ -592,7 +697,7 @@ class Renderer:
         # the last mesh built from a distance field: the template a hand of another size is
         # adapted from (kept while a hand's size changes)
         self._template: HandMesh | None = None
-        self._set_static_uniforms()
+        _uniform(self._skin_program, "u_occlusion_strength").value = 0.9
 
     # ----- construction -----------------------------------------------------------------------
     @classmethod
@@ -774,13 +879,50 @@ class Renderer:
         self._buffers.clear()
         self._meshes.clear()
 
-    def _set_static_uniforms(self) -> None:
-        prog = self._program
-        _uniform(prog, "u_nail_color").value = _linear(NAIL_RGB)
-        _uniform(prog, "u_specular").value = 0.06
-        _uniform(prog, "u_shininess").value = 18.0
-        _uniform(self._skin_program, "u_occlusion_strength").value = 0.9
-        _uniform(prog, "u_flat_color_on").value = 0
+    def _hand_program(self, skin_detail: bool) -> moderngl.Program:
+        """The hand program with the skin detail compiled in or out.
+
+        On llvmpipe both sides of a branch run for every fragment (masked), even on a uniform
+        that is the same for all: a ``u_skin_detail`` switch made every ``fast`` fragment pay
+        for the creases and palm lines it did not show, ~10 % of a frame's CPU. Compiled out,
+        the other operations are the same ones, so the images are the same bytes.
+        """
+        program = self._programs.get(skin_detail)
+        if program is not None:
+            return program
+        version, rest = _shader_source("hand.frag").split("\n", 1)
+        fragment = f"{version}\n#define SKIN_DETAIL {int(skin_detail)}\n{rest}"
+        program = self.ctx.program(
+            vertex_shader=_shader_source("hand.vert"), fragment_shader=fragment
+        )
+        _uniform(program, "u_nail_color").value = _linear(NAIL_RGB)
+        _uniform(program, "u_specular").value = 0.06
+        _uniform(program, "u_shininess").value = 18.0
+        _uniform(program, "u_flat_color_on").value = 0
+        self._programs[skin_detail] = program
+        return program
+
+    def _mesh_arrays(self, mesh: _GLMesh) -> tuple[moderngl.VertexArray, moderngl.VertexArray]:
+        """The mesh's triangle and point vertex arrays for the hand program in use."""
+        arrays = mesh.arrays.get(self._variant)
+        if arrays is None:
+            prog = self._program
+            # an input the variant does not read is compiled out: skip its bytes instead
+            fmt, *names = _DRAW_PASS_LAYOUT
+            kept, parts = [], []
+            for part, name in zip(["56x", *fmt.split()[1:]], [None, *names], strict=True):
+                if name is None or name in prog:
+                    parts.append(part)
+                    kept += [name] if name else []
+                else:
+                    parts.append(f"{4 * int(part[:-1] or 1)}x")
+            layout = [(mesh.skinned, *_SKINNED_LAYOUT), (mesh.vertices, " ".join(parts), *kept)]
+            arrays = (
+                self.ctx.vertex_array(prog, layout, index_buffer=mesh.indices),
+                self.ctx.vertex_array(prog, layout),
+            )
+            mesh.arrays[self._variant] = arrays
+        return arrays
 
     @staticmethod
     def _capsule_radii(size: HandSize) -> FloatArray:
@@ -793,10 +935,11 @@ class Renderer:
         return np.array(radii)
 
     def _set_style(self, style: RenderStyle) -> None:
-        if style == self._styled:
+        self._variant = style.skin_detail
+        self._program = prog = self._hand_program(self._variant)
+        if self._styled.get(self._variant) == style:
             return
-        self._styled = style
-        prog = self._program
+        self._styled[self._variant] = style
         _uniform(prog, "u_lighting").value = LIGHTINGS.index(style.lighting)
         _uniform(prog, "u_use_part_colors").value = int(style.colors == "fingers")
         _uniform(prog, "u_skin_color").value = _linear(style.skin_rgb)
@@ -813,7 +956,6 @@ class Renderer:
         _uniform(prog, "u_light_spec").write(np.array(specs, dtype="f4").tobytes())
         _uniform(prog, "u_ambient_rgb").value = style.ambient_rgb
         _uniform(prog, "u_subsurface").value = int(style.subsurface)
-        _uniform(prog, "u_skin_detail").value = int(style.skin_detail)
 
     def _load_skin_uniforms(self, pose: HandPose, index: int, occlusion: bool) -> None:
         """The skinning pass's uniforms for pose ``index`` of ``pose``: the bones' dual
@@ -877,7 +1019,8 @@ class Renderer:
 
     def _use_hand(self, hand: _SkinnedHand) -> None:
         """Load one hand's shading uniforms."""
-        _uniform(self._program, "u_hand_size_m").value = hand.hand_size_m
+        if "u_hand_size_m" in self._program:  # only the skin detail reads it
+            _uniform(self._program, "u_hand_size_m").value = hand.hand_size_m
         _uniform(self._program, "u_label_offset").value = hand.label_offset
 
     def _draw_mesh(
@@ -894,7 +1037,7 @@ class Renderer:
         _uniform(self._program, "u_projection").write(proj.T.astype("f4").tobytes())
         ctx = self.ctx
         ctx.front_face = "cw" if flip_y else "ccw"
-        tris, points = mesh.tris, mesh.points
+        tris, points = self._mesh_arrays(mesh)
         if style.drawing == "solid":
             ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
             ctx.wireframe = False
@@ -977,9 +1120,11 @@ class Renderer:
 
         Returns
         -------
-        ``{camera id: RenderOutput}``; the arrays are fresh each call: views into one block per
-        read (``rgb`` and ``mask`` are views of one RGBA block, the mask its alpha;
-        ``np.ascontiguousarray`` them if a library needs packed pixels).
+        ``{camera id: RenderOutput}``; the arrays are new each call, never memory an output
+        still held uses: views into one atlas-sized block per output (``rgb`` and ``mask`` are
+        views of one RGBA block, the mask its alpha; ``np.ascontiguousarray`` them if a library
+        needs packed pixels). A block is filled again by a later render once every output
+        (and every view) of it is dropped.
         """
         style = style or RenderStyle()
         wanted = tuple(outputs)
@@ -1039,8 +1184,10 @@ class Renderer:
             c.id: (c, x, y, rect) for c, (x, y), rect in zip(chosen, origins, rects, strict=True)
         }
         self._resolved_depth = isinstance(draw_into, _MultisampleAtlas)
+        # the images' backgrounds are laid while the rasteriser still draws
+        rgba, depth = self._output_blocks(atlas_size, chosen, origins, rects, wanted, style, images)
         self._sync.finish()
-        return self._read(atlas, atlas_size, chosen, origins, rects, wanted, style, images)
+        return self._read(atlas, chosen, origins, rects, wanted, rgba, depth)
 
     @staticmethod
     def _check_backgrounds(
@@ -1105,10 +1252,7 @@ class Renderer:
         n = len(data)
         skinned = ctx.buffer(reserve=n * _SKINNED_BYTES)
         skin = ctx.vertex_array(self._skin_program, [(vbo, *_SKIN_PASS_LAYOUT)])
-        layout = [(skinned, *_SKINNED_LAYOUT), (vbo, *_DRAW_PASS_LAYOUT)]
-        tris = ctx.vertex_array(self._program, layout, index_buffer=ibo)
-        points = ctx.vertex_array(self._program, layout)
-        return _GLMesh(n, skin, skinned, tris, points)
+        return _GLMesh(n, skin, skinned, vbo, ibo)
 
     def _sleeve_mesh(self, hand: Hand, sleeve: Sleeve) -> _GLMesh:
         key = (hand, sleeve.wrist_gap_m, sleeve.radius_scale)
@@ -1126,7 +1270,7 @@ class Renderer:
         _uniform(prog, "u_flat_color").value = _linear(sleeve.srgb)
         # both sides: the inside of the tube shows past its open end
         self.ctx.disable(moderngl.CULL_FACE)
-        mesh.tris.render(moderngl.TRIANGLES)
+        self._mesh_arrays(mesh)[0].render(moderngl.TRIANGLES)
         _uniform(prog, "u_flat_color_on").value = 0
 
     def _ensure_multisample_atlas(self, size: tuple[int, int], samples: int) -> _MultisampleAtlas:
@@ -1177,16 +1321,32 @@ class Renderer:
         world = np.concatenate(points)
         # a sample lies within a pixel of a covered pixel's centre; points are point_size wide
         pad = 2 + (math.ceil(style.point_size_px / 2.0) if style.drawing == "points" else 0)
+        # every camera at once (Camera.project per camera cost ~0.5 ms each, before the first
+        # draw, while the rasteriser waits): rows 3k, 3k + 1, 3k + 2 are camera k's frame x,
+        # y, z of every point (points along the rows: numpy's loops run long)
+        rotations = np.concatenate([c.camera_from_world[:3, :3] for c in cams])
+        offsets = np.concatenate([c.camera_from_world[:3, 3] for c in cams])
+        in_cams = rotations @ world.T
+        in_cams += offsets[:, None]
+        in_cams = in_cams.reshape(len(cams), 3, -1)
+        z = in_cams[:, 2]
+        behind = np.any(z <= 0.0, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            xy = in_cams[:, :2] / z[:, None]  # (cameras, 2, N)
+        finite = np.all(np.isfinite(xy), axis=(1, 2))
+        xy_lo, xy_hi = xy.min(axis=2), xy.max(axis=2)  # (cameras, 2)
         rects: list[_Rect | None] = []
-        for cam, (x, y) in zip(cams, origins, strict=True):
+        for k, (cam, (x, y)) in enumerate(zip(cams, origins, strict=True)):
             w, h = cam.size
-            px, z = cam.project(world)
-            if np.any(z <= 0.0) or not np.all(np.isfinite(px)):
+            if behind[k] or not finite[k]:
                 rects.append((x, y, w, h))
                 continue
-            # OpenCV pixel (u, v) is tile pixel (u, v): tiles are drawn flipped, row 0 on top
-            lo = np.floor(px.min(axis=0)).astype(int) - pad
-            hi = np.ceil(px.max(axis=0)).astype(int) + pad + 1
+            # OpenCV pixel (u, v) is tile pixel (u, v): tiles are drawn flipped, row 0 on top;
+            # the focal length is positive, so the extremes of x / z give those of u
+            f = cam.focal_px
+            cx, cy = cam.principal_px
+            lo = np.floor(f * xy_lo[k] + (cx, cy)).astype(int) - pad
+            hi = np.ceil(f * xy_hi[k] + (cx, cy)).astype(int) + pad + 1
             x0, y0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
             x1, y1 = min(int(hi[0]), w), min(int(hi[1]), h)
             rects.append((x + x0, y + y0, x1 - x0, y1 - y0) if x1 > x0 and y1 > y0 else None)
@@ -1277,9 +1437,8 @@ class Renderer:
         current = self._atlas.size if self._atlas is not None else (0, 0)
         return self._ensure_atlas((max(size[0], current[0]), max(size[1], current[1])))
 
-    def _read(
+    def _output_blocks(
         self,
-        atlas: _Atlas,
         used: tuple[int, int],
         cams: Sequence[Camera],
         origins: Sequence[tuple[int, int]],
@@ -1287,39 +1446,88 @@ class Renderer:
         wanted: Sequence[str],
         style: RenderStyle,
         images: Mapping[int, UInt8Array],
-    ) -> dict[int, RenderOutput]:
-        """The outputs: each image is its background (colour or image, label 0, depth 0) with
-        the hands' rectangle read back from the atlas over it."""
+    ) -> tuple[_OutputBlock | None, _OutputBlock | None]:
+        """The RGBA (colour and mask) and depth images the atlas is read into, each already
+        its background (colour or image, label 0, depth 0); done while the rasteriser draws."""
         aw, ah = used
-        rgb = depth = mask = None
+        rgba = depth = None
         drawn = [r for r in rects if r is not None]
         if "rgb" in wanted or "mask" in wanted:
-            # RGBA comes back as a plain copy; asking the driver for RGB converts per pixel
-            rgba = np.empty((ah, aw, 4), dtype=np.uint8)
-            # one 32-bit word per pixel: numpy broadcasts a 4-byte pixel ~70x slower
             pixel = np.array((*_unorm8(style.background_rgb), 0), dtype=np.uint8)
-            rgba.view(np.uint32).fill(pixel.view(np.uint32)[0])
+            rgba = self._blocks.take((ah, aw, 4), np.uint8, int(pixel.view(np.uint32)[0]))
             if images:
                 from vhand_live.recorder.pixel_packing import rgb_into_rgba
 
                 for cam, (x, y) in zip(cams, origins, strict=True):
                     if cam.id in images:
                         w, h = cam.size
-                        rgb_into_rgba(images[cam.id], rgba[y : y + h, x : x + w], 0)
-            for rx, ry, rw, rh in drawn:
-                block = np.empty((rh, rw, 4), dtype=np.uint8)
-                atlas.full.read_into(block, viewport=(rx, ry, rw, rh), components=4, attachment=0)
-                rgba[ry : ry + rh, rx : rx + rw] = block
-            rgb = rgba[..., :3] if "rgb" in wanted else None
-            mask = rgba[..., 3] if "mask" in wanted else None
+                        rgb_into_rgba(images[cam.id], rgba.array[y : y + h, x : x + w], 0)
+                        rgba.dirty.append((x, y, w, h))
+            rgba.dirty += drawn
         if "depth" in wanted:
-            depth = np.zeros((ah, aw), dtype=np.float32)
-            for rx, ry, rw, rh in drawn:
-                block_m = np.empty((rh, rw), dtype=np.float32)
-                atlas.full.read_into(
-                    block_m, viewport=(rx, ry, rw, rh), components=1, attachment=1, dtype="f4"
+            depth = self._blocks.take((ah, aw), np.float32, 0)
+            depth.dirty += drawn
+        return rgba, depth
+
+    def _read_rect(
+        self,
+        fbo: moderngl.Framebuffer,
+        image: NDArray[Any],
+        rect: _Rect,
+        components: int,
+        attachment: int,
+        dtype: str,
+    ) -> None:
+        """Read atlas rectangle ``rect`` into the same rectangle of ``image`` (atlas-sized,
+        C-contiguous): straight into place with the row stride set, else through a copy."""
+        rx, ry, rw, rh = rect
+        if self._sync.can_set_row_length:
+            pixel_bytes = image.itemsize * components
+            self._sync.pack_row_length(image.shape[1])
+            try:
+                fbo.read_into(
+                    image,
+                    viewport=rect,
+                    components=components,
+                    attachment=attachment,
+                    dtype=dtype,
+                    write_offset=(ry * image.shape[1] + rx) * pixel_bytes,
                 )
-                depth[ry : ry + rh, rx : rx + rw] = block_m
+            finally:
+                self._sync.pack_row_length(0)
+            return
+        block = np.empty((rh, rw, components), dtype=image.dtype)
+        fbo.read_into(
+            block, viewport=rect, components=components, attachment=attachment, dtype=dtype
+        )
+        image[ry : ry + rh, rx : rx + rw] = block.reshape(image[ry : ry + rh, rx : rx + rw].shape)
+
+    def _read(
+        self,
+        atlas: _Atlas,
+        cams: Sequence[Camera],
+        origins: Sequence[tuple[int, int]],
+        rects: Sequence[_Rect | None],
+        wanted: Sequence[str],
+        rgba: _OutputBlock | None,
+        depth: _OutputBlock | None,
+    ) -> dict[int, RenderOutput]:
+        """The outputs: the hands' rectangles read back from the atlas over the backgrounds
+        :meth:`_output_blocks` prepared. Each output is one ``glReadPixels`` per rectangle:
+        RGBA comes back as a plain copy (asking the driver for RGB converts per pixel), its
+        alpha the mask."""
+        drawn = [r for r in rects if r is not None]
+        rgba_image = depth_image = None
+        if rgba is not None:
+            rgba_image = rgba.array
+            for rect in drawn:
+                self._read_rect(atlas.full, rgba_image, rect, 4, 0, "f1")
+        if depth is not None:
+            depth_image = depth.array
+            for rect in drawn:
+                self._read_rect(atlas.full, depth_image, rect, 1, 1, "f4")
+        rgb = rgba_image[..., :3] if rgba_image is not None and "rgb" in wanted else None
+        mask = rgba_image[..., 3] if rgba_image is not None and "mask" in wanted else None
         out: dict[int, RenderOutput] = {}
         for cam, (x, y) in zip(cams, origins, strict=True):
             w, h = cam.size
@@ -1327,7 +1535,7 @@ class Renderer:
             out[cam.id] = RenderOutput(
                 cam.id,
                 rgb[rows, cols] if rgb is not None else None,
-                depth[rows, cols] if depth is not None else None,
+                depth_image[rows, cols] if depth_image is not None else None,
                 mask[rows, cols] if mask is not None else None,
             )
         return out
@@ -1408,6 +1616,7 @@ class Renderer:
     def close(self) -> None:
         """Release every GL object, the context and the window."""
         self._release_meshes()
+        self._blocks.clear()
         if self._atlas is not None:
             self._atlas.release()
             self._atlas = None
@@ -1422,7 +1631,9 @@ class Renderer:
         self._background_program.release()
         self._resolve_program.release()
         self._skin_program.release()
-        self._program.release()
+        for program in self._programs.values():
+            program.release()
+        self._programs.clear()
         self.ctx.release()
         if self._egl:
             _release_egl_thread()

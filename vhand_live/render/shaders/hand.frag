@@ -22,7 +22,8 @@ uniform float u_specular;
 uniform float u_shininess;
 uniform int u_label_in_alpha;     // 1: alpha = part label / 255 (offscreen); 0: alpha = 1
 uniform int u_subsurface;         // 1: per-channel wrap (quality)
-uniform int u_skin_detail;        // 1: creases, palm lines, nail beds (quality)
+// SKIN_DETAIL (1: creases, palm lines, nail beds; quality) is defined by the renderer, which
+// compiles one program per value: on llvmpipe a branch on a uniform still runs both sides.
 uniform vec2 u_hand_size_m;       // hand length, breadth: the palm-line coordinates' scale
 
 in vec3 v_eye_position;
@@ -108,13 +109,15 @@ void main() {
     vec3 n = normalize(v_eye_normal);
     if (!gl_FrontFacing) n = -n;   // wireframe and points show inner sides too
     vec3 base = v_base_color;
-    if (u_skin_detail == 1) {
+#if SKIN_DETAIL
+    {
         float fold = skin_folds();
         // a fold is darker and a little redder than the skin around it
         base *= mix(vec3(1.0), vec3(0.62, 0.5, 0.5), fold);
         // the nail bed shows pink through the nail, the free edge is paler
         base = mix(base, base * vec3(1.05, 0.88, 0.88), smoothstep(0.2, 0.8, v_nail) * (1.0 - smoothstep(0.9, 1.0, v_nail)));
     }
+#endif
     vec3 color;
     if (u_lighting == 0) {
         vec3 lit = u_ambient_rgb * v_occlusion;

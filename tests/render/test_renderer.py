@@ -292,6 +292,9 @@ def test_outputs_held_are_kept_and_recycled_images_are_reset(renderer, rig):
     grey, blue = RenderStyle(), RenderStyle(background_rgb=(0.1, 0.2, 0.7))
     rng = np.random.default_rng(5)
     images = {c: rng.integers(0, 256, (240, 320, 3), dtype=np.uint8) for c in (1, 4)}
+    # images of other sizes, dropped, fill the renderer's store first
+    for cameras in ([0], [0, 1], [0, 1, 2], [0], [0, 1], [0, 1, 2]):
+        renderer.render(fist, rig, cameras=cameras, outputs=outputs)
     kept = renderer.render(open_hand, rig, style=grey, outputs=outputs)
     want = _snapshot(kept)
     # other hands, images and colours while the first outputs are held

@@ -579,6 +579,7 @@ class _OutputBlock:
     array: NDArray[Any]
     fill: int  # the 32-bit word of every pixel outside ``dirty`` (background RGBA, depth 0.0)
     dirty: list[_Rect]  # atlas rectangles that may hold anything else (hands, images)
+    render: int = 0  # the render it was last handed to
 
     def words(self) -> NDArray[np.uint32]:
         """The image as one 32-bit word per pixel (numpy fills a 4-byte pixel ~70x slower)."""
@@ -599,11 +600,16 @@ class _OutputBlocks:
     def __init__(self, keep: int = 6) -> None:
         self._keep = keep
         self._blocks: list[_OutputBlock] = []
+        self._render = 0
 
-    @staticmethod
-    def _free(block: _OutputBlock) -> bool:
+    def next_render(self) -> None:
+        """Blocks taken from now on belong to a new render (until their outputs exist, nothing
+        references them but this pool: they must not count as free within their render)."""
+        self._render += 1
+
+    def _free(self, block: _OutputBlock) -> bool:
         # the list's reference and getrefcount's argument: nothing outside holds the array
-        return sys.getrefcount(block.array) == 2
+        return block.render != self._render and sys.getrefcount(block.array) == 2
 
     def take(self, shape: tuple[int, ...], dtype: type[np.generic], fill: int) -> _OutputBlock:
         """An image of ``shape`` whose every pixel is the 32-bit word ``fill``; its ``dirty``
@@ -616,14 +622,14 @@ class _OutputBlocks:
                 else:
                     for x, y, w, h in block.dirty:
                         words[y : y + h, x : x + w] = fill
-                block.fill, block.dirty = fill, []
+                block.fill, block.dirty, block.render = fill, [], self._render
                 return block
         if fill == 0:
             array = np.zeros(shape, dtype)  # zero pages are mapped lazily
         else:
             array = np.empty(shape, dtype)
             array.view(np.uint32).fill(fill)
-        new = _OutputBlock(array, fill, [])
+        new = _OutputBlock(array, fill, [], self._render)
         if len(self._blocks) < self._keep:
             self._blocks.append(new)
         else:
@@ -669,11 +675,8 @@ class Renderer:
         )
         self._background_vao = ctx.vertex_array(self._background_program, [])
         self._background_textures: dict[tuple[int, int], moderngl.Texture] = {}
-        self._resolve_program = ctx.program(
-            vertex_shader=_shader_source("resolve.vert"),
-            fragment_shader=_shader_source("resolve.frag"),
-        )
-        self._resolve_vao = ctx.vertex_array(self._resolve_program, [])
+        # the resolve's two passes per sample count (shaders/resolve.frag), made on first use
+        self._resolve_passes: dict[tuple[int, int], moderngl.VertexArray] = {}
         self._ms_atlas: _MultisampleAtlas | None = None
         self._blocks = _OutputBlocks()  # the outputs' images, recycled
         self._sleeves: dict[tuple[Hand, float, float], _GLMesh] = {}
@@ -1356,18 +1359,38 @@ class Renderer:
         """Average the colour samples, keep the nearest sample's label and depth
         (``shaders/resolve.frag``), into the single-sample atlas the reads come from, inside
         ``rects`` (the rest of each image is the background's)."""
-        prog = self._resolve_program
         ms.color.use(0)
         ms.depth_m.use(1)
-        _uniform(prog, "u_color").value = 0
-        _uniform(prog, "u_depth_m").value = 1
-        _uniform(prog, "u_samples").value = ms.samples
         atlas.full.use()
-        self.ctx.disable(moderngl.CULL_FACE | moderngl.DEPTH_TEST)
-        for rect in rects:
-            atlas.full.viewport = rect
-            self._resolve_vao.render(moderngl.TRIANGLES, vertices=3)
+        ctx = self.ctx
+        ctx.disable(moderngl.CULL_FACE)
+        # pass 1 writes every pixel and marks in the z-buffer those whose samples differ;
+        # pass 2, the full resolve, is shaded only where a mark lets it through
+        ctx.enable(moderngl.DEPTH_TEST)
+        for resolve_pass, depth_func in ((1, "1"), (2, "<")):
+            ctx.depth_func = depth_func
+            vao = self._resolve_pass(ms.samples, resolve_pass)
+            for rect in rects:
+                atlas.full.viewport = rect
+                vao.render(moderngl.TRIANGLES, vertices=3)
+        ctx.disable(moderngl.DEPTH_TEST)
         self._sync.flush()
+
+    def _resolve_pass(self, samples: int, resolve_pass: int) -> moderngl.VertexArray:
+        """The vertex array (no vertices: a full-viewport triangle) of one resolve pass."""
+        vao = self._resolve_passes.get((samples, resolve_pass))
+        if vao is None:
+            version, rest = _shader_source("resolve.frag").split("\n", 1)
+            program = self.ctx.program(
+                vertex_shader=_shader_source("resolve.vert"),
+                fragment_shader=f"{version}\n#define SAMPLES {samples}\n"
+                f"#define PASS {resolve_pass}\n{rest}",
+            )
+            _uniform(program, "u_color").value = 0
+            _uniform(program, "u_depth_m").value = 1
+            vao = self.ctx.vertex_array(program, [])
+            self._resolve_passes[(samples, resolve_pass)] = vao
+        return vao
 
     def depth_at(
         self, camera_id: int, cols: NDArray[np.integer], rows: NDArray[np.integer]
@@ -1452,6 +1475,7 @@ class Renderer:
         aw, ah = used
         rgba = depth = None
         drawn = [r for r in rects if r is not None]
+        self._blocks.next_render()
         if "rgb" in wanted or "mask" in wanted:
             pixel = np.array((*_unorm8(style.background_rgb), 0), dtype=np.uint8)
             rgba = self._blocks.take((ah, aw, 4), np.uint8, int(pixel.view(np.uint32)[0]))
@@ -1626,10 +1650,13 @@ class Renderer:
         for tex in self._background_textures.values():
             tex.release()
         self._background_textures.clear()
-        for obj in (self._background_vao, self._resolve_vao):
-            obj.release()
+        self._background_vao.release()
+        for vao in self._resolve_passes.values():
+            program = vao.program
+            vao.release()
+            program.release()
+        self._resolve_passes.clear()
         self._background_program.release()
-        self._resolve_program.release()
         self._skin_program.release()
         for program in self._programs.values():
             program.release()

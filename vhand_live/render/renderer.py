@@ -93,6 +93,8 @@ _SKINNED_OUTPUTS: Final = ("out_world_m", "out_world_normal", "out_occlusion")
 _SKINNED_LAYOUT: Final = ("3f 3f 1f", "in_world_m", "in_world_normal", "in_occlusion")
 _SKINNED_BYTES: Final = 7 * 4
 _Rect = tuple[int, int, int, int]  # x, y, width, height in atlas pixels
+# A hand-program variant: skin detail on, the number of lights, a bit per light with a highlight.
+_Variant = tuple[bool, int, int]
 DRAWINGS: Final = ("solid", "lines", "points")
 LIGHTINGS: Final = ("phong", "diffuse")
 COLORS: Final = ("skin", "fingers")
@@ -487,7 +489,7 @@ class _GLMesh:
     indices: moderngl.Buffer
     # the vertex arrays (triangles, points) that draw the skinned copy, per hand-program
     # variant (a vertex array belongs to one program): made on the variant's first draw
-    arrays: dict[bool, tuple[moderngl.VertexArray, moderngl.VertexArray]] = field(
+    arrays: dict[_Variant, tuple[moderngl.VertexArray, moderngl.VertexArray]] = field(
         default_factory=dict
     )
     skinned_for: tuple[Any, ...] | None = None  # the pose and occlusion switch it holds
@@ -662,9 +664,9 @@ class Renderer:
         self.ctx = ctx
         self.window = window
         self._voxel_m = voxel_m
-        # the hand program per variant (skin detail compiled in or out), made on first use
-        self._programs: dict[bool, moderngl.Program] = {}
-        self._variant = False
+        # the hand program per variant (_hand_program), made on first use
+        self._programs: dict[_Variant, moderngl.Program] = {}
+        self._variant = self._variant_of(RenderStyle())
         self._program = self._hand_program(self._variant)
         self._skin_program = ctx.program(
             vertex_shader=_shader_source("skin.vert"), varyings=_SKINNED_OUTPUTS
@@ -689,7 +691,7 @@ class Renderer:
         self._egl = False  # set by offscreen(): the context came from EGL
         self._sync = _GLSync(ctx)
         # The style each hand-program variant's uniforms hold now.
-        self._styled: dict[bool, RenderStyle] = {}
+        self._styled: dict[_Variant, RenderStyle] = {}
         # The last render()'s tiles: camera id -> (camera, tile origin x, y, the atlas rectangle
         # drawn or None), for depth_at().
         self._tiles_drawn: dict[int, tuple[Camera, int, int, _Rect | None]] = {}
@@ -882,27 +884,39 @@ class Renderer:
         self._buffers.clear()
         self._meshes.clear()
 
-    def _hand_program(self, skin_detail: bool) -> moderngl.Program:
-        """The hand program with the skin detail compiled in or out.
+    @staticmethod
+    def _variant_of(style: RenderStyle) -> _Variant:
+        specular = sum(1 << i for i, light in enumerate(style.lights) if light.specular > 0.0)
+        return (style.skin_detail, len(style.lights), specular)
+
+    def _hand_program(self, variant: _Variant) -> moderngl.Program:
+        """The hand program of a variant: the skin detail compiled in or out, the lights'
+        loop of a fixed length, the highlight computed only for the lights that have one.
 
         On llvmpipe both sides of a branch run for every fragment (masked), even on a uniform
         that is the same for all: a ``u_skin_detail`` switch made every ``fast`` fragment pay
-        for the creases and palm lines it did not show, ~10 % of a frame's CPU. Compiled out,
-        the other operations are the same ones, so the images are the same bytes.
+        for the creases and palm lines it did not show, and a fill light for the highlight it
+        has not, together ~30 % of a ``fast`` frame's CPU. Compiled as constants, the other
+        operations are the same ones, so the images are the same bytes.
         """
-        program = self._programs.get(skin_detail)
+        program = self._programs.get(variant)
         if program is not None:
             return program
+        skin_detail, num_lights, specular = variant
         version, rest = _shader_source("hand.frag").split("\n", 1)
-        fragment = f"{version}\n#define SKIN_DETAIL {int(skin_detail)}\n{rest}"
+        fragment = (
+            f"{version}\n#define SKIN_DETAIL {int(skin_detail)}\n"
+            f"#define NUM_LIGHTS {num_lights}\n#define SPECULAR_LIGHTS {specular}\n{rest}"
+        )
         program = self.ctx.program(
             vertex_shader=_shader_source("hand.vert"), fragment_shader=fragment
         )
         _uniform(program, "u_nail_color").value = _linear(NAIL_RGB)
-        _uniform(program, "u_specular").value = 0.06
-        _uniform(program, "u_shininess").value = 18.0
         _uniform(program, "u_flat_color_on").value = 0
-        self._programs[skin_detail] = program
+        if specular:  # without a highlight these are compiled out
+            _uniform(program, "u_specular").value = 0.06
+            _uniform(program, "u_shininess").value = 18.0
+        self._programs[variant] = program
         return program
 
     def _mesh_arrays(self, mesh: _GLMesh) -> tuple[moderngl.VertexArray, moderngl.VertexArray]:
@@ -938,7 +952,7 @@ class Renderer:
         return np.array(radii)
 
     def _set_style(self, style: RenderStyle) -> None:
-        self._variant = style.skin_detail
+        self._variant = self._variant_of(style)
         self._program = prog = self._hand_program(self._variant)
         if self._styled.get(self._variant) == style:
             return
@@ -949,14 +963,17 @@ class Renderer:
         _uniform(prog, "u_part_colors").write(np.array(_part_palette(style), dtype="f4").tobytes())
         _uniform(prog, "u_point_size").value = float(style.point_size_px)
         lights = style.lights
-        pad = MAX_LIGHTS - len(lights)
-        dirs = [x.direction for x in lights] + [(0.0, 0.0, 1.0)] * pad
-        rgbs = [x.rgb for x in lights] + [(0.0, 0.0, 0.0)] * pad
-        specs = [x.specular for x in lights] + [0.0] * pad
-        _uniform(prog, "u_num_lights").value = len(lights)
-        _uniform(prog, "u_light_dir").write(np.array(dirs, dtype="f4").tobytes())
-        _uniform(prog, "u_light_rgb").write(np.array(rgbs, dtype="f4").tobytes())
-        _uniform(prog, "u_light_spec").write(np.array(specs, dtype="f4").tobytes())
+        for name, values, pad in (
+            ("u_light_dir", [x.direction for x in lights], (0.0, 0.0, 1.0)),
+            ("u_light_rgb", [x.rgb for x in lights], (0.0, 0.0, 0.0)),
+            ("u_light_spec", [x.specular for x in lights], 0.0),
+        ):
+            if name not in prog:
+                continue  # no light has a highlight: the variant reads no u_light_spec
+            # the program keeps the entries its loop reads (all four, or only the lights')
+            length = _uniform(prog, name).array_length
+            rows = (values + [pad] * MAX_LIGHTS)[:length]
+            _uniform(prog, name).write(np.array(rows, dtype="f4").tobytes())
         _uniform(prog, "u_ambient_rgb").value = style.ambient_rgb
         _uniform(prog, "u_subsurface").value = int(style.subsurface)
 

@@ -13,7 +13,9 @@
 const int MAX_LIGHTS = 4;
 
 uniform int u_lighting;           // 0 = Phong, 1 = base colour with diffuse only
-uniform int u_num_lights;
+// NUM_LIGHTS (1..MAX_LIGHTS) and SPECULAR_LIGHTS (bit i: light i has a highlight) are constants
+// the renderer defines (one program per set of lights: on llvmpipe a branch on a uniform runs
+// both of its sides for every fragment).
 uniform vec3 u_light_dir[MAX_LIGHTS];   // eye-space directions toward the lights
 uniform vec3 u_light_rgb[MAX_LIGHTS];   // linear radiance (colour x intensity)
 uniform float u_light_spec[MAX_LIGHTS]; // how much of a light shows as a highlight
@@ -123,9 +125,9 @@ void main() {
         vec3 lit = u_ambient_rgb * v_occlusion;
         vec3 highlight = vec3(0.0);
         vec3 view = normalize(-v_eye_position);
-        for (int i = 0; i < u_num_lights; ++i) {
+        for (int i = 0; i < NUM_LIGHTS; ++i) {
             lit += u_light_rgb[i] * diffuse(n, u_light_dir[i]) * mix(1.0, v_occlusion, 0.5);
-            if (u_light_spec[i] > 0.0) {
+            if (((SPECULAR_LIGHTS >> i) & 1) != 0) {
                 vec3 h = normalize(u_light_dir[i] + view);
                 float spec = pow(max(dot(n, h), 0.0), u_shininess * (1.0 + 3.0 * v_nail));
                 highlight += u_light_spec[i] * u_light_rgb[i] * (1.0 / 0.75) * spec;

@@ -1198,14 +1198,17 @@ class Renderer:
                 if hand.sleeve is not None and sleeve is not None:
                     self._draw_sleeve(hand.sleeve, sleeve)
             self._sync.flush()
+        # the images' backgrounds are laid while the rasteriser still draws
+        rgba, depth = self._output_blocks(atlas_size, chosen, origins, rects, wanted, style, images)
         if isinstance(draw_into, _MultisampleAtlas):
+            # the resolve reads what the draws write: binding those textures waits for the
+            # draws inside moderngl, holding the GIL; this wait lets go of it
+            self._sync.finish()
             self._resolve(draw_into, atlas, [r for r in rects if r is not None])
         self._tiles_drawn = {
             c.id: (c, x, y, rect) for c, (x, y), rect in zip(chosen, origins, rects, strict=True)
         }
         self._resolved_depth = isinstance(draw_into, _MultisampleAtlas)
-        # the images' backgrounds are laid while the rasteriser still draws
-        rgba, depth = self._output_blocks(atlas_size, chosen, origins, rects, wanted, style, images)
         self._sync.finish()
         return self._read(atlas, chosen, origins, rects, wanted, rgba, depth)
 

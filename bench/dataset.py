@@ -17,7 +17,9 @@ Prints one JSON object:
   ``load_average_1min`` around each phase says how busy the machine was).
 - ``render``: frames/s of the nine-camera rig at 640x480 (RGB + depth + mask) with the
   ``fast`` and the ``quality`` preset in this process, frames interleaved (median, slowest
-  1%), and their ratio.
+  1%, CPU of all threads per frame), and their ratio; interleaved with them the floor of
+  bench/render.py (nine 640x480 images' RGBA and depth read into numpy, nothing drawn), and
+  each preset's frame time over the floor's.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import os
 import shutil
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -149,8 +152,10 @@ def dataset_rate(tmp: Path, workers: int, shards_per_worker: int, per_shard: int
 
 
 def render_rates(frames: int) -> dict:
-    """Nine-view frames/s of both presets, frames interleaved (fast, quality, fast, ...) so that
-    a change in the machine's load falls on both alike."""
+    """Nine-view frames/s of both presets and of the floor, frames interleaved (floor, fast,
+    quality, floor, ...) so that a change in the machine's load falls on all alike."""
+    from render import readback_floor
+
     from vhand_live.model import HandPose
     from vhand_live.render import CameraRig, Renderer, RenderStyle
 
@@ -158,22 +163,41 @@ def render_rates(frames: int) -> dict:
     rng = np.random.default_rng(0)
     poses = [HandPose.from_angles(rng.uniform(0, 60, 24)) for _ in range(8)]
     styles = {name: RenderStyle.preset(name) for name in ("fast", "quality")}
-    times: dict[str, list[float]] = {name: [] for name in styles}
     with Renderer.offscreen(size=(640, 480)) as renderer:
-        for style in styles.values():
-            renderer.render(poses[0], rig, style=style, outputs=("rgb", "depth", "mask"))
+
+        def render_step(style: RenderStyle) -> Callable[[int], object]:
+            def step(i: int) -> object:
+                return renderer.render(
+                    poses[i % 8], rig, style=style, outputs=("rgb", "depth", "mask")
+                )
+
+            return step
+
+        steps = {
+            "floor": readback_floor(renderer, (640, 480), 9),
+            **{name: render_step(style) for name, style in styles.items()},
+        }
+        for step in steps.values():
+            step(0)
+        times: dict[str, list[float]] = {name: [] for name in steps}
+        cpu_s = dict.fromkeys(steps, 0.0)
         for i in range(frames):
-            for name, style in styles.items():
-                t0 = time.perf_counter()
-                renderer.render(poses[i % 8], rig, style=style, outputs=("rgb", "depth", "mask"))
+            for name, step in steps.items():
+                c0, t0 = time.process_time(), time.perf_counter()
+                step(i)
                 times[name].append(time.perf_counter() - t0)
+                cpu_s[name] += time.process_time() - c0
     out = {}
     for name, seconds in times.items():
         fps = 1.0 / np.array(seconds)
         out[name] = {
             "median_fps": round(float(np.median(fps)), 2),
             "p99_fps": round(float(np.percentile(fps, 1)), 2),
+            "cpu_ms_per_frame": round(cpu_s[name] / frames * 1000.0, 1),
         }
+    for name in styles:
+        ratio = out["floor"]["median_fps"] / out[name]["median_fps"]
+        out[name]["ratio_to_floor"] = round(ratio, 2)
     return out
 
 
@@ -217,6 +241,7 @@ def main() -> None:
                     "scaling_target": 1.7,
                 },
                 "render_9_views_640x480": {
+                    "floor_nine_640x480_readbacks": rates["floor"],
                     "fast": fast,
                     "quality": quality,
                     "quality_over_fast": round(quality["median_fps"] / fast["median_fps"], 3),

@@ -285,8 +285,8 @@ def _address(out):
 
 def test_outputs_held_are_kept_and_recycled_images_are_reset(renderer, rig):
     """A render never writes into images whose outputs are still held; once dropped, their
-    memory is filled again, and what an earlier render left in it (hands elsewhere, background
-    images, another background colour) is gone."""
+    memory is filled again, and what an earlier render or a caller left in it (hands elsewhere,
+    background images, another background colour, pixels written over) is gone."""
     outputs = ("rgb", "depth", "mask")
     open_hand, fist = HandPose.from_angles(OPEN), HandPose.from_angles(FIST)
     grey, blue = RenderStyle(), RenderStyle(background_rgb=(0.1, 0.2, 0.7))
@@ -303,8 +303,12 @@ def test_outputs_held_are_kept_and_recycled_images_are_reset(renderer, rig):
     for cid, arrays in want.items():
         for a, b in zip(arrays, (kept[cid].rgb, kept[cid].depth_m, kept[cid].mask), strict=True):
             np.testing.assert_array_equal(a, b)
-    # dropped, their images are used again: the same pixels as a render into fresh memory
+    # dropped (after a caller wrote into them), their images are used again: the same pixels
+    # as a render into fresh memory
     address = _address(kept)
+    kept[0].rgb[:] = 7
+    kept[4].depth_m[:] = 5.0
+    kept[8].mask[:] = 3
     del kept
     renderer.render(fist, rig, style=blue, outputs=outputs, backgrounds=images)
     again = renderer.render(open_hand, rig, style=grey, outputs=outputs)

@@ -12,11 +12,10 @@ the atlas-sized output image (``GL_PACK_ROW_LENGTH``): RGBA, whose alpha holds t
 (so RGB and mask come in one read), and metric depth when asked for; the tiles are drawn
 upside down so the rows come back top-down. The output images are recycled once nothing holds
 an output of theirs (:class:`_OutputBlocks`): a fresh ~11 MB image for nine 640x480 views cost
-more (the kernel mapping and zeroing it page by page) than the pixels read into it; only the
-rectangles an earlier render changed are reset, and the backgrounds are laid while the
-rasteriser still draws. (A pixel-buffer-object path was measured too: on llvmpipe it only
-adds a copy, 0.9 ms against 0.4 ms for nine RGBA views; the time a read waits is the
-rasterisation itself.)
+more (the kernel mapping and zeroing it page by page) than the pixels read into it; a recycled
+one is filled again whole, with the backgrounds, while the rasteriser still draws. (A
+pixel-buffer-object path was measured too: on llvmpipe it only adds a copy, 0.9 ms against
+0.4 ms for nine RGBA views; the time a read waits is the rasterisation itself.)
 
 Two things keep a CPU rasteriser busy: each camera's draw is flushed at once, so llvmpipe's
 raster threads work on camera ``k`` while this thread transforms and bins camera ``k + 1``; and
@@ -579,13 +578,7 @@ class _OutputBlock:
     filled again once no output of it is alive."""
 
     array: NDArray[Any]
-    fill: int  # the 32-bit word of every pixel outside ``dirty`` (background RGBA, depth 0.0)
-    dirty: list[_Rect]  # atlas rectangles that may hold anything else (hands, images)
     render: int = 0  # the render it was last handed to
-
-    def words(self) -> NDArray[np.uint32]:
-        """The image as one 32-bit word per pixel (numpy fills a 4-byte pixel ~70x slower)."""
-        return self.array.view(np.uint32).reshape(self.array.shape[:2])
 
 
 class _OutputBlocks:
@@ -595,8 +588,9 @@ class _OutputBlocks:
     zeroes its ~11 MB (nine 640x480 RGBA views) page by page, and the background is written
     over all of it, about 6 ms of the frame's serial part. An image comes back here only when
     nothing references it any more (every output of its render, and every view of those,
-    dropped), so outputs still held are never touched; only the rectangles that differ from
-    the background are reset.
+    dropped), so outputs still held are never touched; it is filled again whole (~0.4 ms for
+    11 MB of memory already mapped), so nothing a caller wrote into an output it dropped can
+    show in a later one.
     """
 
     def __init__(self, keep: int = 6) -> None:
@@ -614,24 +608,19 @@ class _OutputBlocks:
         return block.render != self._render and sys.getrefcount(block.array) == 2
 
     def take(self, shape: tuple[int, ...], dtype: type[np.generic], fill: int) -> _OutputBlock:
-        """An image of ``shape`` whose every pixel is the 32-bit word ``fill``; its ``dirty``
-        list is empty (the caller lists what it writes other than ``fill``)."""
+        """An image of ``shape`` (4 bytes a pixel) whose every pixel is the 32-bit word
+        ``fill`` (one word a pixel: numpy fills a 4-byte pixel ~70x slower)."""
         for block in self._blocks:
             if block.array.shape == shape and block.array.dtype == dtype and self._free(block):
-                words = block.words()
-                if block.fill != fill:
-                    words.fill(fill)
-                else:
-                    for x, y, w, h in block.dirty:
-                        words[y : y + h, x : x + w] = fill
-                block.fill, block.dirty, block.render = fill, [], self._render
+                block.array.view(np.uint32).fill(fill)
+                block.render = self._render
                 return block
         if fill == 0:
             array = np.zeros(shape, dtype)  # zero pages are mapped lazily
         else:
             array = np.empty(shape, dtype)
             array.view(np.uint32).fill(fill)
-        new = _OutputBlock(array, fill, [], self._render)
+        new = _OutputBlock(array, self._render)
         if len(self._blocks) < self._keep:
             self._blocks.append(new)
         else:
@@ -1199,7 +1188,7 @@ class Renderer:
                     self._draw_sleeve(hand.sleeve, sleeve)
             self._sync.flush()
         # the images' backgrounds are laid while the rasteriser still draws
-        rgba, depth = self._output_blocks(atlas_size, chosen, origins, rects, wanted, style, images)
+        rgba, depth = self._output_blocks(atlas_size, chosen, origins, wanted, style, images)
         if isinstance(draw_into, _MultisampleAtlas):
             # the resolve reads what the draws write: binding those textures waits for the
             # draws inside moderngl, holding the GIL; this wait lets go of it
@@ -1485,7 +1474,6 @@ class Renderer:
         used: tuple[int, int],
         cams: Sequence[Camera],
         origins: Sequence[tuple[int, int]],
-        rects: Sequence[_Rect | None],
         wanted: Sequence[str],
         style: RenderStyle,
         images: Mapping[int, UInt8Array],
@@ -1494,7 +1482,6 @@ class Renderer:
         its background (colour or image, label 0, depth 0); done while the rasteriser draws."""
         aw, ah = used
         rgba = depth = None
-        drawn = [r for r in rects if r is not None]
         self._blocks.next_render()
         if "rgb" in wanted or "mask" in wanted:
             pixel = np.array((*_unorm8(style.background_rgb), 0), dtype=np.uint8)
@@ -1506,11 +1493,8 @@ class Renderer:
                     if cam.id in images:
                         w, h = cam.size
                         rgb_into_rgba(images[cam.id], rgba.array[y : y + h, x : x + w], 0)
-                        rgba.dirty.append((x, y, w, h))
-            rgba.dirty += drawn
         if "depth" in wanted:
             depth = self._blocks.take((ah, aw), np.float32, 0)
-            depth.dirty += drawn
         return rgba, depth
 
     def _read_rect(

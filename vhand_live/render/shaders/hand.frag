@@ -13,7 +13,9 @@
 const int MAX_LIGHTS = 4;
 
 uniform int u_lighting;           // 0 = Phong, 1 = base colour with diffuse only
-uniform int u_num_lights;
+// NUM_LIGHTS (1..MAX_LIGHTS) and SPECULAR_LIGHTS (bit i: light i has a highlight) are constants
+// the renderer defines (one program per set of lights: on llvmpipe a branch on a uniform runs
+// both of its sides for every fragment).
 uniform vec3 u_light_dir[MAX_LIGHTS];   // eye-space directions toward the lights
 uniform vec3 u_light_rgb[MAX_LIGHTS];   // linear radiance (colour x intensity)
 uniform float u_light_spec[MAX_LIGHTS]; // how much of a light shows as a highlight
@@ -22,7 +24,8 @@ uniform float u_specular;
 uniform float u_shininess;
 uniform int u_label_in_alpha;     // 1: alpha = part label / 255 (offscreen); 0: alpha = 1
 uniform int u_subsurface;         // 1: per-channel wrap (quality)
-uniform int u_skin_detail;        // 1: creases, palm lines, nail beds (quality)
+// SKIN_DETAIL (1: creases, palm lines, nail beds; quality) is defined by the renderer, which
+// compiles one program per value: on llvmpipe a branch on a uniform still runs both sides.
 uniform vec2 u_hand_size_m;       // hand length, breadth: the palm-line coordinates' scale
 
 in vec3 v_eye_position;
@@ -108,21 +111,23 @@ void main() {
     vec3 n = normalize(v_eye_normal);
     if (!gl_FrontFacing) n = -n;   // wireframe and points show inner sides too
     vec3 base = v_base_color;
-    if (u_skin_detail == 1) {
+#if SKIN_DETAIL
+    {
         float fold = skin_folds();
         // a fold is darker and a little redder than the skin around it
         base *= mix(vec3(1.0), vec3(0.62, 0.5, 0.5), fold);
         // the nail bed shows pink through the nail, the free edge is paler
         base = mix(base, base * vec3(1.05, 0.88, 0.88), smoothstep(0.2, 0.8, v_nail) * (1.0 - smoothstep(0.9, 1.0, v_nail)));
     }
+#endif
     vec3 color;
     if (u_lighting == 0) {
         vec3 lit = u_ambient_rgb * v_occlusion;
         vec3 highlight = vec3(0.0);
         vec3 view = normalize(-v_eye_position);
-        for (int i = 0; i < u_num_lights; ++i) {
+        for (int i = 0; i < NUM_LIGHTS; ++i) {
             lit += u_light_rgb[i] * diffuse(n, u_light_dir[i]) * mix(1.0, v_occlusion, 0.5);
-            if (u_light_spec[i] > 0.0) {
+            if (((SPECULAR_LIGHTS >> i) & 1) != 0) {
                 vec3 h = normalize(u_light_dir[i] + view);
                 float spec = pow(max(dot(n, h), 0.0), u_shininess * (1.0 + 3.0 * v_nail));
                 highlight += u_light_spec[i] * u_light_rgb[i] * (1.0 / 0.75) * spec;

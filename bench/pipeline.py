@@ -57,6 +57,7 @@ from vhand_live.devices.sim import SimulatedGlove
 RATES_HZ = (100, 1000)  # or the rates given as arguments: ``python bench/pipeline.py 1000``
 WARMUP_S = 1.5
 MEASURE_S = 4.0
+TAIL_S = 0.3  # after the measured window: the last lines' messages are still in flight
 FLOOR_START_S = 60.0
 # ``vhand serve`` answers once its kernels are compiled and its twin once its mesh is built:
 # seconds with a warm numba cache, minutes with a cold one (the first run after a change)
@@ -195,12 +196,38 @@ class GloveProcess:
         return np.array(writes), int(dropped)
 
 
-def drain(sub: zmq.Socket[bytes], seconds: float) -> None:
-    """Receive and discard for ``seconds`` (a warm-up), however fast messages come."""
+Received = list[tuple[float, list[bytes]]]
+
+
+def receive(sub: zmq.Socket[bytes], seconds: float, into: Received | None = None) -> Received:
+    """Every message ``sub`` gets in the next ``seconds``, however fast they come, each with
+    its arrival time (``time.time()``) taken before anything looks at it; ``into`` None
+    discards them (a warm-up). Decoding is left to the caller, after the window: this process
+    does as little as it can while it measures."""
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         if sub.poll(10):
-            sub.recv_multipart()
+            frames = sub.recv_multipart()
+            if into is not None:
+                into.append((time.time(), frames))
+    return into if into is not None else []
+
+
+def drain(sub: zmq.Socket[bytes], seconds: float) -> None:
+    """Receive and discard for ``seconds`` (a warm-up)."""
+    receive(sub, seconds)
+
+
+def receive_window(sub: zmq.Socket[bytes], seconds: float) -> tuple[Received, float, float]:
+    """The measured window: ``(messages, t0, t1)``, the lines written in ``[t0, t1)`` being the
+    ones measured; the messages of the last of them, still in flight at ``t1``, are collected
+    for :data:`TAIL_S` more."""
+    raw: Received = []
+    t0 = time.time()
+    receive(sub, seconds, raw)
+    t1 = time.time()
+    receive(sub, TAIL_S, raw)
+    return raw, t0, t1
 
 
 def free_endpoint() -> str:
@@ -306,17 +333,7 @@ def measure_floor(rate_hz: int, ctx: zmq.Context[zmq.Socket[bytes]]) -> dict[str
                 )
         LIMIT.phase(f"{rate_hz}/s: measuring the floor")
         drain(sub, WARMUP_S)
-        t0 = time.time()
-        t_end = time.monotonic() + MEASURE_S
-        raw: list[tuple[float, bytes]] = []
-        while time.monotonic() < t_end:
-            if sub.poll(50):
-                raw.append((time.time(), sub.recv_multipart()[1]))
-        t1 = time.time()
-        tail = time.monotonic() + 0.3
-        while time.monotonic() < tail:
-            if sub.poll(10):
-                raw.append((time.time(), sub.recv_multipart()[1]))
+        raw, t0, t1 = receive_window(sub, MEASURE_S)
     finally:
         forwarder.kill()
         forwarder.wait()
@@ -324,7 +341,7 @@ def measure_floor(rate_hz: int, ctx: zmq.Context[zmq.Socket[bytes]]) -> dict[str
         writes, dropped = glove.stop()
     if not raw:
         raise BenchFailed("the floor's subscriber received nothing in the measured window")
-    messages = [msgpack.unpackb(payload) for _, payload in raw]
+    messages = [msgpack.unpackb(frames[1]) for _, frames in raw]
     recv = np.array([(t, m["stamp"], m["seq"]) for (t, _), m in zip(raw, messages, strict=True)])
     result = line_latencies(recv[:, 0], recv[:, 1], recv[:, 2].astype(np.int64), writes, t0, t1)
     result["dropped_writes"] = dropped
@@ -393,25 +410,12 @@ def measure(
         LIMIT.phase(f"{rate_hz}/s: measuring the daemon")
         drain(sub, WARMUP_S)
         procs = [daemon_pid, *children(daemon_pid)]
+        frames0 = control.request("status")["twin"].get("frames", 0)
         cpu0 = [cpu_s(p) for p in procs]
-        t0 = time.time()
-        t_end = time.monotonic() + MEASURE_S
-        # (receive time, frames): decoding waits until the end, so that this process (which
-        # also runs the simulated glove) does as little as possible while it measures
-        raw: list[tuple[float, list[bytes]]] = []
-        while time.monotonic() < t_end:
-            if sub.poll(50):
-                frames = sub.recv_multipart()
-                raw.append((time.time(), frames))
-        t1 = time.time()
-        # the last samples are still in flight: collect them too
-        tail = time.monotonic() + 0.3
-        while time.monotonic() < tail:
-            if sub.poll(10):
-                frames = sub.recv_multipart()
-                raw.append((time.time(), frames))
+        raw, t0, t1 = receive_window(sub, MEASURE_S)
         cpu1 = [cpu_s(p) for p in procs]
         status = control.request("status")
+        window_s = time.time() - t0
     finally:
         writes, dropped = glove.stop()
         control.request("set_source", source="none")
@@ -434,6 +438,10 @@ def measure(
             for p, c0, c1 in zip(procs, cpu0, cpu1, strict=True)
         },
         "twin_frames": status["twin"].get("frames"),
+        # the twin renders every frame at twin.fps (30): what it achieved in the window
+        "twin_fps": round((status["twin"].get("frames", 0) - frames0) / window_s, 1),
+        "twin_priority": status["twin"].get("priority"),
+        "twin_render_threads": status["twin"].get("render_threads"),
         "device": status["source"].get("device", {}),
     }
 

@@ -57,6 +57,18 @@ def test_a_retired_twin_hand_key_loads_with_one_warning(
         config_from_mapping({"twin": {"hands": "left"}})
 
 
+def test_twin_priority_and_render_threads_are_checked() -> None:
+    cfg = config_from_mapping({"twin": {"priority": "low", "render_threads": 2}})
+    assert (cfg.twin.priority, cfg.twin.render_threads) == ("low", 2)
+    assert (DaemonConfig().twin.priority, DaemonConfig().twin.render_threads) == ("idle", 0)
+    with pytest.raises(ConfigError, match=r"twin\.priority: expected one of idle, low, normal"):
+        config_from_mapping({"twin": {"priority": "realtime"}})
+    with pytest.raises(ConfigError, match=r"twin\.render_threads"):
+        config_from_mapping({"twin": {"render_threads": 1000}})
+    with pytest.raises(ConfigError, match=r"twin\.render_threads"):
+        config_from_mapping({"twin": {"render_threads": -1}})
+
+
 @pytest.mark.parametrize(
     ("spec", "expected"),
     [

@@ -258,3 +258,47 @@ def test_record_start_defaults_to_the_twins_image_size(tmp_path: Path, ctx: zmq.
     fixed = RecordingConfig(size=(96, 72))
     assert recording_params(fixed, {}, twin_size=(80, 60))["size"] == [96, 72]
     assert recording_params(fixed, {"size": [32, 24]}, twin_size=(80, 60))["size"] == [32, 24]
+
+
+def twin_threads(pid: int) -> dict[int, str]:
+    """Thread id -> thread name of a running process."""
+    tasks = Path(f"/proc/{pid}/task")
+    return {int(t.name): (t / "comm").read_text().strip() for t in tasks.iterdir()}
+
+
+@pytest.mark.parametrize(("priority", "render_threads"), [("idle", 0), ("low", 2), ("normal", 0)])
+def test_twin_threads_run_at_the_configured_priority(priority: str, render_threads: int) -> None:
+    """``[twin] priority`` reaches every thread of the twin process, those started before the
+    setting (numpy's OpenBLAS workers) and after it (the renderer's, ZeroMQ's); ``render_threads``
+    is the number of llvmpipe raster threads (0: the twin rasterises on its own thread)."""
+    from vhand_live.daemon.config import TwinConfig
+    from vhand_live.daemon.twin import TWIN_NICENESS, LiveTwin
+
+    cfg = TwinConfig(
+        headless=True, size=(64, 48), fps=10.0, priority=priority, render_threads=render_threads
+    )
+    twin = LiveTwin(cfg, free_endpoints()["pub"], hand_size="male-p50")
+    twin.start()
+    try:
+        assert twin.wait_ready(120.0)
+        status = twin.describe()
+        assert status["priority"] == priority and status["render_threads"] == render_threads
+        pid = twin._process.pid
+        assert pid is not None
+        threads = twin_threads(pid)
+        assert len(threads) > 1  # the renderer and ZeroMQ started threads of their own
+        raster = sorted(name for name in threads.values() if name.startswith("llvmpipe"))
+        assert len(raster) == render_threads, threads
+        own_nice = os.getpriority(os.PRIO_PROCESS, 0)
+        for tid, name in threads.items():
+            policy = os.sched_getscheduler(tid)
+            nice = os.getpriority(os.PRIO_PROCESS, tid)
+            if name.endswith(":disk$0"):  # Mesa's shader-cache writer lowers itself further
+                assert policy in (os.SCHED_BATCH, os.SCHED_IDLE), (tid, name)
+            elif priority == "idle":
+                assert policy == os.SCHED_IDLE, (tid, name)
+            else:
+                assert policy == os.SCHED_OTHER, (tid, name)
+                assert nice == own_nice + (TWIN_NICENESS if priority == "low" else 0), (tid, name)
+    finally:
+        twin.stop()

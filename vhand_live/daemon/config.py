@@ -201,13 +201,24 @@ class SmoothingConfig:
     d_cutoff_hz: float = 1.0
 
 
+# ``[twin] priority``: the twin process's scheduling (vhand_live.daemon.twin.set_priority)
+TWIN_PRIORITIES = ("idle", "low", "normal")
+
+
 @dataclass(frozen=True)
 class TwinConfig:
+    """``[twin]``. ``priority`` and ``render_threads`` keep the twin off the hot path's cores
+    (``vhand_live.daemon.twin``): ``idle`` runs every thread of its process in the idle
+    scheduling class, ``low`` at nice +5, ``normal`` as the daemon; ``render_threads`` is the
+    number of raster threads of a CPU rasteriser (Mesa llvmpipe; 0 = the twin's own thread)."""
+
     enabled: bool = True
     headless: bool = False
     size: tuple[int, int] = (640, 480)
     fps: float = 30.0
     cameras: tuple[int, ...] = (0,)
+    priority: str = "idle"
+    render_threads: int = 0
 
 
 @dataclass(frozen=True)
@@ -357,6 +368,11 @@ class DaemonConfig:
         self._check_ranges()
         if not self.recording.dir.strip() or not self.recording.dir.isprintable():
             raise ConfigError(f"recording.dir: expected a folder name, got {self.recording.dir!r}")
+        if self.twin.priority not in TWIN_PRIORITIES:
+            raise ConfigError(
+                f"twin.priority: expected one of {', '.join(TWIN_PRIORITIES)}, "
+                f"got {self.twin.priority!r}"
+            )
         if len(self.twin.cameras) > 5:
             raise ConfigError(
                 f"twin.cameras: at most 5 display areas, got {len(self.twin.cameras)}"
@@ -384,6 +400,8 @@ class DaemonConfig:
         check_int(
             rec.max_frames, "recording.max_frames", 0, checks.RECORD_MAX_FRAMES, error=CONFIG_ERROR
         )
+        # a typo guard: more raster threads than cores only queue behind each other
+        check_int(twin.render_threads, "twin.render_threads", 0, 64, error=CONFIG_ERROR)
 
 
 def check_endpoint(url: str, key: str, *, allow_remote: bool) -> None:

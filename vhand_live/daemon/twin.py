@@ -65,7 +65,53 @@ START_TIMEOUT_S = 120.0
 # Writing the queued frames and the final manifest of a recording.
 FINALISE_TIMEOUT_S = 30.0
 _READY_ID = 0  # the id of the process's one unsolicited message, "ready"
-TWIN_NICENESS = 5  # lower scheduling priority of the twin process (os.nice increment)
+TWIN_NICENESS = 5  # ``[twin] priority = "low"``: the twin's threads at the daemon's nice + this
+
+
+def set_priority(priority: str) -> str:
+    """Put every thread of this process at ``priority`` (``[twin] priority``); returns what
+    was applied, ``"idle"``, ``"low"`` or ``"normal"`` (a class the system refuses falls back
+    to the next one, logged).
+
+    Linux schedules threads, not processes: nice and the scheduling class are per thread, and
+    a thread started later inherits its creator's. Threads already running keep theirs, and
+    there is one before this call: numpy's import starts OpenBLAS's worker threads while the
+    spawned process unpickles its arguments (an ``os.nice`` here lowered the calling thread
+    only and left that one at nice 0). So every thread in ``/proc/self/task`` is set, and the
+    renderer's and ZeroMQ's threads, started afterwards, inherit it.
+    """
+    if priority == "normal":
+        return "normal"
+    tasks = Path("/proc/self/task")
+    tids = [int(t.name) for t in tasks.iterdir()] if tasks.is_dir() else [0]
+    if priority == "idle" and hasattr(os, "SCHED_IDLE"):
+        try:
+            for tid in tids:
+                with contextlib.suppress(ProcessLookupError):  # a thread that just ended
+                    os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
+            return "idle"
+        except OSError as exc:
+            log.warning(
+                "the twin cannot use the idle scheduling class (%s); nice +%d instead",
+                exc,
+                TWIN_NICENESS,
+            )
+    try:
+        target = os.getpriority(os.PRIO_PROCESS, 0) + TWIN_NICENESS
+        for tid in tids:
+            with contextlib.suppress(ProcessLookupError):
+                os.setpriority(os.PRIO_PROCESS, tid, target)
+    except OSError as exc:
+        log.warning("the twin cannot lower its priority (%s); it runs as the daemon", exc)
+        return "normal"
+    return "low"
+
+
+def render_thread_environment(threads: int) -> dict[str, str]:
+    """The environment for ``[twin] render_threads`` raster threads of Mesa's llvmpipe (the
+    CPU rasteriser; a GPU driver ignores it): ``LP_NUM_THREADS``, which Mesa reads when the
+    renderer opens its context."""
+    return {"LP_NUM_THREADS": str(int(threads))}
 
 
 def has_display() -> bool:
@@ -393,6 +439,7 @@ class _TwinProcess:
         self.finished: dict[str, Any] | None = None  # a recording closed at its max_frames
         self.last_summary: dict[str, Any] | None = None
         self.running = True
+        self.priority = "normal"  # what set_priority applied (twin_main sets it)
 
     # -- rendering
     def open_renderer(self) -> None:
@@ -666,6 +713,8 @@ class _TwinProcess:
             "state": self.state,
             "frames": self.frames,
             "fps": 1.0 / self.period_s,
+            "priority": self.priority,
+            "render_threads": int(self.cfg.get("render_threads", 0)),
             "cameras": self.cameras,
             "size": list(self.size),
             "window": self.window,
@@ -797,12 +846,14 @@ def twin_main(
 
     # the daemon handles Ctrl-C and tells the twin to stop; the twin must not die first
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    # The pose stream is the product and the twin only shows it: on a machine with few cores,
-    # let the scheduler run the daemon's hot path first when both want a core.
-    with contextlib.suppress(OSError):
-        os.nice(TWIN_NICENESS)
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s twin: %(message)s")
+    # The pose stream is the product and the twin only shows it: on a machine with few cores
+    # the twin must not hold the cores the hot path wakes up on (README, daemon performance).
+    # Both before the renderer and the sockets exist, so that their threads inherit them.
+    priority = set_priority(str(cfg.get("priority", "idle")))
+    os.environ.update(render_thread_environment(int(cfg.get("render_threads", 0))))
     proc = _TwinProcess(cfg, pub, hand_size, display, conn, curve)
+    proc.priority = priority
 
     def on_sigterm(signum: int, frame: object) -> None:
         # SIGTERM (alone, or to the whole process group as systemd sends it): leave the loop

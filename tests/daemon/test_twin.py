@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 import zmq
+from hypothesis import given
+from hypothesis import strategies as st
 
 from tests.daemon.test_daemon import ctx, daemon_config, running
 from tests.endpoints import free_endpoints
@@ -302,3 +304,25 @@ def test_twin_threads_run_at_the_configured_priority(priority: str, render_threa
                 assert nice == own_nice + (TWIN_NICENESS if priority == "low" else 0), (tid, name)
     finally:
         twin.stop()
+
+
+@given(
+    period_s=st.floats(1e-3, 1.0),
+    lateness=st.lists(st.floats(0.0, 0.99), min_size=1, max_size=200),
+)
+def test_twin_frames_keep_the_frame_clock(period_s: float, lateness: list[float]) -> None:
+    """Frames drawn late by less than a period keep twin.fps on average: the n-th frame is due
+    n periods after the first, however late the ones before it were drawn."""
+    from vhand_live.daemon.twin import next_frame_due
+
+    due = 0.0
+    for n, late in enumerate(lateness, start=1):
+        due = next_frame_due(due, due + late * period_s, period_s)
+        assert due == pytest.approx(n * period_s, rel=1e-9, abs=1e-12)
+
+
+def test_a_twin_frame_more_than_a_period_late_skips_the_missed_ones() -> None:
+    from vhand_live.daemon.twin import next_frame_due
+
+    assert next_frame_due(1.0, 1.35, 0.1) == pytest.approx(1.45)  # not 1.1, 1.2, 1.3 at once
+    assert next_frame_due(1.0, 1.1, 0.1) == pytest.approx(1.2)  # exactly a period late

@@ -107,6 +107,18 @@ def set_priority(priority: str) -> str:
     return "low"
 
 
+def next_frame_due(due: float, now: float, period_s: float) -> float:
+    """When the frame after the one due at ``due`` is due, drawn at ``now`` (>= ``due``).
+
+    On the frame clock: a frame drawn late shortens the wait for the next, so the twin draws
+    ``twin.fps`` frames a second (counting the next period from the late wake-up drew ~28 a
+    second at 30 fps); a frame more than a period late skips the missed ones instead of drawing
+    them back to back."""
+    if now - due >= period_s:
+        return now + period_s
+    return due + period_s
+
+
 def render_thread_environment(threads: int) -> dict[str, str]:
     """The environment for ``[twin] render_threads`` raster threads of Mesa's llvmpipe (the
     CPU rasteriser; a GPU driver ignores it): ``LP_NUM_THREADS``, which Mesa reads when the
@@ -795,7 +807,7 @@ class _TwinProcess:
             self.drain()
             now = time.monotonic()
             if now >= next_frame:
-                next_frame = now + self.period_s
+                next_frame = next_frame_due(next_frame, now, self.period_s)
                 if self.window:
                     self.renderer.poll_events()
                     if self.renderer.should_close():

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 import zmq
+from hypothesis import given
+from hypothesis import strategies as st
 
 from tests.daemon.test_daemon import ctx, daemon_config, running
 from tests.endpoints import free_endpoints
@@ -263,3 +265,69 @@ def test_record_start_defaults_to_the_twins_image_size(tmp_path: Path, ctx: zmq.
     fixed = RecordingConfig(size=(96, 72))
     assert recording_params(fixed, {}, twin_size=(80, 60))["size"] == [96, 72]
     assert recording_params(fixed, {"size": [32, 24]}, twin_size=(80, 60))["size"] == [32, 24]
+
+
+def twin_threads(pid: int) -> dict[int, str]:
+    """Thread id -> thread name of a running process."""
+    tasks = Path(f"/proc/{pid}/task")
+    return {int(t.name): (t / "comm").read_text().strip() for t in tasks.iterdir()}
+
+
+@pytest.mark.parametrize(("priority", "render_threads"), [("idle", 0), ("low", 2), ("normal", 0)])
+def test_twin_threads_run_at_the_configured_priority(priority: str, render_threads: int) -> None:
+    """``[twin] priority`` reaches every thread of the twin process, those started before the
+    setting (numpy's OpenBLAS workers) and after it (the renderer's, ZeroMQ's); ``render_threads``
+    is the number of llvmpipe raster threads (0: the twin rasterises on its own thread)."""
+    from vhand_live.daemon.config import TwinConfig
+    from vhand_live.daemon.twin import TWIN_NICENESS, LiveTwin
+
+    cfg = TwinConfig(
+        headless=True, size=(64, 48), fps=10.0, priority=priority, render_threads=render_threads
+    )
+    twin = LiveTwin(cfg, free_endpoints()["pub"], hand_size="male-p50")
+    twin.start()
+    try:
+        assert twin.wait_ready(120.0)
+        status = twin.describe()
+        assert status["priority"] == priority and status["render_threads"] == render_threads
+        pid = twin._process.pid
+        assert pid is not None
+        threads = twin_threads(pid)
+        assert len(threads) > 1  # the renderer and ZeroMQ started threads of their own
+        raster = sorted(name for name in threads.values() if name.startswith("llvmpipe"))
+        assert len(raster) == render_threads, threads
+        own_nice = os.getpriority(os.PRIO_PROCESS, 0)
+        for tid, name in threads.items():
+            policy = os.sched_getscheduler(tid)
+            nice = os.getpriority(os.PRIO_PROCESS, tid)
+            if name.endswith(":disk$0"):  # Mesa's shader-cache writer lowers itself further
+                assert policy in (os.SCHED_BATCH, os.SCHED_IDLE), (tid, name)
+            elif priority == "idle":
+                assert policy == os.SCHED_IDLE, (tid, name)
+            else:
+                assert policy == os.SCHED_OTHER, (tid, name)
+                assert nice == own_nice + (TWIN_NICENESS if priority == "low" else 0), (tid, name)
+    finally:
+        twin.stop()
+
+
+@given(
+    period_s=st.floats(1e-3, 1.0),
+    lateness=st.lists(st.floats(0.0, 0.99), min_size=1, max_size=200),
+)
+def test_twin_frames_keep_the_frame_clock(period_s: float, lateness: list[float]) -> None:
+    """Frames drawn late by less than a period keep twin.fps on average: the n-th frame is due
+    n periods after the first, however late the ones before it were drawn."""
+    from vhand_live.daemon.twin import next_frame_due
+
+    due = 0.0
+    for n, late in enumerate(lateness, start=1):
+        due = next_frame_due(due, due + late * period_s, period_s)
+        assert due == pytest.approx(n * period_s, rel=1e-9, abs=1e-12)
+
+
+def test_a_twin_frame_more_than_a_period_late_skips_the_missed_ones() -> None:
+    from vhand_live.daemon.twin import next_frame_due
+
+    assert next_frame_due(1.0, 1.35, 0.1) == pytest.approx(1.45)  # not 1.1, 1.2, 1.3 at once
+    assert next_frame_due(1.0, 1.1, 0.1) == pytest.approx(1.2)  # exactly a period late

@@ -55,7 +55,6 @@ def bridge_parser(name: str) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     import json
-    import os
     import signal
     import sys
     import threading
@@ -74,7 +73,9 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--nice must be in 0..19, got {options.nice}")
     bridge = bridge_class(args.name).from_args(options)
     if options.nice:
-        os.nice(options.nice)
+        from vhand_live.process_priority import renice_threads
+
+        renice_threads(options.nice)  # every thread: os.nice lowers the calling one only
     stop = threading.Event()
 
     def on_signal(signum: int, frame: object) -> None:

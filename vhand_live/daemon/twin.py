@@ -73,22 +73,18 @@ def set_priority(priority: str) -> str:
     was applied, ``"idle"``, ``"low"`` or ``"normal"`` (a class the system refuses falls back
     to the next one, logged).
 
-    Linux schedules threads, not processes: nice and the scheduling class are per thread, and
-    a thread started later inherits its creator's. Threads already running keep theirs, and
-    there is one before this call: numpy's import starts OpenBLAS's worker threads while the
-    spawned process unpickles its arguments (an ``os.nice`` here lowered the calling thread
-    only and left that one at nice 0). So every thread in ``/proc/self/task`` is set, and the
-    renderer's and ZeroMQ's threads, started afterwards, inherit it.
+    Every thread of the process (:mod:`vhand_live.process_priority`): there is one before
+    this call, numpy's import starts OpenBLAS's worker threads while the spawned process
+    unpickles its arguments (an ``os.nice`` here lowered the calling thread only and left that
+    one at nice 0); the renderer's and ZeroMQ's threads, started afterwards, inherit it.
     """
+    from vhand_live.process_priority import idle_threads, renice_threads
+
     if priority == "normal":
         return "normal"
-    tasks = Path("/proc/self/task")
-    tids = [int(t.name) for t in tasks.iterdir()] if tasks.is_dir() else [0]
     if priority == "idle" and hasattr(os, "SCHED_IDLE"):
         try:
-            for tid in tids:
-                with contextlib.suppress(ProcessLookupError):  # a thread that just ended
-                    os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
+            idle_threads()
             return "idle"
         except OSError as exc:
             log.warning(
@@ -97,10 +93,7 @@ def set_priority(priority: str) -> str:
                 TWIN_NICENESS,
             )
     try:
-        target = os.getpriority(os.PRIO_PROCESS, 0) + TWIN_NICENESS
-        for tid in tids:
-            with contextlib.suppress(ProcessLookupError):
-                os.setpriority(os.PRIO_PROCESS, tid, target)
+        renice_threads(TWIN_NICENESS)
     except OSError as exc:
         log.warning("the twin cannot lower its priority (%s); it runs as the daemon", exc)
         return "normal"

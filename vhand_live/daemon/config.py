@@ -214,7 +214,9 @@ class TwinConfig:
     """``[twin]``. ``priority`` and ``render_threads`` keep the twin off the hot path's cores
     (``vhand_live.daemon.twin``): ``idle`` runs every thread of its process in the idle
     scheduling class, ``low`` at nice +5, ``normal`` as the daemon; ``render_threads`` is the
-    number of raster threads of a CPU rasteriser (Mesa llvmpipe; 0 = the twin's own thread)."""
+    number of raster threads of a CPU rasteriser (Mesa llvmpipe; 0 = the twin's own thread):
+    the twin process sets ``LP_NUM_THREADS`` from it, so an ``LP_NUM_THREADS`` in the daemon's
+    environment does not reach the twin (set this key instead)."""
 
     enabled: bool = True
     headless: bool = False

@@ -370,3 +370,23 @@ def test_cameras_of_different_sizes_render_in_one_call(renderer):
     alone = renderer.render(HandPose.from_angles(FIST), [small], outputs=("mask",))[4].mask
     np.testing.assert_array_equal(out[4].mask, alone)
     assert (out[0].mask > 0).mean() > 0.03
+
+
+def test_the_row_stride_is_checked_and_the_copy_path_gives_the_same_images(renderer, rig):
+    """Rectangles are read straight into place only where GL_PACK_ROW_LENGTH reads back as set
+    (here: libglvnd dispatches to the EGL context); without it they are read whole and copied
+    into place, with the same bytes."""
+    assert renderer._sync.can_set_row_length
+    pose = HandPose.from_angles(FIST)
+    outputs = ("rgb", "depth", "mask")
+    strided = _snapshot(renderer.render(pose, rig, outputs=outputs))
+    pixel_store = renderer._sync._pixel_store
+    renderer._sync._pixel_store = None
+    try:
+        copied = _snapshot(renderer.render(pose, rig, outputs=outputs))
+    finally:
+        renderer._sync._pixel_store = pixel_store
+    assert strided.keys() == copied.keys()
+    for cid, arrays in strided.items():
+        for a, b in zip(arrays, copied[cid], strict=True):
+            np.testing.assert_array_equal(a, b)

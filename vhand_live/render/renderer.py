@@ -168,11 +168,22 @@ class _GLSync:
             return
         self._flush.restype = self._finish.restype = None
         try:
-            self._pixel_store = ctypes.PyDLL(name).glPixelStorei
+            lib = ctypes.PyDLL(name)
+            pixel_store, get_integer = lib.glPixelStorei, lib.glGetIntegerv
         except AttributeError:
             return
-        self._pixel_store.argtypes = (ctypes.c_uint, ctypes.c_int)
-        self._pixel_store.restype = None
+        pixel_store.argtypes = (ctypes.c_uint, ctypes.c_int)
+        pixel_store.restype = get_integer.restype = None
+        get_integer.argtypes = (ctypes.c_uint, ctypes.POINTER(ctypes.c_int))
+        # The library found by name reaches this context only through a dispatching libGL
+        # (libglvnd); a call that misses it would leave the stride at 0 and every rectangle
+        # but the first at the wrong place. So the setting is used only if it reads back.
+        value = ctypes.c_int(-1)
+        pixel_store(_GL_PACK_ROW_LENGTH, 7)
+        get_integer(_GL_PACK_ROW_LENGTH, ctypes.byref(value))
+        pixel_store(_GL_PACK_ROW_LENGTH, 0)
+        if value.value == 7:
+            self._pixel_store = pixel_store
 
     @property
     def can_set_row_length(self) -> bool:
@@ -916,7 +927,7 @@ class Renderer:
             # an input the variant does not read is compiled out: skip its bytes instead
             fmt, *names = _DRAW_PASS_LAYOUT
             kept, parts = [], []
-            for part, name in zip(["56x", *fmt.split()[1:]], [None, *names], strict=True):
+            for part, name in zip(fmt.split(), [None, *names], strict=True):
                 if name is None or name in prog:
                     parts.append(part)
                     kept += [name] if name else []
@@ -1129,10 +1140,11 @@ class Renderer:
 
         Returns
         -------
-        ``{camera id: RenderOutput}``; the arrays are new each call, never memory an output
-        still held uses: views into one atlas-sized block per output (``rgb`` and ``mask`` are
-        views of one RGBA block, the mask its alpha; ``np.ascontiguousarray`` them if a library
-        needs packed pixels). A block is filled again by a later render once every output
+        ``{camera id: RenderOutput}``; new array objects each call, never memory an output
+        still held uses (their memory may be a dropped output's, filled again whole): views
+        into one atlas-sized block per output (``rgb`` and ``mask`` are views of one RGBA
+        block, the mask its alpha; ``np.ascontiguousarray`` them if a library needs packed
+        pixels). A block is filled again by a later render once every output
         (and every view) of it is dropped.
         """
         style = style or RenderStyle()

@@ -3,7 +3,8 @@
 The prior's poses (``prior_samples``), none of them a gesture of the closed loop's test set
 (README, Vision) nor its handshape:
 
-- every built-in gesture's digit angles;
+- every built-in gesture's digit angles, of its ``pose`` alone: a two-hand gesture's right
+  hand (its left, ``pair_pose``, is not a sample; the animations below hold both hands);
 - every built-in animation's poses (each hand it holds) at ``ANIMATION_FPS`` of its own time;
 - optionally ``--feasible N`` poses of the constraint set (``dataset.poses.FeasibleSampler``,
   seed ``FEASIBLE_SEED``, not the landmark model's seed), as ``fit_landmark_model.py`` draws
@@ -42,7 +43,8 @@ FEASIBLE = 0
 
 
 def builtin_shapes() -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """``{gesture key: (21,) angles}`` and ``{animation key: (M, 21) angles of its frames}``."""
+    """``{gesture key: (21,) angles}`` of each gesture's ``pose`` (a two-hand gesture's right
+    hand only) and ``{animation key: (M, 21) angles}`` of its frames' every hand."""
     from vhand_live.db import GestureDB
 
     with tempfile.TemporaryDirectory() as tmp, GestureDB.open(Path(tmp) / "g.sqlite") as db:

@@ -255,12 +255,6 @@ def _source(args: argparse.Namespace, fps: float) -> tuple[Any, Any, str, dict[s
     return poses, times, animation.name, source, animation.hand_size
 
 
-def _first_size(hand_size: Any) -> Any:
-    """The renderer's opening size: the one size, or the right hand's of a ``{hand: size}`` map
-    (the recorder switches the other hand to its own)."""
-    return hand_size.get("right") if isinstance(hand_size, dict) else hand_size
-
-
 def _placed(pair: Any) -> Any:
     """Both hands of a pair, rootless ones in the natural posture."""
     from vhand_live.render.placement import place_pair
@@ -341,13 +335,14 @@ def run(args: argparse.Namespace) -> int:
             )
         return _quick_image(args, out, poses, rig, cameras[0], size, hand_size)
 
+    from vhand_live.db.records import first_size
     from vhand_live.recorder import record_offline
     from vhand_live.render import Renderer
 
     show = args.progress == "always" or (args.progress == "auto" and sys.stderr.isatty())
     progress = _ProgressBar(show)
     t0 = time.perf_counter()
-    with Renderer.offscreen(size=size, hand_size=_first_size(hand_size)) as renderer:
+    with Renderer.offscreen(size=size, hand_size=first_size(hand_size)) as renderer:
         stats = record_offline(
             poses,
             times,
@@ -410,6 +405,7 @@ def _quick_image(
     size: tuple[int, int],
     hand_size: Any,
 ) -> int:
+    from vhand_live.db.records import first_size
     from vhand_live.errors import RecordingError
     from vhand_live.recorder.png import encode_rgb
     from vhand_live.recorder.storage import FileSink
@@ -419,7 +415,7 @@ def _quick_image(
         raise RecordingError(f"{str(out)!r} exists; pass --force to overwrite it")
     if not out.parent.is_dir():
         raise RecordingError(f"folder {str(out.parent)!r} does not exist")
-    with Renderer.offscreen(size=size, hand_size=_first_size(hand_size)) as renderer:
+    with Renderer.offscreen(size=size, hand_size=first_size(hand_size)) as renderer:
         if isinstance(hand_size, dict):
             renderer.set_hand_sizes(hand_size)  # each hand at its own
         first = {side: p[0] for side, p in poses.items()} if isinstance(poses, dict) else poses[0]

@@ -48,7 +48,7 @@ from vhand_live.db.posejson import (
     hand_poses_from_json,
     is_two_hand_map,
 )
-from vhand_live.db.records import Animation, Gesture, Keyframe, SizeSpec
+from vhand_live.db.records import Animation, Gesture, Keyframe, SizeSpec, first_size
 from vhand_live.errors import DatabaseError, NotFoundError, VHandError
 from vhand_live.model.pose import Hand, HandPose
 from vhand_live.model.skeleton import HandSize
@@ -67,8 +67,7 @@ def _size_dict(size: HandSize) -> dict[str, float]:
 def sizes_entry(sizes: Mapping[Hand, HandSize]) -> dict[str, Any]:
     """``{"hand_size": ...}`` of one hand, and ``"hand_sizes"`` per hand too for two (the
     right hand's size stays ``hand_size``, so a one-hand reader finds what it always did)."""
-    first = sizes.get("right") or next(iter(sizes.values()))
-    entry: dict[str, Any] = {"hand_size": _size_dict(first)}
+    entry: dict[str, Any] = {"hand_size": _size_dict(first_size(sizes))}
     if len(sizes) == 2:
         entry["hand_sizes"] = {hand: _size_dict(sizes[hand]) for hand in HANDS}
     return entry

@@ -69,6 +69,15 @@ def sizes_for(hands: Sequence[Hand], size: SizeSpec | None, what: str) -> dict[H
     return {hand: size[hand] for hand in hands}
 
 
+def first_size(size: SizeSpec | None) -> HandSize:
+    """The first size of a size-or-map: the one size (None: the default), or the right hand's
+    of a ``{hand: size}`` map (its only hand's when it holds one): a record's ``hand_size``,
+    and the size a renderer opens at before it switches the other hand to its own."""
+    if size is None or isinstance(size, HandSize):
+        return size or default_hand_size()
+    return size.get("right") or next(iter(size.values()))
+
+
 def row_sizes(
     hands: Sequence[Hand], size: SizeSpec | None, what: str
 ) -> tuple[HandSize, HandSize | None]:

@@ -149,10 +149,11 @@ class BackgroundRecording:
             raise RecordingCancelled(f"cancelled after {done} of {total} frame(s)")
 
     def _run(self) -> None:
+        from vhand_live.db.records import first_size
         from vhand_live.render import Renderer
 
         try:
-            first = self.plan.size_of(self.plan.hands[0])
+            first = first_size(self.plan.hand_size)
             renderer = Renderer.offscreen(self.plan.image_size, hand_size=first)
         except VHandError as exc:
             self.error = exc

@@ -51,6 +51,14 @@ def pose_from_json(text: str) -> HandPose:
         raise DatabaseError(f"a stored pose is damaged: {exc}") from None
 
 
+def held_hands(poses: HandPose | HandPoses) -> tuple[Hand, ...]:
+    """The hands a pose (or batch) or a ``{hand: pose}`` map holds, right first; a map's other
+    keys are not hands (:func:`check_hand_poses` refuses them)."""
+    if isinstance(poses, HandPose):
+        return (poses.hand,)
+    return tuple(h for h in HANDS if h in poses)
+
+
 def check_hand_poses(poses: HandPose | HandPoses) -> dict[Hand, HandPose]:
     """``{hand: single pose}`` of a pose or a ``{"right": pose, "left": pose}`` map, validated:
     one or both hands, each a single pose whose own ``hand`` is the key it is filed under."""

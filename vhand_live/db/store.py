@@ -31,12 +31,11 @@ from vhand_live.db.engines import open_backend
 from vhand_live.db.location import DB_ENV, default_db_path, default_target
 from vhand_live.db.names import check_name, join_key, split_key
 from vhand_live.db.posejson import (
-    HANDS,
     HandPoses,
     PoseText,
-    check_hand_poses,
     dumps_pretty,
     hand_poses_to_json,
+    held_hands,
     pose_from_json,
     pose_to_json,
     utc_now,
@@ -227,7 +226,7 @@ class GestureDB:
         check_name("group", group)
         check_name("gesture", name)
         pose_json = hand_poses_to_json(pose)
-        hands = tuple(check_hand_poses(pose))
+        hands = held_hands(pose)  # (checked by hand_poses_to_json)
         size = sizes_for(hands, hand_size, f"gesture {group}/{name}")
         with self._db.write() as s:
             Tables(s).save_gesture(group, name, pose_json, size, notes, overwrite=overwrite)
@@ -346,9 +345,7 @@ class GestureDB:
 
         check_name("group", group)
         check_name("take", name)
-        hands = (
-            (poses.hand,) if isinstance(poses, HandPose) else tuple(h for h in HANDS if h in poses)
-        )
+        hands = held_hands(poses)
         size = sizes_for(hands, hand_size, f"take {group}/{name}")  # before the reduction
         frames = take_keyframes(
             times_s, poses, tolerance_deg, tolerance_m, label=f"take {group}/{name}"

@@ -630,12 +630,18 @@ class GuiActions:
 
         check_keyframes(frames)
 
+    def _animation_hands(self) -> tuple[Hand, ...]:
+        """The hands the edited animation holds: its first keyframe's, or the edited side's
+        while it has none."""
+        anim = self.state.animation
+        return tuple(anim.keyframes[0].poses) if anim.keyframes else (self.state.side,)
+
     def edited_animation(self) -> Animation:
         """The animation being edited as a database value (raises if it has no keyframes)."""
         from vhand_live.db.records import Animation, row_sizes
 
         anim = self.state.animation
-        hands = tuple(anim.keyframes[0].poses) if anim.keyframes else (self.state.side,)
+        hands = self._animation_hands()
         size, pair_size = row_sizes(hands, self._sizes_of(hands), "animation")
         return Animation(
             anim.group,
@@ -650,9 +656,7 @@ class GuiActions:
         :meth:`save_animation` stores)."""
         from vhand_live.commands._arguments import size_text
 
-        anim = self.state.animation
-        hands = tuple(anim.keyframes[0].poses) if anim.keyframes else (self.state.side,)
-        return str(size_text(self._sizes_of(hands)))
+        return str(size_text(self._sizes_of(self._animation_hands())))
 
     def play(self, speed: float | None = None) -> None:
         """The "Display" button: play the edited animation at "Speed X"."""

@@ -323,15 +323,6 @@ def do_export(db: Any, items: Sequence[str], out: str, builtins: bool) -> dict[s
 _SIZE_RE: Final = re.compile(r"\s*(\d+(?:\.\d*)?)\s*[x×]\s*(\d+(?:\.\d*)?)\s*(?:mm)?\s*", re.I)
 
 
-def size_text(sizes: Any) -> str:
-    """A record's ``hand_sizes`` for a line of text: ``193 x 88 mm``, or each hand's when two
-    hands differ (``right 193 x 88 mm, left 180 x 78 mm``)."""
-    texts = {hand: f"{s.length_mm:.0f} x {s.breadth_mm:.0f} mm" for hand, s in sizes.items()}
-    if len(set(texts.values())) == 1:
-        return next(iter(texts.values()))
-    return ", ".join(f"{hand} {text}" for hand, text in texts.items())
-
-
 def parse_hand_size(text: str | None, flag: str = "--hand-size") -> Any:
     """The :class:`HandSize` of a ``--hand-size`` / ``--size`` value: a preset (``female-p50``)
     or ``LENGTHxBREADTH`` in mm (``180x80``); ``None`` stays ``None`` (the default size)."""

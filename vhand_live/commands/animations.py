@@ -144,8 +144,9 @@ def _list(db: Any, args: argparse.Namespace) -> None:
 
 
 def _show(db: Any, args: argparse.Namespace) -> None:
-    from vhand_live.commands._arguments import animation_key, print_json, size_text, table
+    from vhand_live.commands._arguments import animation_key, print_json, table
     from vhand_live.db.interchange import animation_to_dict, keyframe_summary
+    from vhand_live.db.records import size_text
 
     a = db.get_animation(animation_key(db, args.key))
     if args.json:
@@ -192,7 +193,7 @@ def _gesture_sizes(db: Any, keys: list[str]) -> Any:
     gesture (the poses were made for it), with a note on stderr where a later one differs."""
     import sys
 
-    from vhand_live.commands._arguments import size_text
+    from vhand_live.db.records import size_text
 
     first = db.get_gesture(keys[0])
     for key in dict.fromkeys(keys[1:]):

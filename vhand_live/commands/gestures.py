@@ -183,8 +183,9 @@ def _list(db: Any, args: argparse.Namespace) -> None:
 
 
 def _show(db: Any, args: argparse.Namespace) -> None:
-    from vhand_live.commands._arguments import gesture_key, print_json, size_text, table
+    from vhand_live.commands._arguments import gesture_key, print_json, table
     from vhand_live.db.interchange import gesture_to_dict
+    from vhand_live.db.records import size_text
     from vhand_live.model.dofs import DOF_NAMES
 
     g = db.get_gesture(gesture_key(db, args.key))

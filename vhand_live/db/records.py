@@ -96,6 +96,15 @@ def sizes_of(
     return {hands[0]: size}
 
 
+def size_text(sizes: Mapping[Hand, HandSize]) -> str:
+    """A record's ``hand_sizes`` for a line of text: ``193 x 88 mm``, or each hand's when two
+    hands differ (``right 193 x 88 mm, left 180 x 78 mm``)."""
+    texts = {hand: f"{s.length_mm:.0f} x {s.breadth_mm:.0f} mm" for hand, s in sizes.items()}
+    if len(set(texts.values())) == 1:
+        return next(iter(texts.values()))
+    return ", ".join(f"{hand} {text}" for hand, text in texts.items())
+
+
 def check_pair_size(hands: Sequence[Hand], pair_size: HandSize | None, what: str) -> None:
     """Refuse a left hand's own size on a record that holds one hand."""
     if pair_size is not None and len(hands) != 2:

@@ -162,7 +162,7 @@ class GuiActions:
     def size_label(self) -> str:
         """The shown hands' sizes as the Hand menu shows them: ``193 x 88 mm``, or each
         hand's when a pair's differ (``right 193 x 88 mm, left 180 x 78 mm``)."""
-        from vhand_live.commands._arguments import size_text
+        from vhand_live.db.records import size_text
 
         return str(size_text(self._sizes_of(sorted(self.state.shown_hands, key=_right_first))))
 
@@ -460,7 +460,7 @@ class GuiActions:
     def select_gesture(self, group: str, name: str) -> None:
         """Click in the gesture list: select it (for load, rename, delete, copy); the panel
         shows its hand size (each hand's when a pair's differ)."""
-        from vhand_live.commands._arguments import size_text
+        from vhand_live.db.records import size_text
 
         browser = self.state.gestures
         browser.selected = (group, name)
@@ -654,7 +654,7 @@ class GuiActions:
     def animation_size_label(self) -> str:
         """The edited animation's hand size(s) as the Animation panel shows them (what
         :meth:`save_animation` stores)."""
-        from vhand_live.commands._arguments import size_text
+        from vhand_live.db.records import size_text
 
         return str(size_text(self._sizes_of(self._animation_hands())))
 

@@ -219,6 +219,45 @@ def test_the_json_document_carries_each_hands_size_and_old_documents_import(new_
         assert older.get_animation("lab/a").hand_sizes == {"right": BIG, "left": BIG}
 
 
+def test_a_document_giving_one_hand_each_hands_size_is_refused_in_its_own_terms(
+    new_db,
+) -> None:
+    """``hand_sizes`` on a one-hand gesture, a one-hand animation of inline poses, or an
+    animation starting on a one-hand gesture (stored or in the document) is refused with a
+    message naming the document's item and field, and the import stores nothing."""
+    with GestureDB.open(new_db("src"), seed=False) as src:
+        src.save_gesture("lab", "one", pose(70), hand_size=SMALL)
+        src.save_gesture("lab", "both", pair(71), hand_size={"right": BIG, "left": SMALL})
+        src.save_animation("lab", "inline", [(0.0, pose(72)), (0.5, pose(73))])
+        src.save_animation("lab", "of-one", [(0.0, "lab/one")])
+        doc = json.loads(json.dumps(src.export_data()))
+    per_hand = next(g for g in doc["gestures"] if g["name"] == "both")["hand_sizes"]
+    gestures = {g["name"]: i for i, g in enumerate(doc["gestures"])}
+    animations = {a["name"]: i for i, a in enumerate(doc["animations"])}
+    cases = [
+        ("gestures", gestures["one"]),
+        ("animations", animations["inline"]),
+        ("animations", animations["of-one"]),
+    ]
+    with GestureDB.open(new_db("dst"), seed=False) as dst:
+        for part, index in cases:
+            bad = json.loads(json.dumps(doc))
+            bad[part][index]["hand_sizes"] = per_hand
+            with pytest.raises(DatabaseError) as refused:
+                dst.import_data(bad)
+            assert str(refused.value) == (
+                f"{part}[{index}].hand_sizes: only a two-hand item has hand_sizes"
+            )
+            assert dst.list_gestures() == [] and dst.list_animations() == []
+        # an animation starting on a one-hand gesture already stored is refused alike
+        dst.import_data({**doc, "animations": []})
+        bad = json.loads(json.dumps(doc))
+        bad["animations"][animations["of-one"]]["hand_sizes"] = per_hand
+        with pytest.raises(DatabaseError, match=r"only a two-hand item has hand_sizes"):
+            dst.import_data({**bad, "gestures": []})
+        assert dst.list_animations() == []
+
+
 def test_bvh_export_builds_each_hand_at_its_own_size(tmp_path: Path, db: GestureDB) -> None:
     """Each root of the two-root file, read as a file of its own by the ``bvh`` package, puts
     the joints where the model of that hand's size does (and not where the other size would)."""

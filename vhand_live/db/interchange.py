@@ -293,6 +293,18 @@ def _size(entry: Mapping[str, Any], where: str) -> SizeSpec:
     return _one_size(raw, where)
 
 
+def _hand_count(pose_json: str) -> int:
+    """How many hands a pose text holds: two for a ``{"right", "left"}`` map, else one."""
+    return 2 if is_two_hand_map(json.loads(pose_json)) else 1
+
+
+def _check_sizes_fit(size: SizeSpec, hands: int, where: str) -> None:
+    """Refuse ``hand_sizes`` (each hand's own size) on an item of one hand, in the document's
+    terms (the store would refuse it too, naming its own types)."""
+    if hands == 1 and not isinstance(size, HandSize):
+        raise DatabaseError(f"{where}.hand_sizes: only a two-hand item has hand_sizes")
+
+
 def _pose(raw: Any, where: str) -> HandPose:
     return HandPose.from_dict(raw, error=raising(DatabaseError, f"{where}: "))
 
@@ -376,6 +388,7 @@ def _parse(document: Any) -> tuple[list[_GroupEntry], list[_GestureEntry], list[
                 _opt(e, "updated_at", str, None, w),
             )
         )
+        _check_sizes_fit(gestures[-1].size, _hand_count(gestures[-1].pose_json), w)
     animations: list[_AnimationEntry] = []
     for i, e in enumerate(_opt(document, "animations", list, [], "document")):
         w = f"animations[{i}]"
@@ -416,6 +429,9 @@ def _parse(document: Any) -> tuple[list[_GroupEntry], list[_GestureEntry], list[
                 tuple(frames),
             )
         )
+        first = animations[-1].keyframes[0][1] if animations[-1].keyframes else None
+        if isinstance(first, PoseText):  # (a gesture's hands are known in import_data)
+            _check_sizes_fit(animations[-1].size, _hand_count(first.text), w)
     return groups, gestures, animations
 
 
@@ -502,6 +518,16 @@ def import_document(db: GestureDB, document: Any, *, on_conflict: str) -> dict[s
             "pass on_conflict=skip to keep what is stored or on_conflict=replace to overwrite it"
         )
     conflict_set = set(conflicts)
+    # an animation holds its first keyframe's hands: of that gesture as it will be stored
+    gesture_hands = {key: len(g.hands) for key, g in existing_g.items()}
+    for e in gestures:
+        key = join_key(e.group, e.name)
+        if not (key in conflict_set and on_conflict == "skip"):
+            gesture_hands[key] = _hand_count(e.pose_json)
+    for i, a in enumerate(animations):
+        first = a.keyframes[0][1] if a.keyframes else None
+        if isinstance(first, str) and first in gesture_hands:
+            _check_sizes_fit(a.size, gesture_hands[first], f"animations[{i}]")
     with db.transaction() as w:
         for ge in groups:
             if ge.name not in existing_groups:

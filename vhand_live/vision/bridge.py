@@ -341,8 +341,9 @@ class VisionBridge:
         timeout_s = max(0.0, deadline - time.monotonic())
         msg = self.subscriber.wait_for_stamp(stamp, timeout_s, hand=det.hand)
         if msg is None:
+            # (the frame's hands share one deadline: a second hand waits what is left of it)
             log.info(
-                "no corrected pose of the %s hand from %s within %.1f s",
+                "no corrected pose of the %s hand from %s within the frame's %.1f s wait",
                 det.hand,
                 self.config.poses,
                 self.config.wait_s,

@@ -312,7 +312,8 @@ class KeypointFitter:
             self._model = _Model(size)
 
     def _cold_threshold(self, w: FloatArray) -> float:
-        # mean weighted squared error of a 10 mm miss per used keypoint
+        # mean weighted squared error of a 10 mm miss per used keypoint; the stage-1 cost it is
+        # compared with also holds the pose prior's weighted penalty (when the fit has one)
         return float(np.sum(w)) * 1e-4
 
     def _stage1_cold(

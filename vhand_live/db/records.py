@@ -69,6 +69,15 @@ def sizes_for(hands: Sequence[Hand], size: SizeSpec | None, what: str) -> dict[H
     return {hand: size[hand] for hand in hands}
 
 
+def first_size(size: SizeSpec | None) -> HandSize:
+    """The first size of a size-or-map: the one size (None: the default), or the right hand's
+    of a ``{hand: size}`` map (its only hand's when it holds one): a record's ``hand_size``,
+    and the size a renderer opens at before it switches the other hand to its own."""
+    if size is None or isinstance(size, HandSize):
+        return size or default_hand_size()
+    return size.get("right") or next(iter(size.values()))
+
+
 def row_sizes(
     hands: Sequence[Hand], size: SizeSpec | None, what: str
 ) -> tuple[HandSize, HandSize | None]:
@@ -85,6 +94,15 @@ def sizes_of(
     if len(hands) == 2:
         return {"right": size, "left": pair_size or size}
     return {hands[0]: size}
+
+
+def size_text(sizes: Mapping[Hand, HandSize]) -> str:
+    """A record's ``hand_sizes`` for a line of text: ``193 x 88 mm``, or each hand's when two
+    hands differ (``right 193 x 88 mm, left 180 x 78 mm``)."""
+    texts = {hand: f"{s.length_mm:.0f} x {s.breadth_mm:.0f} mm" for hand, s in sizes.items()}
+    if len(set(texts.values())) == 1:
+        return next(iter(texts.values()))
+    return ", ".join(f"{hand} {text}" for hand, text in texts.items())
 
 
 def check_pair_size(hands: Sequence[Hand], pair_size: HandSize | None, what: str) -> None:

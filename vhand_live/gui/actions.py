@@ -164,7 +164,7 @@ class GuiActions:
         hand's when a pair's differ (``right 193 x 88 mm, left 180 x 78 mm``)."""
         from vhand_live.db.records import size_text
 
-        return str(size_text(self._sizes_of(sorted(self.state.shown_hands, key=_right_first))))
+        return size_text(self._sizes_of(sorted(self.state.shown_hands, key=_right_first)))
 
     def _set_menu_size(self, size: HandSize) -> None:
         """Put ``size`` into the Hand menu: its preset when it is one, else a custom size."""
@@ -656,7 +656,7 @@ class GuiActions:
         :meth:`save_animation` stores)."""
         from vhand_live.db.records import size_text
 
-        return str(size_text(self._sizes_of(self._animation_hands())))
+        return size_text(self._sizes_of(self._animation_hands()))
 
     def play(self, speed: float | None = None) -> None:
         """The "Display" button: play the edited animation at "Speed X"."""

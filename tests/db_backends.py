@@ -3,8 +3,9 @@ server started for the session (:mod:`tests.postgres_server`).
 
 ``db_backend`` is ``"sqlite"`` or ``"postgresql"``; ``new_db(name)`` gives a fresh, empty
 database target of that backend (a file path or a URL), the same one for the same name within
-a test. Without a PostgreSQL to start, the ``postgresql`` cases fail: set
-``VHAND_TEST_POSTGRES=0`` to skip them on a machine that has none.
+a test; ``db`` is an open, empty ``GestureDB`` on ``new_db("db")``. Without a PostgreSQL to
+start, the ``postgresql`` cases fail: set ``VHAND_TEST_POSTGRES=0`` to skip them on a machine
+that has none.
 """
 
 from __future__ import annotations
@@ -55,6 +56,17 @@ def new_db(db_backend: str, tmp_path: Path, request: pytest.FixtureRequest) -> C
         return made[name]
 
     return make
+
+
+@pytest.fixture
+def db(new_db: Callable[[str], str]) -> Iterator[Any]:
+    """An open, empty (unseeded) gesture database of the backend under test (``new_db("db")``);
+    a module that needs another kind defines its own ``db``."""
+    from vhand_live.db import GestureDB
+
+    store = GestureDB.open(new_db("db"), seed=False)
+    yield store
+    store.close()
 
 
 def raw_execute(target: str, statements: Sequence[tuple[str, Sequence[Any]]]) -> None:

@@ -59,13 +59,6 @@ def raw_rows(target: str, sql: str) -> list[tuple[Any, ...]]:
         return [tuple(r) for r in pg.execute(sql).fetchall()]
 
 
-@pytest.fixture
-def db(new_db):
-    d = GestureDB.open(new_db("sizes"), seed=False)
-    yield d
-    d.close()
-
-
 def _version_3_database(target: str) -> None:
     """A database as vhand-live wrote it before hands had their own sizes: the DDL of
     migrations 1-3, and rows of one hand and of two (inline and by reference)."""

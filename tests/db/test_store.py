@@ -35,13 +35,6 @@ def pose(seed: int) -> HandPose:
     )
 
 
-@pytest.fixture
-def db(new_db):
-    d = GestureDB.open(new_db("g"), seed=False)
-    yield d
-    d.close()
-
-
 def test_sqlite_file_is_wal_with_foreign_keys_and_current_schema(tmp_path: Path) -> None:
     path = tmp_path / "sub" / "g.sqlite"
     with GestureDB.open(path, seed=False) as d:

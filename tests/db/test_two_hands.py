@@ -45,13 +45,6 @@ def pair(seed: int) -> dict[str, HandPose]:
     return {"right": pose(seed), "left": pose(seed + 100, "left")}
 
 
-@pytest.fixture
-def db(new_db):
-    d = GestureDB.open(new_db("two"), seed=False)
-    yield d
-    d.close()
-
-
 def test_one_hand_gestures_read_as_today(db: GestureDB) -> None:
     left = db.save_gesture("lab", "lefty", pose(1, "left"))
     assert left.pose.hand == "left" and left.pair_pose is None and left.hands == ("left",)

@@ -19,7 +19,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-LOAD_KEYS = ("loadavg_1m", "load_avg_1min", "load_1m")
+LOAD_KEYS = ("loadavg_1m", "load_avg_1min", "load_1m", "load_average_1min")
 
 
 def cpu_model() -> str:
@@ -61,19 +61,40 @@ def load_of(bench: dict[str, Any]) -> float | None:
     return load_of(machine) if isinstance(machine, dict) else None
 
 
-def floor_for(bench: dict[str, Any], path: tuple[str, ...], node: dict[str, Any]) -> float | None:
-    if isinstance(node.get("floor_median"), (int, float)):
-        return float(node["floor_median"])
-    for key, value in bench.items():
+def _floor_in(holder: dict[str, Any], path: tuple[str, ...], whole: bool) -> float | None:
+    """The floor a ``floor*`` entry of ``holder`` gives the figure at ``path`` below it: the same
+    figure's name under it, or (``whole``) one number or median standing for every figure."""
+    for key, value in holder.items():
         if not key.startswith("floor"):
             continue
-        # a bench-wide floor (one number or one median) stands for every figure of it
-        if _median(value) is not None:
+        if whole and _median(value) is not None:
             return _median(value)
         if isinstance(value, dict):
             for name in reversed(path):
                 if name in value and _median(value[name]) is not None:
                     return _median(value[name])
+    return None
+
+
+def floor_for(bench: dict[str, Any], path: tuple[str, ...], node: dict[str, Any]) -> float | None:
+    if isinstance(node.get("floor_median"), (int, float)):
+        return float(node["floor_median"])
+    # a bench-wide floor (one number or one median) stands for every figure of it
+    found = _floor_in(bench, path, whole=True)
+    if found is not None:
+        return found
+    # else the nearest map above the figure with a floor of the same figure beside it (the
+    # pipeline's per-rate results carry their own "floor" run)
+    holders, holder = [], bench
+    for name in path[:-1]:
+        holder = holder.get(name) if isinstance(holder, dict) else None
+        if not isinstance(holder, dict):
+            break
+        holders.append(holder)
+    for depth in range(len(holders), 0, -1):
+        found = _floor_in(holders[depth - 1], path[depth:], whole=False)
+        if found is not None:
+            return found
     return None
 
 

@@ -85,7 +85,8 @@ def floor_for(bench: dict[str, Any], path: tuple[str, ...], node: dict[str, Any]
         return found
     # else the nearest map above the figure with a floor of the same figure beside it (the
     # pipeline's per-rate results carry their own "floor" run)
-    holders, holder = [], bench
+    holders: list[dict[str, Any]] = []
+    holder: Any = bench
     for name in path[:-1]:
         holder = holder.get(name) if isinstance(holder, dict) else None
         if not isinstance(holder, dict):

@@ -277,3 +277,22 @@ def test_channels_of_the_wrong_shape_meet_the_calibrations_check() -> None:
     with pytest.raises(ConfigError, match="expects"):
         pipeline.submit_channels(1.7e9, short, "test", calibration.affine, calibration.to_angles)
     assert pipeline.latest() is None
+
+
+def test_the_stage_figures_time_the_first_sample_and_one_in_every_few() -> None:
+    """Reading the thread's CPU clock is a system call, so ``stage_cpu_us`` times the first
+    sample and then one in STAGE_SAMPLE_EVERY; every sample is still published and counted."""
+    from vhand_live.daemon.pipeline import STAGE_SAMPLE_EVERY
+
+    pipeline = pipeline_for(configs("right", True, True))
+    angles = np.full(dofs.NUM_DOFS, 10.0)
+    samples = 2 * STAGE_SAMPLE_EVERY + 3
+    for k in range(samples):
+        assert pipeline.submit_angles(1.7e9 + 0.01 * k, angles + k % 5, "test")
+        if k == 0:
+            assert pipeline.stats.stage_calls["pose"] == 1
+    timed = -(-samples // STAGE_SAMPLE_EVERY)  # the first, then every STAGE_SAMPLE_EVERY-th
+    assert pipeline.stats.stage_calls["pose"] == pipeline.stats.stage_calls["publish"] == timed
+    assert pipeline.stats.received == samples and pipeline.latest().seq == samples
+    snapshot = pipeline.stats.snapshot()["stage_cpu_us"]
+    assert snapshot["pose"] > 0 and snapshot["publish"] > 0

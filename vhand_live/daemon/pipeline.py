@@ -17,7 +17,7 @@ the keypoints, in preallocated scratch; what is left in Python is the bookkeepin
 the corrections map, the published record) and the publish call. The kernel's results are the
 stages' own (``tests/daemon/test_sample_kernel.py`` checks every pose against the stages
 called one by one); ``stage_cpu_us`` reports ``pose`` (the kernel call and the bookkeeping)
-and ``publish``.
+and ``publish``, timed on the first sample and one in :data:`STAGE_SAMPLE_EVERY`.
 
 Smoothing comes before the projection, so that every published pose is feasible: the One Euro
 filter moves each DOF at its own rate (its cutoff follows that DOF's speed) and the
@@ -31,6 +31,7 @@ the projection made to the smoothed pose (plus, for a keypoint fit, the fit's ow
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -105,6 +106,9 @@ _NO_MASK = np.ones(NUM_DOFS, dtype=bool)
 _NO_STATE = np.zeros((0, 1))
 _NO_PARAMS = np.zeros(5)
 _NO_ROOT = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+# The stage figures (stats.stage_cpu_us) time one sample in this many: reading the thread's CPU
+# clock is a system call (~1.5 us in a VM), three of them a tenth of a sample's own work
+STAGE_SAMPLE_EVERY = 16
 
 
 class Pipeline:
@@ -126,6 +130,7 @@ class Pipeline:
         self.kinematics = kinematics_for(cfg.model.size)
         self._lock = threading.Lock()
         self._seq = 0
+        self._untimed = 0  # samples until the stage figures time one (_stage_clock)
         self._latest: PublishedPose | None = None
         self._last_input = time.monotonic()
         self._held = HandPose.rest(hand=self.hand)
@@ -238,7 +243,7 @@ class Pipeline:
             angles, mask = exact(channels)
             return self.submit_angles(stamp, angles, source, mask=mask, received=received)
         with self._lock:
-            cpu0 = stage_clock()
+            cpu0 = self._stage_clock()
             self._run(values, gain, offset, uses, True, mask, True, None, stamp, t_in, source, cpu0)
             return self._ran
 
@@ -299,7 +304,7 @@ class Pipeline:
         elif not sk.takes(mask, NUM_DOFS, np.bool_):
             mask = np.array(np.broadcast_to(mask, (NUM_DOFS,)), dtype=np.bool_)
         with self._lock:
-            cpu0 = stage_clock()
+            cpu0 = self._stage_clock()
             self._run(
                 angles_deg, _NO_GAIN, _NO_OFFSET, _NO_GAIN, False, mask, use_mask, root, stamp,
                 t_in, source, cpu0,
@@ -313,7 +318,7 @@ class Pipeline:
         root = _root_of(pose)
         angles = _angles_of(pose)
         with self._lock:
-            cpu0 = stage_clock()
+            cpu0 = self._stage_clock()
             self._run(
                 angles, _NO_GAIN, _NO_OFFSET, _NO_GAIN, False, _NO_MASK, False, root, stamp,
                 stamp if received is None else received, source, cpu0,
@@ -362,7 +367,7 @@ class Pipeline:
         root = _root_of(pose)
         angles = _angles_of(pose)
         with self._lock:
-            cpu0 = stage_clock()
+            cpu0 = self._stage_clock()
             self._run(
                 angles, _NO_GAIN, _NO_OFFSET, _NO_GAIN, False, _NO_MASK, False, root, obs.stamp,
                 received, source, cpu0, kinematics=kinematics, corrections=fitted.changed(),
@@ -370,6 +375,16 @@ class Pipeline:
             return self._ran
 
     # ------------------------------------------------------------------ the path
+    def _stage_clock(self) -> float:
+        """The thread's CPU clock on one sample in :data:`STAGE_SAMPLE_EVERY` (the first one
+        included), for the ``pose`` and ``publish`` stage figures, whose means stay unbiased;
+        NaN on the others, which are not timed."""
+        self._untimed -= 1
+        if self._untimed >= 0:
+            return math.nan
+        self._untimed = STAGE_SAMPLE_EVERY - 1
+        return stage_clock()
+
     def _drop(self, kind: str, message: str) -> None:
         self.stats.drop(kind)
         self.rlog.warning(kind, message)
@@ -454,11 +469,14 @@ class Pipeline:
         self._held_block = block
         published = PublishedPose(self._seq, stamp, source, pose, keypoints, corrections)
         self._latest = published
-        t1 = stage_clock()
-        self._publish(published)
-        t2 = stage_clock()
-        stats.stage("pose", t1 - cpu0)
-        stats.stage("publish", t2 - t1)
+        if math.isnan(cpu0):  # a sample the stage figures do not time
+            self._publish(published)
+        else:
+            t1 = stage_clock()
+            self._publish(published)
+            t2 = stage_clock()
+            stats.stage("pose", t1 - cpu0)
+            stats.stage("publish", t2 - t1)
         stats.latency.add(time.time() - t_in)
         for sink in self._sinks.values():
             sink(published)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -83,20 +84,13 @@ def training_poses() -> dict[str, object]:
     return poses
 
 
-def main() -> None:
-    import mediapipe
-
+def landmark_samples(views: Any, found: Any) -> list[Any]:
+    """The fit's samples: each view whose detection is of the rendered hand and lies within
+    MAX_ERROR_FRACTION of its extent from the true keypoints (a detection of the wrong hand or
+    a wild miss would teach the model nothing), at the renderer's hand size."""
     from vhand_live.model.skeleton import hand_size
-    from vhand_live.vision.evaluation import detect_views, render_views
-    from vhand_live.vision.landmarks import DEFAULT_PATH, LandmarkSample, fit_landmark_model
+    from vhand_live.vision.landmarks import LandmarkSample
 
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--out", type=Path, default=DEFAULT_PATH)
-    args = parser.parse_args()
-    poses = training_poses()
-    cameras = list(range(9))
-    views = render_views(poses, cameras)  # the renderer's default hand, male-p50
-    found = detect_views(views)
     size = hand_size("male-p50")
     samples = []
     for v in views:
@@ -118,6 +112,23 @@ def main() -> None:
                 v.world_from_camera,
             )
         )
+    return samples
+
+
+def main() -> None:
+    import mediapipe
+
+    from vhand_live.vision.evaluation import detect_views, render_views
+    from vhand_live.vision.landmarks import DEFAULT_PATH, fit_landmark_model
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--out", type=Path, default=DEFAULT_PATH)
+    args = parser.parse_args()
+    poses = training_poses()
+    cameras = list(range(9))
+    views = render_views(poses, cameras)  # the renderer's default hand, male-p50
+    found = detect_views(views)
+    samples = landmark_samples(views, found)
     source = {
         "detector": f"MediaPipe Hands {mediapipe.__version__} (legacy solution, static mode, "
         "model_complexity 1)",

@@ -74,31 +74,12 @@ def halves(poses: dict[str, Any]) -> tuple[set[str], list[str]]:
 
 def landmark_model(data: dict[str, Any], half_a: set[str]) -> Any:
     """The landmark model fitted on half A, as ``fit_landmark_model.py`` fits the shipped one."""
-    from fit_landmark_model import MAX_ERROR_FRACTION
+    from fit_landmark_model import landmark_samples
 
-    from vhand_live.model.skeleton import hand_size
-    from vhand_live.vision.landmarks import LandmarkSample, fit_landmark_model
+    from vhand_live.vision.landmarks import fit_landmark_model
 
-    size = hand_size("male-p50")
-    samples = []
-    for v in data["views"]:
-        det = data["found"].get((v.gesture, v.camera_id))
-        if v.gesture.split("#")[0] not in half_a or det is None or det.hand != v.pose.hand:
-            continue
-        extent = float(np.max(v.keypoints_px.max(axis=0) - v.keypoints_px.min(axis=0)))
-        error = np.linalg.norm(det.keypoints_px - v.keypoints_px, axis=1).mean()
-        if error > MAX_ERROR_FRACTION * extent:
-            continue
-        samples.append(
-            LandmarkSample(
-                v.pose,
-                size,
-                det.keypoints_px,
-                np.clip(det.confidence, 0.0, 1.0),
-                v.intrinsics.K,
-                v.world_from_camera,
-            )
-        )
+    views = [v for v in data["views"] if v.gesture.split("#")[0] in half_a]
+    samples = landmark_samples(views, data["found"])
     return fit_landmark_model(samples, source={})[0]
 
 

@@ -406,18 +406,9 @@ def _random_cell(rng: np.random.Generator) -> tuple[np.ndarray, ...]:
 def _cell_qp(
     x0: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: np.ndarray, pm: np.ndarray
 ) -> tuple[bool, np.ndarray]:
-    rows, rhs = [], []
-    for k in range(4):
-        rows += [np.eye(4)[k], -np.eye(4)[k]]
-        rhs += [hi[k], -lo[k]]
-    for i in range(4):
-        for j in range(i + 1, 4):
-            if pm[4 * i + j] != np.inf:
-                d = np.eye(4)[i] - np.eye(4)[j]
-                rows += [d, -d]
-                rhs += [pm[4 * i + j]] * 2
+    rows, rhs = _cell_qp_rows(lo, hi, pm)
     x = np.empty(4)
-    ok = nearest_feasible.qp_diag(x0, w, np.array(rows), np.array(rhs), len(rows), x)
+    ok = nearest_feasible.qp_diag(x0, w, rows, rhs, len(rows), x)
     return ok, x
 
 

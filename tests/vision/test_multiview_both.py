@@ -97,18 +97,7 @@ def fused(dets: list[HandDetection | None]) -> np.ndarray:
 def test_groups_follow_geometry_not_labels() -> None:
     poses = hands_at()
     found = detections(poses, ALL_SWAPPED, noise_px=1.0, seed=1)
-    per_view = [
-        [
-            camera_view(
-                d.keypoints_px,
-                SUB.cameras[i].camera_model(),
-                d.confidence,
-                np.asarray(SUB.cameras[i].world_from_camera),
-            )
-            for d in dets
-        ]
-        for i, dets in enumerate(found)
-    ]
+    per_view = views_of(found)
     grouped = group_hands(per_view)
     assert [side for _, side in grouped] == [None, None]  # no prior: no side yet
     groups = [group for group, _ in grouped]

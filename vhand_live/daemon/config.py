@@ -216,7 +216,9 @@ class TwinConfig:
     scheduling class, ``low`` at nice +5, ``normal`` as the daemon; ``render_threads`` is the
     number of raster threads of a CPU rasteriser (Mesa llvmpipe; 0 = the twin's own thread):
     the twin process sets ``LP_NUM_THREADS`` from it, so an ``LP_NUM_THREADS`` in the daemon's
-    environment does not reach the twin (set this key instead)."""
+    environment does not reach the twin (set this key instead). ``frame_pieces``: each frame's
+    skinning and draws in this many parts with a scheduling point between them
+    (``Renderer.set_frame_pieces``; 1 = in one go)."""
 
     enabled: bool = True
     headless: bool = False
@@ -225,6 +227,7 @@ class TwinConfig:
     cameras: tuple[int, ...] = (0,)
     priority: str = "idle"
     render_threads: int = 0
+    frame_pieces: int = 32
 
 
 @dataclass(frozen=True)
@@ -408,6 +411,8 @@ class DaemonConfig:
         )
         # a typo guard: more raster threads than cores only queue behind each other
         check_int(twin.render_threads, "twin.render_threads", 0, 64, error=CONFIG_ERROR)
+        # a piece of a hand's draw is ~250 triangles at 32; far finer only adds calls
+        check_int(twin.frame_pieces, "twin.frame_pieces", 1, 1024, error=CONFIG_ERROR)
 
 
 def check_endpoint(url: str, key: str, *, allow_remote: bool) -> None:

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import gc
 import logging
 import multiprocessing as mp
 import os
@@ -65,6 +66,8 @@ START_TIMEOUT_S = 120.0
 # Writing the queued frames and the final manifest of a recording.
 FINALISE_TIMEOUT_S = 30.0
 _READY_ID = 0  # the id of the process's one unsolicited message, "ready"
+# how often the twin receives what arrived between frames (twin loop)
+DRAIN_EVERY_S = 0.005
 TWIN_NICENESS = 5  # ``[twin] priority = "low"``: the twin's threads at the daemon's nice + this
 
 
@@ -457,15 +460,22 @@ class _TwinProcess:
                     title="vhand-live twin",
                     hand_size=self.hand_size,
                 )
-                self.renderer.set_hand_sizes(self.hand_sizes)
+                self._set_up(self.renderer)
                 self.window = True
                 self.state = "window"
                 return
             except RenderError as exc:
                 log.warning("no twin window (%s); rendering offscreen", exc)
         self.renderer = Renderer.offscreen(self.size, hand_size=self.hand_size)
-        self.renderer.set_hand_sizes(self.hand_sizes)
+        self._set_up(self.renderer)
         self.state = "offscreen"
+
+    def _set_up(self, renderer: Any) -> None:
+        """What every renderer of the twin draws with: each hand's size, and the frame in
+        ``[twin] frame_pieces`` pieces (``Renderer.set_frame_pieces``: the twin shares the
+        cores with the hot path)."""
+        renderer.set_hand_sizes(self.hand_sizes)
+        renderer.set_frame_pieces(int(self.cfg.get("frame_pieces", 1)))
 
     def warm_up(self, hand: Hand) -> None:
         """Render the rest pose once, unshown: the skin mesh is built and the render and
@@ -720,6 +730,7 @@ class _TwinProcess:
             "fps": 1.0 / self.period_s,
             "priority": self.priority,
             "render_threads": int(self.cfg.get("render_threads", 0)),
+            "frame_pieces": int(self.cfg.get("frame_pieces", 1)),
             "cameras": self.cameras,
             "size": list(self.size),
             "window": self.window,
@@ -786,6 +797,10 @@ class _TwinProcess:
                 # a recording-only twin starts on demand inside record_start: that command
                 # answers first, and the first recorded frame builds the mesh
                 self.warm_up(hand)
+            # what start-up allocated lives as long as the twin: out of the collector's scans,
+            # so that a collection (one pass over every object) stays as short as a frame's piece
+            gc.collect()
+            gc.freeze()
         except VHandError as exc:
             self.state = f"failed: {exc}"
             log.error("the twin cannot render: %s", exc)
@@ -815,8 +830,11 @@ class _TwinProcess:
             due = next_frame
             if self.recording is not None:
                 due = min(due, self.recording["next_s"])
+            # and drain the stream every DRAIN_EVERY_S meanwhile: a frame's backlog of a 1 kHz
+            # stream received in one go held the core ~1 ms (set_frame_pieces says why that
+            # matters); a few messages at a time never do
             with contextlib.suppress(OSError):
-                self.conn.poll(max(0.001, min(due - time.monotonic(), 0.02)))
+                self.conn.poll(max(0.001, min(due - time.monotonic(), DRAIN_EVERY_S)))
 
     def open_window_closed(self) -> None:
         """The user closed the window: keep serving (recordings) offscreen."""
@@ -825,7 +843,7 @@ class _TwinProcess:
         self.window = False
         self.display = False
         self.renderer = Renderer.offscreen(self.size, hand_size=self.hand_size)
-        self.renderer.set_hand_sizes(self.hand_sizes)
+        self._set_up(self.renderer)
         self.state = "offscreen (window closed)"
 
     def close(self) -> None:

@@ -49,6 +49,7 @@ and draw its own widgets over them with :attr:`Renderer.ctx`.
 from __future__ import annotations
 
 import math
+import os
 import sys
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -690,6 +691,9 @@ class Renderer:
         self._atlas: _Atlas | None = None
         self._egl = False  # set by offscreen(): the context came from EGL
         self._sync = _GLSync(ctx)
+        # set_frame_pieces(): each mesh's draw and skinning pass in this many parts, with a
+        # scheduling point between them (1 = in one go, as a dataset worker renders)
+        self._pieces = 1
         # The style each hand-program variant's uniforms hold now.
         self._styled: dict[_Variant, RenderStyle] = {}
         # The last render()'s tiles: camera id -> (camera, tile origin x, y, the atlas rectangle
@@ -809,6 +813,37 @@ class Renderer:
             self.set_hand_size(wanted["right"])
         for hand in HANDS:
             self.set_hand_size(wanted[hand], hand)
+
+    def set_frame_pieces(self, pieces: int) -> None:
+        """Do a frame's work in short pieces and let the system run something else between
+        them: each hand's skinning pass and each draw of a hand in ``pieces`` parts (1 = each
+        in one go, the default), with ``os.sched_yield`` between the parts and between the
+        frame's stages.
+
+        For a renderer that shares a few cores with latency-critical work (the daemon's live
+        twin). A CPU rasteriser (Mesa llvmpipe) draws a whole frame, 5-9 ms of one core, in
+        user space without entering the kernel; a thread woken meanwhile on that core (the
+        kernel worker that hands a serial port's bytes to its reader, the reader itself) was
+        seen waiting for that core until the next scheduler tick (up to 4 ms at HZ=250), even
+        with the renderer in the idle scheduling class. A yield is a point where it does not
+        wait. The pieces cost nothing measurable on llvmpipe (README, daemon performance).
+        """
+        if int(pieces) < 1:
+            raise ConfigError(f"pieces must be >= 1, got {pieces!r}")
+        self._pieces = int(pieces)
+
+    def _between_pieces(self) -> None:
+        """A scheduling point between two pieces of a frame (set_frame_pieces), else nothing."""
+        if self._pieces > 1:
+            os.sched_yield()
+
+    def _in_pieces(self, count: int, multiple: int = 1) -> list[tuple[int, int]]:
+        """``(first, count)`` of each part of ``count`` items in :attr:`_pieces` parts, each
+        part a whole number of ``multiple`` items (a triangle's three indices)."""
+        if self._pieces <= 1 or count <= multiple:
+            return [(0, count)]
+        step = -(-count // (self._pieces * multiple)) * multiple
+        return [(first, min(step, count - first)) for first in range(0, count, step)]
 
     def use_meshes(self, meshes: Iterable[HandMesh]) -> None:
         """Draw these meshes from now on (at most one per hand) and switch to their sizes,
@@ -1030,7 +1065,16 @@ class Renderer:
                     self._atlas.color_only.use()
                 self._load_skin_uniforms(hand_pose, index, style.occlusion)
                 for m in stale:
-                    m.skin.transform(m.skinned, moderngl.POINTS, vertices=m.num_vertices)
+                    stride = m.skinned.size // m.num_vertices
+                    for first, count in self._in_pieces(m.num_vertices):
+                        self._between_pieces()
+                        m.skin.transform(
+                            m.skinned,
+                            moderngl.POINTS,
+                            vertices=count,
+                            first=first,
+                            buffer_offset=first * stride,
+                        )
                     m.skinned_for, m.world_m = key, None
             skinned.append(
                 _SkinnedHand(side, mesh, sleeve_mesh, offsets[side], _size_m(self.size_of(side)))
@@ -1061,17 +1105,30 @@ class Renderer:
         if style.drawing == "solid":
             ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
             ctx.wireframe = False
-            tris.render(moderngl.TRIANGLES)
+            self._render_in_pieces(tris, moderngl.TRIANGLES, 3)
         elif style.drawing == "lines":
             ctx.enable(moderngl.DEPTH_TEST)
             ctx.disable(moderngl.CULL_FACE)
             ctx.wireframe = True
-            tris.render(moderngl.TRIANGLES)
+            self._render_in_pieces(tris, moderngl.TRIANGLES, 3)
             ctx.wireframe = False
         else:
             ctx.enable(moderngl.DEPTH_TEST | moderngl.PROGRAM_POINT_SIZE)
             ctx.disable(moderngl.CULL_FACE)
-            points.render(moderngl.POINTS)
+            self._render_in_pieces(points, moderngl.POINTS, 1)
+
+    def _render_in_pieces(self, vao: moderngl.VertexArray, mode: int, per_primitive: int) -> None:
+        """``vao.render(mode)``, in :attr:`_pieces` parts: each part is flushed (llvmpipe
+        without raster threads rasterises it then, on this thread) before the scheduling point
+        that follows it."""
+        pieces = self._in_pieces(vao.vertices, per_primitive)
+        if len(pieces) == 1:
+            vao.render(mode)
+            return
+        for first, count in pieces:
+            vao.render(mode, vertices=count, first=first)
+            self._sync.flush()
+            self._between_pieces()
 
     # ----- offscreen --------------------------------------------------------------------------
     def _ensure_atlas(self, size: tuple[int, int]) -> _Atlas:
@@ -1171,7 +1228,9 @@ class Renderer:
         self._set_style(style)
         atlas_size, origins = self._tiles([c.size for c in chosen])
         atlas = self._ensure_atlas_at_least(atlas_size)
+        self._between_pieces()
         rects = self._hand_rects(hands, chosen, origins, style)
+        self._between_pieces()
         draw_into: _Atlas | _MultisampleAtlas = atlas
         if style.samples > 1:
             draw_into = self._ensure_multisample_atlas(atlas.size, style.samples)
@@ -1211,6 +1270,7 @@ class Renderer:
         }
         self._resolved_depth = isinstance(draw_into, _MultisampleAtlas)
         self._sync.finish()
+        self._between_pieces()
         return self._read(atlas, chosen, origins, rects, wanted, rgba, depth)
 
     @staticmethod

@@ -67,6 +67,11 @@ def test_twin_priority_and_render_threads_are_checked() -> None:
         config_from_mapping({"twin": {"render_threads": 1000}})
     with pytest.raises(ConfigError, match=r"twin\.render_threads"):
         config_from_mapping({"twin": {"render_threads": -1}})
+    assert config_from_mapping({"twin": {"frame_pieces": 1}}).twin.frame_pieces == 1
+    assert DaemonConfig().twin.frame_pieces == 32
+    for bad in (0, 5000):
+        with pytest.raises(ConfigError, match=r"twin\.frame_pieces"):
+            config_from_mapping({"twin": {"frame_pieces": bad}})
 
 
 @pytest.mark.parametrize(

@@ -273,16 +273,27 @@ def twin_threads(pid: int) -> dict[int, str]:
     return {int(t.name): (t / "comm").read_text().strip() for t in tasks.iterdir()}
 
 
-@pytest.mark.parametrize(("priority", "render_threads"), [("idle", 0), ("low", 2), ("normal", 0)])
-def test_twin_threads_run_at_the_configured_priority(priority: str, render_threads: int) -> None:
+@pytest.mark.parametrize(
+    ("priority", "render_threads", "frame_pieces"),
+    [("idle", 0, 32), ("low", 2, 1), ("normal", 0, 5)],
+)
+def test_twin_threads_run_at_the_configured_priority(
+    priority: str, render_threads: int, frame_pieces: int
+) -> None:
     """``[twin] priority`` reaches every thread of the twin process, those started before the
     setting (numpy's OpenBLAS workers) and after it (the renderer's, ZeroMQ's); ``render_threads``
-    is the number of llvmpipe raster threads (0: the twin rasterises on its own thread)."""
+    is the number of llvmpipe raster threads (0: the twin rasterises on its own thread);
+    ``frame_pieces`` the parts of each frame's work (Renderer.set_frame_pieces)."""
     from vhand_live.daemon.config import TwinConfig
     from vhand_live.daemon.twin import TWIN_NICENESS, LiveTwin
 
     cfg = TwinConfig(
-        headless=True, size=(64, 48), fps=10.0, priority=priority, render_threads=render_threads
+        headless=True,
+        size=(64, 48),
+        fps=10.0,
+        priority=priority,
+        render_threads=render_threads,
+        frame_pieces=frame_pieces,
     )
     twin = LiveTwin(cfg, free_endpoints()["pub"], hand_size="male-p50")
     twin.start()
@@ -290,6 +301,7 @@ def test_twin_threads_run_at_the_configured_priority(priority: str, render_threa
         assert twin.wait_ready(120.0)
         status = twin.describe()
         assert status["priority"] == priority and status["render_threads"] == render_threads
+        assert status["frame_pieces"] == frame_pieces
         pid = twin._process.pid
         assert pid is not None
         threads = twin_threads(pid)

@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import itertools
+import os
+
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from vhand_live.errors import ConfigError
 from vhand_live.model import HandPose, kinematics_for
 from vhand_live.render import Camera, CameraRig, RenderStyle
+from vhand_live.render.placement import place_pair
 from vhand_live.render.renderer import (
     COLORS,
     DRAWINGS,
@@ -15,6 +21,7 @@ from vhand_live.render.renderer import (
     Renderer,
     default_layout,
     keypoint_visibility,
+    piece_ranges,
 )
 
 OPEN = {"index_mcp_abd": 10, "ring_mcp_abd": 8, "pinky_mcp_abd": 15, "thumb_cmc_abd": 10}
@@ -390,3 +397,61 @@ def test_the_row_stride_is_checked_and_the_copy_path_gives_the_same_images(rende
     for cid, arrays in strided.items():
         for a, b in zip(arrays, copied[cid], strict=True):
             np.testing.assert_array_equal(a, b)
+
+
+@given(
+    count=st.integers(0, 100_000),
+    pieces=st.integers(1, 1024),
+    multiple=st.sampled_from([1, 3]),
+)
+def test_piece_ranges_cover_every_item_once_in_whole_primitives(count, pieces, multiple):
+    parts = piece_ranges(count, pieces, multiple)
+    assert 1 <= len(parts) <= max(pieces, 1)
+    assert parts[0][0] == 0
+    for (first, n), (after, _) in itertools.pairwise(parts):
+        assert after == first + n  # consecutive, no gap and no overlap
+    assert parts[-1][0] + parts[-1][1] == count
+    for _, n in parts[:-1]:
+        assert n > 0 and n % multiple == 0
+    if len(parts) > 1:  # about the same size: no part larger than the even share rounded up
+        assert max(n for _, n in parts) <= -(-count // (pieces * multiple)) * multiple
+
+
+@pytest.mark.parametrize(
+    "style",
+    [
+        RenderStyle(),
+        RenderStyle.preset("quality"),
+        RenderStyle(drawing="lines"),
+        RenderStyle(drawing="points", point_size_px=3.0),
+    ],
+    ids=["default", "quality", "lines", "points"],
+)
+def test_a_frame_in_pieces_is_the_frame_drawn_in_one_go(renderer, rig, style, monkeypatch):
+    """set_frame_pieces cuts the skinning pass and every draw into parts with a scheduling
+    point (sched_yield) between them: the same pixels, depth and masks, two hands too; one
+    piece (the default) yields nowhere."""
+    yields = []
+    monkeypatch.setattr(os, "sched_yield", lambda: yields.append(1))
+    pair = place_pair(
+        {"right": HandPose.from_angles(FIST), "left": HandPose.from_angles(OPEN, hand="left")}
+    )
+    other = place_pair(
+        {"right": HandPose.from_angles(OPEN), "left": HandPose.from_angles(FIST, hand="left")}
+    )
+    outputs = ("rgb", "depth", "mask")
+    try:
+        want = _snapshot(renderer.render(pair, rig, cameras=[0, 3], style=style, outputs=outputs))
+        assert not yields
+        renderer.render(other, rig, cameras=[0], style=style)  # the next render skins again
+        renderer.set_frame_pieces(7)
+        got = renderer.render(pair, rig, cameras=[0, 3], style=style, outputs=outputs)
+    finally:
+        renderer.set_frame_pieces(1)
+    # two hands: 7 skinning parts each, 7 draw parts per hand per view, and the stages
+    assert len(yields) >= 2 * 7 + 2 * 2 * 7
+    for cid, arrays in want.items():
+        for a, b in zip(arrays, (got[cid].rgb, got[cid].depth_m, got[cid].mask), strict=True):
+            np.testing.assert_array_equal(a, b)
+    with pytest.raises(ConfigError, match="pieces must be >= 1"):
+        renderer.set_frame_pieces(0)

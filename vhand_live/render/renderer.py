@@ -138,6 +138,16 @@ LEFT_LABEL_OFFSET: Final = NUM_PARTS - 1
 _GL_PACK_ROW_LENGTH: Final = 0x0D02
 
 
+def piece_ranges(count: int, pieces: int, multiple: int = 1) -> list[tuple[int, int]]:
+    """``(first, count)`` of at most ``pieces`` consecutive parts that cover ``count`` items,
+    each part but the last a whole number of ``multiple`` items (a triangle's three indices)
+    and all about the same size (Renderer.set_frame_pieces)."""
+    if pieces <= 1 or count <= multiple:
+        return [(0, count)]
+    step = -(-count // (pieces * multiple)) * multiple  # ceil(count / pieces), whole multiples
+    return [(first, min(step, count - first)) for first in range(0, count, step)]
+
+
 class _GLSync:
     """``glFlush`` and ``glFinish`` through ctypes, so that waiting for the rasteriser lets go of
     the GIL (and ``glPixelStorei``, which moderngl does not expose for ``GL_PACK_ROW_LENGTH``).
@@ -838,12 +848,7 @@ class Renderer:
             os.sched_yield()
 
     def _in_pieces(self, count: int, multiple: int = 1) -> list[tuple[int, int]]:
-        """``(first, count)`` of each part of ``count`` items in :attr:`_pieces` parts, each
-        part a whole number of ``multiple`` items (a triangle's three indices)."""
-        if self._pieces <= 1 or count <= multiple:
-            return [(0, count)]
-        step = -(-count // (self._pieces * multiple)) * multiple
-        return [(first, min(step, count - first)) for first in range(0, count, step)]
+        return piece_ranges(count, self._pieces, multiple)
 
     def use_meshes(self, meshes: Iterable[HandMesh]) -> None:
         """Draw these meshes from now on (at most one per hand) and switch to their sizes,

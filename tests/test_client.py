@@ -239,6 +239,43 @@ def test_newest_keeps_the_latest_pose_of_each_hand(
         assert stream.newest() == {}  # nothing new arrived
 
 
+def test_collect_reads_now_and_newest_decodes_only_the_latest_of_each_hand(
+    context: zmq.Context, publisher: tuple[zmq.Socket, str]
+) -> None:
+    """``collect`` empties the socket without decoding (a renderer calls it often); ``newest``
+    then decodes one message per topic; receive/drain still see what collect kept."""
+    pub, endpoint = publisher
+    with PoseStream(endpoint, context=context) as stream:
+        subscribed(pub)
+        sent = 0
+        for seq in range(1, 8):
+            pub.send_multipart(
+                on_topic(HAND_POSE_TOPICS["right"], pose_of("right", seq), seq, float(seq))
+            )
+            sent += 1
+        pub.send_multipart([HAND_POSE_TOPICS["left"], b"\x01\x02", b"extra"])  # malformed
+        pub.send_multipart(on_topic(HAND_POSE_TOPICS["left"], pose_of("left", 40), 1, 1.0))
+        deadline = time.monotonic() + 5.0
+        read = 0
+        while read < sent + 2 and time.monotonic() < deadline:
+            stream._readable(0.1)
+            read += stream.collect()
+        assert read == sent + 2
+        assert stream.received == 0  # nothing decoded yet
+        assert stream.dropped  # the malformed one is counted when read
+        newest = stream.newest()
+        assert {h: m.seq for h, m in newest.items()} == {"right": 7, "left": 1}
+        assert stream.received == 2  # one decode per topic
+        assert stream.newest() == {}
+        # what collect keeps is not lost to the other ways of reading
+        pub.send_multipart(on_topic(HAND_POSE_TOPICS["right"], pose_of("right", 8), 8, 8.0))
+        deadline = time.monotonic() + 5.0
+        while not stream.collect() and time.monotonic() < deadline:
+            stream._readable(0.1)
+        got = stream.receive(0.0)
+        assert got is not None and got.seq == 8
+
+
 def test_hands_stream_gives_both_hands_of_one_instant(
     context: zmq.Context, publisher: tuple[zmq.Socket, str]
 ) -> None:

@@ -276,6 +276,8 @@ class PoseStream(_Subscription[PoseMessage]):
         # the newest pose of each hand read while another hand was asked for, oldest first
         self._held: dict[Hand, PoseMessage] = {}
         self.held_replaced = 0
+        # collect(): the newest message of each topic read since, not decoded yet
+        self._collected: dict[bytes, Frames] = {}
         super().__init__(endpoint, **options)
 
     def _decode(self, frames: Frames) -> PoseMessage:
@@ -299,13 +301,24 @@ class PoseStream(_Subscription[PoseMessage]):
             self.held_replaced += 1
         self._held[hand] = message
 
+    def _hold_collected(self) -> None:
+        """Decode what :meth:`collect` kept into the held poses (newer than those held)."""
+        collected = list(self._collected.values())
+        self._collected.clear()
+        for frames in collected:
+            message = self._decoded(frames)
+            if message is not None:
+                self._hold(message)
+
     def wait(self, timeout_s: float) -> bool:
         """As :meth:`_Subscription.wait`; at once True while a pose is held."""
+        self._hold_collected()
         return bool(self._held) or self._readable(timeout_s)
 
     def receive(self, timeout_s: float) -> PoseMessage | None:
         """The next valid pose of either hand this stream follows (a held one first), or None
         when none came within ``timeout_s``."""
+        self._hold_collected()
         if self._held:
             return self._held.pop(next(iter(self._held)))
         return super().receive(timeout_s)
@@ -315,6 +328,7 @@ class PoseStream(_Subscription[PoseMessage]):
         hand's poses read meanwhile are held, the newest of them, for the next call."""
         if hand is None:
             return self.receive(timeout_s)
+        self._hold_collected()
         held = self._held.pop(hand, None)
         if held is not None:
             return held
@@ -328,6 +342,7 @@ class PoseStream(_Subscription[PoseMessage]):
     def drain(self, max_messages: int | None = None) -> list[PoseMessage]:
         """Every valid pose waiting now (held ones first), oldest first (at most
         ``max_messages`` read from the socket); never blocks."""
+        self._hold_collected()
         held = list(self._held.values())
         self._held.clear()
         return held + super().drain(max_messages)
@@ -347,22 +362,38 @@ class PoseStream(_Subscription[PoseMessage]):
             if msg is None or msg.stamp >= stamp:
                 return msg
 
-    def newest(self) -> dict[Hand, PoseMessage]:
-        """The newest pose of each hand that arrived since the last call; never blocks.
+    def collect(self) -> int:
+        """Read every message waiting now and keep the newest of each topic, undecoded, for
+        :meth:`newest`; never blocks; returns how many were read.
 
-        Only the newest message of each topic is decoded: a renderer that shows the latest hand
-        does not pay for decoding the backlog it skips.
+        For a renderer that shows the latest hand: collecting often keeps each read short (a
+        frame's backlog of a 1 kHz stream is ~33 messages), and decoding (~0.2 ms a message,
+        its checks included) happens once a frame, in :meth:`newest`.
         """
-        newest: dict[bytes, Frames] = {}
+        read = 0
         while True:
             try:
                 frames = self._socket.recv_multipart(zmq.NOBLOCK)
             except zmq.Again:
-                break
+                return read
+            read += 1
             if len(frames) == 2:
-                newest[bytes(frames[0])] = frames
+                topic = bytes(frames[0])
+                self._collected.pop(topic, None)  # the dict keeps the newest last
+                self._collected[topic] = frames
             else:
                 self._decoded(frames)  # counted as malformed
+
+    def newest(self) -> dict[Hand, PoseMessage]:
+        """The newest pose of each hand that arrived since the last call (including what
+        :meth:`collect` kept); never blocks.
+
+        Only the newest message of each topic is decoded: a renderer that shows the latest hand
+        does not pay for decoding the backlog it skips.
+        """
+        self.collect()
+        newest = dict(self._collected)
+        self._collected.clear()
         out: dict[Hand, PoseMessage] = dict(self._held)  # older than anything read now
         self._held.clear()
         for frames in newest.values():

@@ -812,9 +812,13 @@ class _TwinProcess:
             if self.renderer is None:
                 time.sleep(0.05)
                 continue
-            self.drain()
+            # read what arrived (short, every DRAIN_EVERY_S); decode only for what is drawn
+            self.stream.collect()
             now = time.monotonic()
-            if now >= next_frame:
+            frame_due = now >= next_frame
+            if frame_due or (self.recording is not None and now >= self.recording["next_s"]):
+                self.drain()
+            if frame_due:
                 next_frame = next_frame_due(next_frame, now, self.period_s)
                 if self.window:
                     self.renderer.poll_events()
@@ -830,8 +834,8 @@ class _TwinProcess:
             due = next_frame
             if self.recording is not None:
                 due = min(due, self.recording["next_s"])
-            # and drain the stream every DRAIN_EVERY_S meanwhile: a frame's backlog of a 1 kHz
-            # stream received in one go held the core ~1 ms (set_frame_pieces says why that
+            # and read the stream every DRAIN_EVERY_S meanwhile: a frame's backlog of a 1 kHz
+            # stream read in one go held the core ~1 ms (set_frame_pieces says why that
             # matters); a few messages at a time never do
             with contextlib.suppress(OSError):
                 self.conn.poll(max(0.001, min(due - time.monotonic(), DRAIN_EVERY_S)))

@@ -1022,6 +1022,7 @@ class Renderer:
         quaternions and the occluder capsules."""
         size = self.size_of(pose.hand)
         frames = kinematics_for(size).frames(pose[index])
+        self._between_pieces()
         dq = self.mesh(pose.hand).skinning_dual_quaternions(frames).astype("f4")
         prog = self._skin_program
         _uniform(prog, "u_dq_real").write(np.ascontiguousarray(dq[:, :4]).tobytes())
@@ -1255,6 +1256,9 @@ class Renderer:
             self._draw_background(
                 images.get(cam.id), style.background_rgb, (rect[0] - x, rect[1] - y, *rect[2:])
             )
+            if self._pieces > 1:  # the rectangle's clear and background are a piece too
+                self._sync.flush()
+                self._between_pieces()
             # the hands need no scissor: they lie inside the rectangle by its construction
             target.scissor = None  # type: ignore[assignment]
             for hand in hands:

@@ -11,10 +11,13 @@ Prints one JSON object:
   last shard's end, so that connecting the client and filling the pipeline (a fixed cost,
   which weighed more the faster the run) stay out of it; ``images_per_s_whole_run`` counts
   them. Each worker renders ``--shards-per-worker`` shards of ``--frames-per-shard`` frames
-  (default 8 x 6: 48 images a worker; 3 x 3 was too few for a stable figure). The floor is
-  the 1-worker rate, measured in the same run; ``scaling`` = 2 workers / 1 worker (target
-  >= 1.7 on two free cores; on cores shared with other work it says how much is left:
-  ``load_average_1min`` around each phase says how busy the machine was).
+  (default 8 x 6: 48 images a worker; 3 x 3 was too few for a stable figure). The clusters
+  are ``build_dataset``'s own (``runner.local_cluster``: with a worker per core, each worker
+  rasterises on its own thread). The floor is one such worker alone, measured in the same
+  run; ``scaling`` = 2 workers / that worker (target >= 1.7 on two free cores; on cores
+  shared with other work it says how much is left: ``load_average_1min`` around each phase
+  says how busy the machine was). ``one_worker_all_cores`` is what ``--workers 1`` gives
+  (its rasteriser's threads on every core), and the two workers' rate over it.
 - ``render``: frames/s of the nine-camera rig at 640x480 (RGB + depth + mask) with the
   ``fast`` and the ``quality`` preset in this process, frames interleaved (median, slowest
   1%, CPU of all threads per frame), and their ratio; interleaved with them the floor of
@@ -85,21 +88,33 @@ def warm_worker(size: tuple[int, int]) -> None:
     )
 
 
-def dataset_rate(tmp: Path, workers: int, shards_per_worker: int, per_shard: int) -> dict:
-    from distributed import Client, LocalCluster
+def dataset_rate(
+    tmp: Path,
+    workers: int,
+    shards_per_worker: int,
+    per_shard: int,
+    raster_threads: str | None = None,
+) -> dict:
+    """The rate of ``workers`` workers of the embedded cluster (``build_dataset``'s own, with
+    its per-worker raster threads), or with ``LP_NUM_THREADS=raster_threads`` when given."""
+    from distributed import Client
 
-    from vhand_live.dataset.runner import build_dataset
+    from vhand_live.dataset.runner import RASTER_THREADS_ENV, build_dataset, local_cluster
 
-    with (
-        LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
-        ) as cluster,
-        Client(cluster) as client,
-    ):
+    saved = os.environ.get(RASTER_THREADS_ENV)
+    if raster_threads is not None:
+        os.environ[RASTER_THREADS_ENV] = raster_threads
+    try:
+        cluster = local_cluster(workers)
+    finally:
+        if raster_threads is not None:
+            if saved is None:
+                os.environ.pop(RASTER_THREADS_ENV)
+            else:
+                os.environ[RASTER_THREADS_ENV] = saved
+    tag = "-own" if raster_threads is None else f"-lp{raster_threads}"  # a folder per run
+    with cluster, Client(cluster) as client:
+        env = client.run(lambda: os.environ.get(RASTER_THREADS_ENV))
         # every worker opens its renderer, builds its skin template and compiles its shaders
         # before the clock starts (a warm-up dataset alone may land on one worker); as a task,
         # so in the thread that runs the shards (an EGL context is current in one thread)
@@ -109,16 +124,18 @@ def dataset_rate(tmp: Path, workers: int, shards_per_worker: int, per_shard: int
                 for address in client.scheduler_info()["workers"]
             ]
         )
-        warm = spec(tmp, f"warm{workers}", workers, 1, seed=100 + workers)
-        build_dataset(warm, tmp / f"warm{workers}", scheduler=cluster.scheduler_address)
-        timed = spec(tmp, f"timed{workers}", workers * shards_per_worker * per_shard, per_shard, 1)
+        warm = spec(tmp, f"warm{workers}{tag}", workers, 1, seed=100 + workers)
+        build_dataset(warm, tmp / f"warm{workers}{tag}", scheduler=cluster.scheduler_address)
+        timed = spec(
+            tmp, f"timed{workers}{tag}", workers * shards_per_worker * per_shard, per_shard, 1
+        )
         done: list[float] = []
         workers_cpu0 = client.run(process_cpu_s)
         main_cpu0 = time.process_time()
         t0 = time.perf_counter()
         build_dataset(
             timed,
-            tmp / f"timed{workers}",
+            tmp / f"timed{workers}{tag}",
             scheduler=cluster.scheduler_address,
             progress=lambda n, total: done.append(time.perf_counter()),
         )
@@ -146,6 +163,7 @@ def dataset_rate(tmp: Path, workers: int, shards_per_worker: int, per_shard: int
         # how many cores the worker processes kept busy (all their threads) and the client's
         # process (client, scheduler, planning, index writes): one worker already near 2 of
         # 2 cores leaves a second one little to add
+        "raster_threads_per_worker": sorted(set(env.values()))[0] if env else None,
         "worker_processes_cores_busy": round(workers_cpu_s / seconds, 2),
         "client_process_cores_busy": round(main_cpu_s / seconds, 2),
     }
@@ -218,10 +236,14 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="vhand-bench-dataset-"))
     load = {"start": load_average()}
     try:
-        one = dataset_rate(tmp, workers=1, **sizes)
+        # the floor: one worker as each of two runs (rasterising on its own thread)
+        one = dataset_rate(tmp, workers=1, raster_threads="0", **sizes)
         load["after_1_worker"] = load_average()
         two = dataset_rate(tmp, workers=2, **sizes)
         load["after_2_workers"] = load_average()
+        # what `vhand dataset --workers 1` gives on this machine: its raster threads on every core
+        alone = dataset_rate(tmp, workers=1, **sizes)
+        load["after_1_worker_all_cores"] = load_average()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     rates = render_rates(args.render_frames)
@@ -239,6 +261,10 @@ def main() -> None:
                     "two_workers": two,
                     "scaling": round(two["images_per_s"] / one["images_per_s"], 2),
                     "scaling_target": 1.7,
+                    "one_worker_all_cores": alone,
+                    "two_workers_over_one_worker_all_cores": round(
+                        two["images_per_s"] / alone["images_per_s"], 2
+                    ),
                 },
                 "render_9_views_640x480": {
                     "floor_nine_640x480_readbacks": rates["floor"],

@@ -13,6 +13,7 @@ import threading
 import time
 import types
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -24,7 +25,13 @@ from vhand_live.constraints.engine import ConstraintEngine
 from vhand_live.dataset import variety
 from vhand_live.dataset.plan import plan_shard
 from vhand_live.dataset.poses import FeasibleSampler, PoseLibrary
-from vhand_live.dataset.runner import build_dataset, validate_dataset
+from vhand_live.dataset.runner import (
+    RASTER_THREADS_ENV,
+    build_dataset,
+    local_cluster,
+    validate_dataset,
+    worker_environment,
+)
 from vhand_live.dataset.spec import (
     HandSizeSpec,
     example_text,
@@ -332,19 +339,32 @@ def test_a_shards_bytes_do_not_depend_on_how_long_its_frames_take(
 
 @pytest.fixture
 def cluster():
-    from distributed import Client, LocalCluster
+    """Two workers of the embedded cluster ``build_dataset`` starts by itself."""
+    from distributed import Client
 
-    with (
-        LocalCluster(
-            n_workers=2,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",  # its HTTP server always runs: a free loopback port
-        ) as c,
-        Client(c) as client,
-    ):
+    with local_cluster(2) as c, Client(c) as client:
         yield c, client
+
+
+@given(workers=st.integers(1, 256), cores=st.integers(1, 256))
+def test_each_worker_rasterises_on_its_share_of_the_cores(workers, cores) -> None:
+    """A worker per core (or more workers than cores) rasterises on its own thread; fewer
+    workers get raster threads for their share; a value the user set is kept."""
+    with mock.patch.dict(os.environ):
+        os.environ.pop(RASTER_THREADS_ENV, None)
+        threads = int(worker_environment(workers, cores)[RASTER_THREADS_ENV])
+        share = cores // workers
+        assert threads == (share if share > 1 else 0)
+        assert threads * workers <= cores  # never more raster threads than cores
+        os.environ[RASTER_THREADS_ENV] = "3"
+        assert worker_environment(workers, cores) == {RASTER_THREADS_ENV: "3"}
+
+
+def test_the_embedded_clusters_workers_get_their_raster_threads(cluster) -> None:
+    _, client = cluster
+    seen = client.run(lambda: os.environ.get(RASTER_THREADS_ENV))
+    want = worker_environment(2, os.cpu_count() or 1)[RASTER_THREADS_ENV]
+    assert len(seen) == 2 and set(seen.values()) == {want}
 
 
 @pytest.mark.timeout(600)

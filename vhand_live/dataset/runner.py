@@ -8,7 +8,8 @@ is missing. ``index.json`` is rewritten atomically after every shard and holds n
 host names: the same spec and seed give the same bytes.
 
 Without ``scheduler`` an embedded :class:`distributed.LocalCluster` runs one single-threaded
-worker process per core (each owning one EGL renderer), bound to loopback.
+worker process per core (each owning one EGL renderer), bound to loopback, and each worker's CPU
+rasteriser (Mesa llvmpipe) uses the worker's share of the cores (:func:`worker_environment`).
 """
 
 from __future__ import annotations
@@ -87,22 +88,53 @@ def _write_index(out: Path, spec: DatasetSpec, entries: dict[int, dict[str, Any]
     os.replace(tmp, out / INDEX_NAME)
 
 
+# Mesa llvmpipe's raster threads (read when a worker makes its renderer); GPU drivers ignore it
+RASTER_THREADS_ENV: Final = "LP_NUM_THREADS"
+
+
+def worker_environment(workers: int, cores: int) -> dict[str, str]:
+    """The environment of each of ``workers`` embedded workers on ``cores`` cores: a CPU
+    rasteriser with as many raster threads as the worker's share of the cores, or none (it
+    rasterises on the worker's own thread) where each worker has one core or less.
+
+    llvmpipe starts one raster thread per core by default, beside the worker's own thread, so
+    that one worker alone keeps ~1.2 cores busy; with a worker on every core those threads only
+    queue behind the other workers' (two workers on two cores: 14.0 images/s with them, 16.0
+    without; README, dataset throughput). An ``LP_NUM_THREADS`` already set is the user's
+    choice and is kept.
+    """
+    if RASTER_THREADS_ENV in os.environ:
+        return {RASTER_THREADS_ENV: os.environ[RASTER_THREADS_ENV]}
+    share = max(1, cores) // max(1, workers)
+    return {RASTER_THREADS_ENV: str(share if share > 1 else 0)}
+
+
+def local_cluster(workers: int | None = None) -> Any:
+    """The embedded cluster: ``workers`` (default: one per core) single-threaded worker
+    processes on loopback, each with :func:`worker_environment`."""
+    from distributed import LocalCluster
+
+    cores = os.cpu_count() or 1
+    n = workers or cores
+    return LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address="127.0.0.1:0",  # its HTTP server always runs: a free loopback port
+        env=worker_environment(n, cores),
+    )
+
+
 def _client(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if scheduler:
         try:
             return Client(scheduler, timeout=30), None
         except OSError as exc:
             raise ConfigError(f"--scheduler {scheduler!r}: cannot connect: {exc}") from None
-    n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(
-        n_workers=n,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address="127.0.0.1:0",  # its HTTP server always runs: a free loopback port
-    )
+    cluster = local_cluster(workers)
     return Client(cluster), cluster
 
 

@@ -818,6 +818,7 @@ class _TwinProcess:
             frame_due = now >= next_frame
             if frame_due or (self.recording is not None and now >= self.recording["next_s"]):
                 self.drain()
+                self.renderer.between_pieces()  # decoding is a piece of the frame too
             if frame_due:
                 next_frame = next_frame_due(next_frame, now, self.period_s)
                 if self.window:

@@ -842,7 +842,7 @@ class Renderer:
             raise ConfigError(f"pieces must be >= 1, got {pieces!r}")
         self._pieces = int(pieces)
 
-    def _between_pieces(self) -> None:
+    def between_pieces(self) -> None:
         """A scheduling point between two pieces of a frame (set_frame_pieces), else nothing."""
         if self._pieces > 1:
             os.sched_yield()
@@ -1022,7 +1022,7 @@ class Renderer:
         quaternions and the occluder capsules."""
         size = self.size_of(pose.hand)
         frames = kinematics_for(size).frames(pose[index])
-        self._between_pieces()
+        self.between_pieces()
         dq = self.mesh(pose.hand).skinning_dual_quaternions(frames).astype("f4")
         prog = self._skin_program
         _uniform(prog, "u_dq_real").write(np.ascontiguousarray(dq[:, :4]).tobytes())
@@ -1073,7 +1073,7 @@ class Renderer:
                 for m in stale:
                     stride = m.skinned.size // m.num_vertices
                     for first, count in self._in_pieces(m.num_vertices):
-                        self._between_pieces()
+                        self.between_pieces()
                         m.skin.transform(
                             m.skinned,
                             moderngl.POINTS,
@@ -1134,7 +1134,7 @@ class Renderer:
         for first, count in pieces:
             vao.render(mode, vertices=count, first=first)
             self._sync.flush()
-            self._between_pieces()
+            self.between_pieces()
 
     # ----- offscreen --------------------------------------------------------------------------
     def _ensure_atlas(self, size: tuple[int, int]) -> _Atlas:
@@ -1234,9 +1234,9 @@ class Renderer:
         self._set_style(style)
         atlas_size, origins = self._tiles([c.size for c in chosen])
         atlas = self._ensure_atlas_at_least(atlas_size)
-        self._between_pieces()
+        self.between_pieces()
         rects = self._hand_rects(hands, chosen, origins, style)
-        self._between_pieces()
+        self.between_pieces()
         draw_into: _Atlas | _MultisampleAtlas = atlas
         if style.samples > 1:
             draw_into = self._ensure_multisample_atlas(atlas.size, style.samples)
@@ -1258,7 +1258,7 @@ class Renderer:
             )
             if self._pieces > 1:  # the rectangle's clear and background are a piece too
                 self._sync.flush()
-                self._between_pieces()
+                self.between_pieces()
             # the hands need no scissor: they lie inside the rectangle by its construction
             target.scissor = None  # type: ignore[assignment]
             for hand in hands:
@@ -1279,7 +1279,7 @@ class Renderer:
         }
         self._resolved_depth = isinstance(draw_into, _MultisampleAtlas)
         self._sync.finish()
-        self._between_pieces()
+        self.between_pieces()
         return self._read(atlas, chosen, origins, rects, wanted, rgba, depth)
 
     @staticmethod

@@ -93,25 +93,16 @@ def dataset_rate(
     workers: int,
     shards_per_worker: int,
     per_shard: int,
-    raster_threads: str | None = None,
+    raster_threads: int | None = None,
 ) -> dict:
     """The rate of ``workers`` workers of the embedded cluster (``build_dataset``'s own, with
     its per-worker raster threads), or with ``LP_NUM_THREADS=raster_threads`` when given."""
     from distributed import Client
 
-    from vhand_live.dataset.runner import RASTER_THREADS_ENV, build_dataset, local_cluster
+    from vhand_live.dataset.runner import build_dataset, local_cluster
+    from vhand_live.render import RASTER_THREADS_ENV
 
-    saved = os.environ.get(RASTER_THREADS_ENV)
-    if raster_threads is not None:
-        os.environ[RASTER_THREADS_ENV] = raster_threads
-    try:
-        cluster = local_cluster(workers)
-    finally:
-        if raster_threads is not None:
-            if saved is None:
-                os.environ.pop(RASTER_THREADS_ENV)
-            else:
-                os.environ[RASTER_THREADS_ENV] = saved
+    cluster = local_cluster(workers, raster_threads)
     tag = "-own" if raster_threads is None else f"-lp{raster_threads}"  # a folder per run
     with cluster, Client(cluster) as client:
         env = client.run(lambda: os.environ.get(RASTER_THREADS_ENV))
@@ -163,7 +154,7 @@ def dataset_rate(
         # how many cores the worker processes kept busy (all their threads) and the client's
         # process (client, scheduler, planning, index writes): one worker already near 2 of
         # 2 cores leaves a second one little to add
-        "raster_threads_per_worker": sorted(set(env.values()))[0] if env else None,
+        "raster_threads_per_worker": next(iter(env.values()), None),
         "worker_processes_cores_busy": round(workers_cpu_s / seconds, 2),
         "client_process_cores_busy": round(main_cpu_s / seconds, 2),
     }
@@ -237,7 +228,7 @@ def main() -> None:
     load = {"start": load_average()}
     try:
         # the floor: one worker as each of two runs (rasterising on its own thread)
-        one = dataset_rate(tmp, workers=1, raster_threads="0", **sizes)
+        one = dataset_rate(tmp, workers=1, raster_threads=0, **sizes)
         load["after_1_worker"] = load_average()
         two = dataset_rate(tmp, workers=2, **sizes)
         load["after_2_workers"] = load_average()

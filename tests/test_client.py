@@ -262,6 +262,7 @@ def test_collect_reads_now_and_newest_decodes_only_the_latest_of_each_hand(
             read += stream.collect()
         assert read == sent + 2
         assert stream.received == 0  # nothing decoded yet
+        assert stream.skipped == sent - 1  # the right hand's older poses
         assert stream.dropped  # the malformed one is counted when read
         newest = stream.newest()
         assert {h: m.seq for h, m in newest.items()} == {"right": 7, "left": 1}
@@ -274,6 +275,20 @@ def test_collect_reads_now_and_newest_decodes_only_the_latest_of_each_hand(
             stream._readable(0.1)
         got = stream.receive(0.0)
         assert got is not None and got.seq == 8
+        # and a held pose (another hand read past by receive_hand) stays ahead of collected ones
+        pub.send_multipart(on_topic(HAND_POSE_TOPICS["left"], pose_of("left", 41), 2, 9.0))
+        pub.send_multipart(on_topic(HAND_POSE_TOPICS["right"], pose_of("right", 9), 9, 9.0))
+        right = stream.receive_hand(5.0, "right")
+        assert right is not None and right.seq == 9  # the left pose is held
+        pub.send_multipart(on_topic(HAND_POSE_TOPICS["left"], pose_of("left", 42), 3, 10.0))
+        deadline = time.monotonic() + 5.0
+        while not stream.collect() and time.monotonic() < deadline:
+            stream._readable(0.1)
+        assert stream.wait(0.0)
+        drained = stream.drain()
+        # the held pose was replaced by the newer collected one of the same hand
+        assert [(m.pose.hand, m.seq) for m in drained] == [("left", 3)]
+        assert stream.held_replaced == 1
 
 
 def test_hands_stream_gives_both_hands_of_one_instant(

@@ -276,8 +276,10 @@ class PoseStream(_Subscription[PoseMessage]):
         # the newest pose of each hand read while another hand was asked for, oldest first
         self._held: dict[Hand, PoseMessage] = {}
         self.held_replaced = 0
-        # collect(): the newest message of each topic read since, not decoded yet
+        # collect(): the newest message of each topic read since, not decoded yet, and how
+        # many older ones it let go undecoded
         self._collected: dict[bytes, Frames] = {}
+        self.skipped = 0
         super().__init__(endpoint, **options)
 
     def _decode(self, frames: Frames) -> PoseMessage:
@@ -368,7 +370,9 @@ class PoseStream(_Subscription[PoseMessage]):
 
         For a renderer that shows the latest hand: collecting often keeps each read short (a
         frame's backlog of a 1 kHz stream is ~33 messages), and decoding (~0.2 ms a message,
-        its checks included) happens once a frame, in :meth:`newest`.
+        its checks included) happens once a frame, in :meth:`newest`. What it reads past is
+        gone for the other ways of reading too (counted in ``skipped``): a stream that must
+        see every pose uses :meth:`receive` or :meth:`drain` alone.
         """
         read = 0
         while True:
@@ -379,7 +383,8 @@ class PoseStream(_Subscription[PoseMessage]):
             read += 1
             if len(frames) == 2:
                 topic = bytes(frames[0])
-                self._collected.pop(topic, None)  # the dict keeps the newest last
+                if self._collected.pop(topic, None) is not None:  # the dict keeps the newest last
+                    self.skipped += 1
                 self._collected[topic] = frames
             else:
                 self._decoded(frames)  # counted as malformed

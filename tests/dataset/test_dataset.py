@@ -26,9 +26,9 @@ from vhand_live.dataset import variety
 from vhand_live.dataset.plan import plan_shard
 from vhand_live.dataset.poses import FeasibleSampler, PoseLibrary
 from vhand_live.dataset.runner import (
-    RASTER_THREADS_ENV,
     build_dataset,
     local_cluster,
+    usable_cores,
     validate_dataset,
     worker_environment,
 )
@@ -41,6 +41,7 @@ from vhand_live.dataset.spec import (
 from vhand_live.errors import ConfigError
 from vhand_live.model import HandPose
 from vhand_live.model.dofs import DOF_INDEX
+from vhand_live.render import RASTER_THREADS_ENV
 
 distributed = pytest.importorskip("distributed", reason="the dataset extra (dask) is missing")
 
@@ -360,10 +361,14 @@ def test_each_worker_rasterises_on_its_share_of_the_cores(workers, cores) -> Non
         assert worker_environment(workers, cores) == {RASTER_THREADS_ENV: "3"}
 
 
-def test_the_embedded_clusters_workers_get_their_raster_threads(cluster) -> None:
-    _, client = cluster
-    seen = client.run(lambda: os.environ.get(RASTER_THREADS_ENV))
-    want = worker_environment(2, os.cpu_count() or 1)[RASTER_THREADS_ENV]
+def test_the_embedded_clusters_workers_get_their_raster_threads(monkeypatch) -> None:
+    """Set for the workers, not inherited: this process has no LP_NUM_THREADS."""
+    from distributed import Client
+
+    monkeypatch.delenv(RASTER_THREADS_ENV, raising=False)
+    want = worker_environment(2, usable_cores())[RASTER_THREADS_ENV]
+    with local_cluster(2) as c, Client(c) as client:
+        seen = client.run(lambda: os.environ.get(RASTER_THREADS_ENV))
     assert len(seen) == 2 and set(seen.values()) == {want}
 
 

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from vhand_live.errors import ConfigError
 from vhand_live.model import HandPose, kinematics_for
-from vhand_live.render import Camera, CameraRig, RenderStyle
+from vhand_live.render import Camera, CameraRig, RenderStyle, Sleeve
 from vhand_live.render.placement import place_pair
 from vhand_live.render.renderer import (
     COLORS,
@@ -440,12 +440,18 @@ def test_a_frame_in_pieces_is_the_frame_drawn_in_one_go(renderer, rig, style, mo
         {"right": HandPose.from_angles(OPEN), "left": HandPose.from_angles(FIST, hand="left")}
     )
     outputs = ("rgb", "depth", "mask")
+    sleeve = Sleeve()  # skinned and drawn in pieces too
     try:
-        want = _snapshot(renderer.render(pair, rig, cameras=[0, 3], style=style, outputs=outputs))
-        assert not yields
+        want = _snapshot(
+            renderer.render(pair, rig, cameras=[0, 3], style=style, outputs=outputs, sleeve=sleeve)
+        )
+        assert not yields and renderer.frame_pieces == 1
         renderer.render(other, rig, cameras=[0], style=style)  # the next render skins again
         renderer.set_frame_pieces(7)
-        got = renderer.render(pair, rig, cameras=[0, 3], style=style, outputs=outputs)
+        assert renderer.frame_pieces == 7
+        got = renderer.render(
+            pair, rig, cameras=[0, 3], style=style, outputs=outputs, sleeve=sleeve
+        )
     finally:
         renderer.set_frame_pieces(1)
     # two hands: 7 skinning parts each, 7 draw parts per hand per view, and the stages

@@ -66,8 +66,8 @@ START_TIMEOUT_S = 120.0
 # Writing the queued frames and the final manifest of a recording.
 FINALISE_TIMEOUT_S = 30.0
 _READY_ID = 0  # the id of the process's one unsolicited message, "ready"
-# how often the twin receives what arrived between frames (twin loop)
-DRAIN_EVERY_S = 0.005
+# how often the twin reads (without decoding) what arrived between frames (twin loop)
+COLLECT_EVERY_S = 0.005
 TWIN_NICENESS = 5  # ``[twin] priority = "low"``: the twin's threads at the daemon's nice + this
 
 
@@ -119,7 +119,9 @@ def render_thread_environment(threads: int) -> dict[str, str]:
     """The environment for ``[twin] render_threads`` raster threads of Mesa's llvmpipe (the
     CPU rasteriser; a GPU driver ignores it): ``LP_NUM_THREADS``, which Mesa reads when the
     renderer opens its context."""
-    return {"LP_NUM_THREADS": str(int(threads))}
+    from vhand_live.render import RASTER_THREADS_ENV
+
+    return {RASTER_THREADS_ENV: str(int(threads))}
 
 
 def has_display() -> bool:
@@ -460,22 +462,23 @@ class _TwinProcess:
                     title="vhand-live twin",
                     hand_size=self.hand_size,
                 )
-                self._set_up(self.renderer)
+                self._configure_renderer(self.renderer)
                 self.window = True
                 self.state = "window"
                 return
             except RenderError as exc:
                 log.warning("no twin window (%s); rendering offscreen", exc)
         self.renderer = Renderer.offscreen(self.size, hand_size=self.hand_size)
-        self._set_up(self.renderer)
+        self._configure_renderer(self.renderer)
         self.state = "offscreen"
 
-    def _set_up(self, renderer: Any) -> None:
-        """What every renderer of the twin draws with: each hand's size, and the frame in
-        ``[twin] frame_pieces`` pieces (``Renderer.set_frame_pieces``: the twin shares the
-        cores with the hot path)."""
+    def _configure_renderer(self, renderer: Any) -> None:
+        """What every renderer of the twin draws with: each hand's size, and on a CPU
+        rasteriser the frame in ``[twin] frame_pieces`` pieces (``Renderer.set_frame_pieces``:
+        the twin shares those cores with the hot path; a GPU needs no pieces)."""
         renderer.set_hand_sizes(self.hand_sizes)
-        renderer.set_frame_pieces(int(self.cfg.get("frame_pieces", 1)))
+        if renderer.cpu_rasteriser:
+            renderer.set_frame_pieces(int(self.cfg["frame_pieces"]))
 
     def warm_up(self, hand: Hand) -> None:
         """Render the rest pose once, unshown: the skin mesh is built and the render and
@@ -730,7 +733,8 @@ class _TwinProcess:
             "fps": 1.0 / self.period_s,
             "priority": self.priority,
             "render_threads": int(self.cfg.get("render_threads", 0)),
-            "frame_pieces": int(self.cfg.get("frame_pieces", 1)),
+            # what the renderer does (1 on a GPU), not only what was asked
+            "frame_pieces": self.renderer.frame_pieces if self.renderer is not None else None,
             "cameras": self.cameras,
             "size": list(self.size),
             "window": self.window,
@@ -775,6 +779,10 @@ class _TwinProcess:
         raise ConfigError(f"twin: unknown request {cmd!r}")
 
     def serve_requests(self) -> None:
+        if self.conn.poll(0):
+            # a request sees the hands that run now (status, record_start's hands), not those
+            # of the last frame
+            self.drain()
         while self.conn.poll(0):
             try:
                 request_id, cmd, fields = self.conn.recv()
@@ -812,7 +820,7 @@ class _TwinProcess:
             if self.renderer is None:
                 time.sleep(0.05)
                 continue
-            # read what arrived (short, every DRAIN_EVERY_S); decode only for what is drawn
+            # read what arrived (short, every COLLECT_EVERY_S); decode only for what is drawn
             self.stream.collect()
             now = time.monotonic()
             frame_due = now >= next_frame
@@ -835,11 +843,11 @@ class _TwinProcess:
             due = next_frame
             if self.recording is not None:
                 due = min(due, self.recording["next_s"])
-            # and read the stream every DRAIN_EVERY_S meanwhile: a frame's backlog of a 1 kHz
+            # and read the stream every COLLECT_EVERY_S meanwhile: a frame's backlog of a 1 kHz
             # stream read in one go held the core ~1 ms (set_frame_pieces says why that
             # matters); a few messages at a time never do
             with contextlib.suppress(OSError):
-                self.conn.poll(max(0.001, min(due - time.monotonic(), DRAIN_EVERY_S)))
+                self.conn.poll(max(0.001, min(due - time.monotonic(), COLLECT_EVERY_S)))
 
     def open_window_closed(self) -> None:
         """The user closed the window: keep serving (recordings) offscreen."""
@@ -848,7 +856,7 @@ class _TwinProcess:
         self.window = False
         self.display = False
         self.renderer = Renderer.offscreen(self.size, hand_size=self.hand_size)
-        self._set_up(self.renderer)
+        self._configure_renderer(self.renderer)
         self.state = "offscreen (window closed)"
 
     def close(self) -> None:

@@ -28,6 +28,7 @@ from vhand_live.dataset.poses import FeasibleSampler, PoseLibrary
 from vhand_live.dataset.shard import render_shard, shard_entry, verify_shard
 from vhand_live.dataset.spec import DatasetSpec
 from vhand_live.errors import ConfigError, RecordingError, VHandError
+from vhand_live.render import RASTER_THREADS_ENV
 
 log = logging.getLogger(__name__)
 
@@ -88,10 +89,6 @@ def _write_index(out: Path, spec: DatasetSpec, entries: dict[int, dict[str, Any]
     os.replace(tmp, out / INDEX_NAME)
 
 
-# Mesa llvmpipe's raster threads (read when a worker makes its renderer); GPU drivers ignore it
-RASTER_THREADS_ENV: Final = "LP_NUM_THREADS"
-
-
 def worker_environment(workers: int, cores: int) -> dict[str, str]:
     """The environment of each of ``workers`` embedded workers on ``cores`` cores: a CPU
     rasteriser with as many raster threads as the worker's share of the cores, or none (it
@@ -100,8 +97,10 @@ def worker_environment(workers: int, cores: int) -> dict[str, str]:
     llvmpipe starts one raster thread per core by default, beside the worker's own thread, so
     that one worker alone keeps ~1.2 cores busy; with a worker on every core those threads only
     queue behind the other workers' (two workers on two cores: 14.0 images/s with them, 16.0
-    without; README, dataset throughput). An ``LP_NUM_THREADS`` already set is the user's
-    choice and is kept.
+    without; README, dataset throughput). While raster threads draw, the worker's own thread
+    waits for them, so a share of N cores gets N of them. An ``LP_NUM_THREADS`` already set in
+    this process's environment is the user's choice and is kept (one set through Dask's
+    ``distributed.nanny.environ`` config is overridden: set it in the environment).
     """
     if RASTER_THREADS_ENV in os.environ:
         return {RASTER_THREADS_ENV: os.environ[RASTER_THREADS_ENV]}
@@ -109,20 +108,32 @@ def worker_environment(workers: int, cores: int) -> dict[str, str]:
     return {RASTER_THREADS_ENV: str(share if share > 1 else 0)}
 
 
-def local_cluster(workers: int | None = None) -> Any:
-    """The embedded cluster: ``workers`` (default: one per core) single-threaded worker
-    processes on loopback, each with :func:`worker_environment`."""
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity, e.g. a container's or a batch job's
+    CPU set), not every core of the machine."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return os.cpu_count() or 1
+
+
+def local_cluster(workers: int | None = None, raster_threads: int | None = None) -> Any:
+    """The embedded cluster: ``workers`` (default: one per usable core) single-threaded
+    worker processes on loopback, each with :func:`worker_environment`, or with
+    ``raster_threads`` raster threads when given (a benchmark's comparison)."""
     from distributed import LocalCluster
 
-    cores = os.cpu_count() or 1
+    cores = usable_cores()
     n = workers or cores
+    env = worker_environment(n, cores)
+    if raster_threads is not None:
+        env = {RASTER_THREADS_ENV: str(int(raster_threads))}
     return LocalCluster(
         n_workers=n,
         threads_per_worker=1,
         processes=True,
         host="127.0.0.1",
         dashboard_address="127.0.0.1:0",  # its HTTP server always runs: a free loopback port
-        env=worker_environment(n, cores),
+        env=env,
     )
 
 

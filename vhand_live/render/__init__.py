@@ -9,8 +9,14 @@ The heavy modules are imported on first use, so ``import vhand_live.render.camer
 
 from __future__ import annotations
 
+from typing import Final
+
 from vhand_live._lazy import lazy_exports
 from vhand_live.render.camera import Camera, CameraRig
+
+# Mesa llvmpipe's raster threads, read when a renderer opens its context (GPU drivers ignore
+# it): the twin ([twin] render_threads) and the dataset workers set it
+RASTER_THREADS_ENV: Final = "LP_NUM_THREADS"
 
 _HOMES = {
     "Renderer": "renderer",
@@ -28,6 +34,7 @@ _HOMES = {
 
 __all__ = [
     "PART_NAMES",
+    "RASTER_THREADS_ENV",
     "Camera",
     "CameraRig",
     "HandMesh",

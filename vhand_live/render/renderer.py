@@ -842,6 +842,18 @@ class Renderer:
             raise ConfigError(f"pieces must be >= 1, got {pieces!r}")
         self._pieces = int(pieces)
 
+    @property
+    def frame_pieces(self) -> int:
+        """The parts of each draw and skinning pass (:meth:`set_frame_pieces`)."""
+        return self._pieces
+
+    @property
+    def cpu_rasteriser(self) -> bool:
+        """Whether the context draws on the CPU (Mesa llvmpipe, softpipe): where a frame holds
+        a core (:meth:`set_frame_pieces`); a GPU draws beside the CPU."""
+        name = str(self.ctx.info.get("GL_RENDERER", "")).lower()
+        return any(cpu in name for cpu in ("llvmpipe", "softpipe", "swrast"))
+
     def between_pieces(self) -> None:
         """A scheduling point between two pieces of a frame (set_frame_pieces), else nothing."""
         if self._pieces > 1:
@@ -1071,7 +1083,6 @@ class Renderer:
                     self._atlas.color_only.use()
                 self._load_skin_uniforms(hand_pose, index, style.occlusion)
                 for m in stale:
-                    stride = m.skinned.size // m.num_vertices
                     for first, count in self._in_pieces(m.num_vertices):
                         self.between_pieces()
                         m.skin.transform(
@@ -1079,7 +1090,7 @@ class Renderer:
                             moderngl.POINTS,
                             vertices=count,
                             first=first,
-                            buffer_offset=first * stride,
+                            buffer_offset=first * _SKINNED_BYTES,
                         )
                     m.skinned_for, m.world_m = key, None
             skinned.append(
@@ -1363,7 +1374,7 @@ class Renderer:
         _uniform(prog, "u_flat_color").value = _linear(sleeve.srgb)
         # both sides: the inside of the tube shows past its open end
         self.ctx.disable(moderngl.CULL_FACE)
-        self._mesh_arrays(mesh)[0].render(moderngl.TRIANGLES)
+        self._render_in_pieces(self._mesh_arrays(mesh)[0], moderngl.TRIANGLES, 3)
         _uniform(prog, "u_flat_color_on").value = 0
 
     def _ensure_multisample_atlas(self, size: tuple[int, int], samples: int) -> _MultisampleAtlas:

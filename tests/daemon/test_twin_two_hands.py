@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import multiprocessing
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,7 @@ import pytest
 import zmq
 
 from vhand_live import wire
+from vhand_live.daemon.config import TwinConfig
 from vhand_live.daemon.twin import _TwinProcess
 from vhand_live.errors import ConfigError
 from vhand_live.model import HandPose
@@ -29,7 +31,8 @@ def twin_and_pub():
     pub.setsockopt(zmq.LINGER, 0)
     port = pub.bind_to_random_port("tcp://127.0.0.1")
     parent, child = multiprocessing.Pipe()
-    cfg = {"size": list(SIZE), "cameras": [0], "fps": 20.0, "headless": True}
+    # what the daemon hands its twin process: the whole [twin] section
+    cfg = asdict(TwinConfig(size=SIZE, cameras=(0,), fps=20.0, headless=True))
     twin = _TwinProcess(cfg, f"tcp://127.0.0.1:{port}", "male-p50", True, child)
     twin.open_renderer()
     try:

@@ -84,15 +84,20 @@ def check_number(
 ) -> float:
     """``value`` as a float if it is a finite number (not a bool) in ``[lo, hi]``; ``above``
     makes ``lo`` exclusive (``> lo``)."""
-    wanted = _range_text("a number", lo, hi, above=above)
+    # the range's text only for an error: a decoded message checks ~30 numbers
     if isinstance(value, bool) or not isinstance(value, _NUMBER_TYPES):
+        wanted = _range_text("a number", lo, hi, above=above)
         raise error(KIND_FIELD, f"{name} must be {wanted}, got {value!r:.60}")
-    number = float(value)
+    try:
+        number = float(value)
+    except OverflowError:  # an int beyond float range (JSON can carry one)
+        raise error(KIND_NON_FINITE, f"{name} is not finite: {value!r:.60}") from None
     if not math.isfinite(number):
         raise error(KIND_NON_FINITE, f"{name} is not finite: {value!r}")
     if (lo is not None and (number <= lo if above else number < lo)) or (
         hi is not None and number > hi
     ):
+        wanted = _range_text("a number", lo, hi, above=above)
         raise error(KIND_FIELD, f"{name} must be {wanted}, got {value!r:.60}")
     return number
 
@@ -190,21 +195,24 @@ def check_array(
     length: any length); a float array must be finite unless ``allow_inf`` (infinity means
     "no limit") or ``allow_nan`` (NaN marks a missing value). ``lists_only`` refuses anything
     but nested lists (what a decoded message holds), so a string cannot pass as a sequence."""
-    wanted = "numbers" if shape is None else f"numbers of shape {_shape_text(shape)}"
+
+    def wanted() -> str:  # only for an error: a decoded message checks four arrays
+        return "numbers" if shape is None else f"numbers of shape {_shape_text(shape)}"
+
     if lists_only and not isinstance(value, (list, tuple)):
-        raise error(KIND_FIELD, f"{name} must be a list of {wanted}, got {type(value).__name__}")
+        raise error(KIND_FIELD, f"{name} must be a list of {wanted()}, got {type(value).__name__}")
     try:
         arr = np.array(value, dtype=dtype)
     except (TypeError, ValueError, OverflowError):
-        raise error(KIND_FIELD, f"{name} must be nested lists of {wanted}") from None
+        raise error(KIND_FIELD, f"{name} must be nested lists of {wanted()}") from None
     if shape is not None and (
         arr.ndim != len(shape)
         or any(want is not None and got != want for got, want in zip(arr.shape, shape, strict=True))
     ):
-        wanted = f"have shape {_shape_text(shape)}"
+        expected = f"have shape {_shape_text(shape)}"
         if len(shape) == 1 and shape[0] is not None:
-            wanted = f"be a list of {shape[0]} numbers, {wanted}"
-        raise error(KIND_FIELD, f"{name} must {wanted}, got {arr.shape}")
+            expected = f"be a list of {shape[0]} numbers, {expected}"
+        raise error(KIND_FIELD, f"{name} must {expected}, got {arr.shape}")
     if arr.dtype.kind in "fc" and not (allow_inf and allow_nan):
         if allow_inf:
             finite = ~np.isnan(arr)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import msgpack
 import numpy as np
@@ -20,8 +21,9 @@ from vhand_live.model import (
     HandSize,
     kinematics_for,
 )
-from vhand_live.model.dofs import KEYPOINT_PARENTS
+from vhand_live.model.dofs import DOF_INDEX, KEYPOINT_PARENTS, NUM_DOFS
 from vhand_live.model.openxr import NUM_OPENXR_JOINTS, openxr_joints
+from vhand_live.model.pose import angles_with_mask
 from vhand_live.model.rotations import matrix_to_quat, quat_to_matrix
 
 KIN = kinematics_for()
@@ -202,3 +204,27 @@ def test_openxr_view(pose: HandPose) -> None:
     bone /= np.linalg.norm(bone, axis=-1, keepdims=True)
     np.testing.assert_allclose(-rot[:, 7, :, 2], bone, atol=1e-9)
     np.testing.assert_allclose(np.linalg.det(rot), 1.0, atol=1e-9)
+
+
+_ANGLE_VALUES = st.one_of(st.floats(-180, 180, allow_nan=False), st.integers(-180, 180))
+
+
+@given(
+    named=st.dictionaries(st.sampled_from(DOF_NAMES), _ANGLE_VALUES, max_size=NUM_DOFS),
+    bad=st.sampled_from(
+        [None, float("nan"), float("inf"), True, "12", 10**400, ("no_such_dof", 1.0)]
+    ),
+)
+def test_angles_with_mask_checks_every_value_and_names_a_bad_one(named, bad) -> None:
+    """A decoded message's angles take a whole-map path; the result is the per-name one, and
+    any bad entry (a non-finite or non-number value, a bool, an unknown name) is refused with
+    its name, as one by one."""
+    values, given = angles_with_mask(named)
+    for name, index in DOF_INDEX.items():
+        assert given[index] == (name in named)
+        assert values[index] == (float(named[name]) if name in named else 0.0)
+    if bad is None:
+        return
+    key, value = bad if isinstance(bad, tuple) else (next(iter(named), DOF_NAMES[0]), bad)
+    with pytest.raises(PoseError, match=re.escape(key)):
+        angles_with_mask({**named, key: value})

@@ -320,6 +320,26 @@ def pose_fields(
     }
 
 
+def _plain_angles(angles: object) -> tuple[list[int], FloatArray] | None:
+    """The DOF indices and values of a ``dict`` whose keys are all DOF names and whose values
+    are all finite ``float``/``int`` (not ``bool``), checked as a whole (a decoded message's
+    angles, in half the time of one by one); None for anything else."""
+    if type(angles) is not dict:
+        return None
+    try:
+        index = [DOF_INDEX[key] for key in angles]
+    except (KeyError, TypeError):
+        return None
+    raw = list(angles.values())
+    if not all(type(v) is float or type(v) is int for v in raw):
+        return None
+    try:
+        numbers = np.array(raw, dtype=np.float64)
+    except OverflowError:  # an int beyond float range
+        return None
+    return (index, numbers) if bool(np.isfinite(numbers).all()) else None
+
+
 def angles_with_mask(
     angles: object, name: str = "angles_deg", *, error: ErrorFactory = POSE_ERROR
 ) -> tuple[FloatArray, BoolArray]:
@@ -329,6 +349,13 @@ def angles_with_mask(
     check_map(angles, name, "a map of DOF name -> degrees", error=error)
     values = np.zeros(NUM_DOFS)
     given = np.zeros(NUM_DOFS, dtype=bool)
+    fast = _plain_angles(angles)
+    if fast is not None:  # every received pose: known names, plain finite numbers
+        index, numbers = fast
+        values[index] = numbers
+        given[index] = True
+        return values, given
+    # otherwise one by one, so that the error names the offending key
     for key, value in cast(Mapping[object, object], angles).items():
         idx = DOF_INDEX.get(key) if isinstance(key, str) else None
         if idx is None:

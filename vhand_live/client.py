@@ -303,14 +303,16 @@ class PoseStream(_Subscription[PoseMessage]):
             self.held_replaced += 1
         self._held[hand] = message
 
-    def _hold_collected(self) -> None:
-        """Decode what :meth:`collect` kept into the held poses (newer than those held)."""
+    def _decode_collected(self) -> list[PoseMessage]:
+        """The valid messages among what :meth:`collect` kept (now given up)."""
         collected = list(self._collected.values())
         self._collected.clear()
-        for frames in collected:
-            message = self._decoded(frames)
-            if message is not None:
-                self._hold(message)
+        return [m for m in map(self._decoded, collected) if m is not None]
+
+    def _hold_collected(self) -> None:
+        """Decode what :meth:`collect` kept into the held poses (newer than those held)."""
+        for message in self._decode_collected():
+            self._hold(message)
 
     def wait(self, timeout_s: float) -> bool:
         """As :meth:`_Subscription.wait`; at once True while a pose is held."""
@@ -397,14 +399,10 @@ class PoseStream(_Subscription[PoseMessage]):
         does not pay for decoding the backlog it skips.
         """
         self.collect()
-        newest = dict(self._collected)
-        self._collected.clear()
         out: dict[Hand, PoseMessage] = dict(self._held)  # older than anything read now
         self._held.clear()
-        for frames in newest.values():
-            message = self._decoded(frames)
-            if message is not None:
-                out[message.pose.hand] = message
+        for message in self._decode_collected():
+            out[message.pose.hand] = message
         return out
 
     def __enter__(self) -> PoseStream:

@@ -859,9 +859,6 @@ class Renderer:
         if self._pieces > 1:
             os.sched_yield()
 
-    def _in_pieces(self, count: int, multiple: int = 1) -> list[tuple[int, int]]:
-        return piece_ranges(count, self._pieces, multiple)
-
     def use_meshes(self, meshes: Iterable[HandMesh]) -> None:
         """Draw these meshes from now on (at most one per hand) and switch to their sizes,
         without building a skin: e.g. :func:`~vhand_live.render.mesh_resize.resize_mesh`
@@ -1083,7 +1080,7 @@ class Renderer:
                     self._atlas.color_only.use()
                 self._load_skin_uniforms(hand_pose, index, style.occlusion)
                 for m in stale:
-                    for first, count in self._in_pieces(m.num_vertices):
+                    for first, count in piece_ranges(m.num_vertices, self._pieces):
                         self.between_pieces()
                         m.skin.transform(
                             m.skinned,
@@ -1138,7 +1135,7 @@ class Renderer:
         """``vao.render(mode)``, in :attr:`_pieces` parts: each part is flushed (llvmpipe
         without raster threads rasterises it then, on this thread) before the scheduling point
         that follows it."""
-        pieces = self._in_pieces(vao.vertices, per_primitive)
+        pieces = piece_ranges(vao.vertices, self._pieces, per_primitive)
         if len(pieces) == 1:
             vao.render(mode)
             return
